@@ -1,0 +1,1 @@
+"""labdrone.executive."""
