@@ -174,9 +174,14 @@ def transform_points(a_to_b: Mat4, p_a: NDArray[np.float64]) -> NDArray[np.float
 
 def rotation_angle(rotation: Mat3) -> float:
     """Angle (rad, in [0, pi]) of a rotation matrix; the distance of two rotations is
-    ``rotation_angle(r1.T @ r2)``."""
-    c = (np.trace(rotation) - 1.0) / 2.0
-    return math.acos(float(np.clip(c, -1.0, 1.0)))
+    ``rotation_angle(r1.T @ r2)``.
+
+    atan2 of sin and cos rather than acos of the trace, which loses half the digits near 0.
+    """
+    r = np.asarray(rotation, dtype=float)
+    sin_angle = 0.5 * math.sqrt((r[2, 1] - r[1, 2]) ** 2 + (r[0, 2] - r[2, 0]) ** 2 + (r[1, 0] - r[0, 1]) ** 2)
+    cos_angle = 0.5 * (np.trace(r) - 1.0)
+    return math.atan2(sin_angle, cos_angle)
 
 
 # Front camera: optical axis z_cam = body +x, x_cam (right) = body -y, y_cam (down) = body -z.
