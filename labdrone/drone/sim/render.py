@@ -1,0 +1,221 @@
+"""Render the lab's textured planes into a pinhole camera with ``cv2.warpPerspective``.
+
+For a plane whose texture pixel (u, v) lies at ``p_world = M [u, v, 1]^T`` (`world.Plane`), and a
+camera with intrinsics K and ``world_to_camera = [R | t]``, the image of the plane is the
+homography (Hartley & Zisserman eq. 8.1 restricted to a plane, section 13.1)
+
+    H = K [R | t] M          (texture pixels -> image pixels, 3x3)
+
+`Renderer.plane_homography` returns exactly this H: the truth the perception tests compare with.
+Rendering warps each visible plane's texture through H into the bounding box of its clipped image
+polygon (painter's order: room shell first, then objects far to near), masked by the polygon.
+Polygons are clipped against a near plane in front of the camera first, so planes partly behind
+the camera are drawn correctly. Minified textures are sampled from an image pyramid (the level
+from the homography's local scale) to avoid aliasing. Images are grayscale, pinhole unless the
+camera asks for its plumb-bob distortion (then ``render`` applies it with a fixed remap).
+"""
+
+from __future__ import annotations
+
+import math
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from labdrone.estimation.frames import invert_transform
+from labdrone.lab import CameraConfig, LabConfig
+
+from .world import Plane, Scene
+
+__all__ = ["Renderer"]
+
+_NEAR_M = 0.03  # near clipping plane (m in front of the optical centre)
+_MAX_LEVELS = 5
+
+
+def _clip_near(points_cam: NDArray[np.float64], near: float) -> NDArray[np.float64]:
+    """Sutherland-Hodgman clip of a convex polygon (N, 3) to z >= near; may return < 3 points."""
+    out = []
+    n = len(points_cam)
+    for i in range(n):
+        a, b = points_cam[i], points_cam[(i + 1) % n]
+        a_in, b_in = a[2] >= near, b[2] >= near
+        if a_in:
+            out.append(a)
+        if a_in != b_in:
+            s = (near - a[2]) / (b[2] - a[2])
+            out.append(a + s * (b - a))
+    return np.array(out) if out else np.zeros((0, 3))
+
+
+class Renderer:
+    """Renders either camera of a lab at any pose.
+
+    Parameters
+    ----------
+    lab : LabConfig
+        The lab description (cameras, room, objects).
+    scene : Scene, optional
+        A prebuilt scene (the simulator shares one between renderer and dynamics).
+    """
+
+    def __init__(self, lab: LabConfig, *, scene: Scene | None = None) -> None:
+        self.lab = lab
+        self.scene = scene if scene is not None else Scene(lab)
+        self._pyramids: dict[str, list[NDArray[np.uint8]]] = {}
+        for p in self.scene.planes:
+            if p.screen_px is None:
+                self._pyramids[p.name] = self._pyramid(p.texture)
+        self._distort_maps: dict[str, tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
+
+    @staticmethod
+    def _pyramid(texture: NDArray[np.uint8]) -> list[NDArray[np.uint8]]:
+        levels = [texture]
+        while len(levels) < _MAX_LEVELS and min(levels[-1].shape[:2]) >= 16:
+            levels.append(cv2.pyrDown(levels[-1]))
+        return levels
+
+    # ----------------------------------------------------------------------------------------
+
+    def camera(self, camera_name: str) -> CameraConfig:
+        """The camera config called "front" or "bottom"."""
+        return self.lab.camera(camera_name)
+
+    def plane_homography(self, plane_name: str, camera_name: str, camera_to_world: NDArray[np.float64], *,
+                         t: float = 0.0) -> NDArray[np.float64]:
+        """The true homography (3, 3) from the plane's texture pixels (u, v of its PNG, pixel
+        centres at integers) to pinhole image pixels of ``camera_name`` at ``camera_to_world``
+        (4, 4, camera axes in OpenCV convention), at time ``t`` (s) for moving planes.
+        Normalised so that H[2, 2] = 1 when possible."""
+        cam = self.camera(camera_name)
+        h = self._homography(self.scene.plane(plane_name), cam.K, invert_transform(camera_to_world), t)
+        if abs(h[2, 2]) > 1e-12:
+            h = h / h[2, 2]
+        return h
+
+    def texture(self, plane_name: str, *, t: float = 0.0) -> NDArray[np.uint8]:
+        """The texture (H, W) uint8 of a plane at time ``t`` (the source image of its homography)."""
+        return self.scene.plane(plane_name).texture_at(t)
+
+    def render(self, camera_name: str, camera_to_world: NDArray[np.float64], *, t: float = 0.0,
+               distort: bool | None = None) -> NDArray[np.uint8]:
+        """Image (H, W) uint8 seen by ``camera_name`` at pose ``camera_to_world`` (4, 4) at time
+        ``t`` (s). ``distort`` (default: the camera's ``render_distortion``) applies its plumb-bob
+        distortion after the pinhole rendering."""
+        cam = self.camera(camera_name)
+        world_to_camera = invert_transform(np.asarray(camera_to_world, dtype=float))
+        image = np.zeros((cam.height, cam.width), np.uint8)
+        cam_pos = np.asarray(camera_to_world, dtype=float)[:3, 3]
+        room, objects = [], []
+        for plane in self.scene.planes:
+            pose = plane.pose(t)
+            normal = -pose[:3, 2]  # the visible side
+            if float(np.dot(cam_pos - pose[:3, 3], normal)) <= 1e-6:
+                continue  # seen from behind
+            if plane.room:
+                room.append(plane)
+            else:
+                objects.append((float(np.linalg.norm(cam_pos - pose[:3, 3])), plane))
+        objects.sort(key=lambda dp: -dp[0])
+        k = cam.K
+        for plane in room + [p for _, p in objects]:
+            self._draw(image, plane, k, world_to_camera, t)
+        if distort if distort is not None else cam.render_distortion:
+            mx, my = self._distortion_maps(cam)
+            image = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+        return image
+
+    def visible_fraction(self, plane_name: str, camera_name: str, camera_to_world: NDArray[np.float64], *,
+                         t: float = 0.0) -> float:
+        """Share of the image (0..1) covered by the plane's clipped polygon (occlusion ignored)."""
+        cam = self.camera(camera_name)
+        poly = self._image_polygon(self.scene.plane(plane_name), cam.K, invert_transform(camera_to_world), t)
+        if poly is None:
+            return 0.0
+        mask = np.zeros((cam.height, cam.width), np.uint8)
+        cv2.fillConvexPoly(mask, np.round(poly * 16).astype(np.int32), 1, cv2.LINE_8, 4)
+        return float(mask.mean())
+
+    # ----------------------------------------------------------------------------------------
+
+    @staticmethod
+    def _homography(plane: Plane, k: NDArray[np.float64], world_to_camera: NDArray[np.float64],
+                    t: float) -> NDArray[np.float64]:
+        # H = K [R | t] M  (texture pixel -> image pixel)
+        return k @ world_to_camera[:3, :] @ plane.pixel_to_world(t)
+
+    @staticmethod
+    def _image_polygon(plane: Plane, k: NDArray[np.float64], world_to_camera: NDArray[np.float64],
+                       t: float) -> NDArray[np.float64] | None:
+        corners = plane.corners_world(t)
+        cam = corners @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]
+        clipped = _clip_near(cam, _NEAR_M)
+        if len(clipped) < 3:
+            return None
+        uvw = clipped @ k.T
+        return uvw[:, :2] / uvw[:, 2:3]
+
+    def _draw(self, image: NDArray[np.uint8], plane: Plane, k: NDArray[np.float64],
+              world_to_camera: NDArray[np.float64], t: float) -> None:
+        h_img, w_img = image.shape
+        poly = self._image_polygon(plane, k, world_to_camera, t)
+        if poly is None:
+            return
+        # the polygon can be huge when a corner is near the camera: clamp before rasterising
+        poly = np.clip(poly, -4.0 * w_img, 5.0 * w_img)
+        x0 = max(int(math.floor(poly[:, 0].min())), 0)
+        y0 = max(int(math.floor(poly[:, 1].min())), 0)
+        x1 = min(int(math.ceil(poly[:, 0].max())) + 1, w_img)
+        y1 = min(int(math.ceil(poly[:, 1].max())) + 1, h_img)
+        if x1 <= x0 or y1 <= y0:
+            return
+        h = self._homography(plane, k, world_to_camera, t)
+        level, src = self._texture_level(plane, h, poly, t)
+        if level > 0:
+            # cv2.pyrDown keeps the even pixels: level-L pixel (uL, vL) is level-0 (2^L uL, 2^L vL)
+            s = float(2 ** level)
+            h = h @ np.diag([s, s, 1.0])
+        shift = np.array([[1.0, 0.0, -x0], [0.0, 1.0, -y0], [0.0, 0.0, 1.0]])
+        roi_w, roi_h = x1 - x0, y1 - y0
+        warped = cv2.warpPerspective(src, shift @ h, (roi_w, roi_h), flags=cv2.INTER_LINEAR,
+                                     borderMode=cv2.BORDER_REPLICATE)
+        mask = np.zeros((roi_h, roi_w), np.uint8)
+        pts = np.round((poly - [x0, y0]) * 16).astype(np.int32)  # 4 fractional bits
+        cv2.fillConvexPoly(mask, pts, 255, cv2.LINE_8, 4)
+        cv2.copyTo(warped, mask, image[y0:y1, x0:x1])
+
+    def _texture_level(self, plane: Plane, h: NDArray[np.float64], poly: NDArray[np.float64],
+                       t: float) -> tuple[int, NDArray[np.uint8]]:
+        """Pyramid level whose texel is about one image pixel at the polygon's centre."""
+        try:
+            c = poly.mean(axis=0)
+            hinv = np.linalg.inv(h)
+            p = hinv @ np.array([c[0], c[1], 1.0])
+            px = hinv @ np.array([c[0] + 1.0, c[1], 1.0])
+            py = hinv @ np.array([c[0], c[1] + 1.0, 1.0])
+            du = px[:2] / px[2] - p[:2] / p[2]
+            dv = py[:2] / py[2] - p[:2] / p[2]
+            texels_per_pixel = math.sqrt(abs(du[0] * dv[1] - du[1] * dv[0]))
+        except np.linalg.LinAlgError:
+            texels_per_pixel = 1.0
+        level = int(math.floor(math.log2(texels_per_pixel))) if texels_per_pixel > 1.0 else 0
+        if plane.screen_px is not None:  # live texture: build the levels it needs now
+            src = plane.texture_at(t)
+            done = 0
+            while done < min(level, _MAX_LEVELS - 1) and min(src.shape[:2]) >= 16:
+                src = cv2.pyrDown(src)
+                done += 1
+            return done, src
+        pyr = self._pyramids[plane.name]
+        level = min(level, len(pyr) - 1)
+        return level, pyr[level]
+
+    def _distortion_maps(self, cam: CameraConfig) -> tuple[NDArray[np.float32], NDArray[np.float32]]:
+        """For each distorted pixel, the pinhole pixel it shows (cached per camera)."""
+        if cam.name not in self._distort_maps:
+            u, v = np.meshgrid(np.arange(cam.width, dtype=np.float64), np.arange(cam.height, dtype=np.float64))
+            pts = np.stack([u.ravel(), v.ravel()], axis=1).reshape(-1, 1, 2)
+            und = cv2.undistortPoints(pts, cam.K, cam.dist_coeffs, P=cam.K).reshape(cam.height, cam.width, 2)
+            self._distort_maps[cam.name] = (und[..., 0].astype(np.float32), und[..., 1].astype(np.float32))
+        return self._distort_maps[cam.name]
