@@ -1,0 +1,295 @@
+"""The autopilot: four PID loops from a delay-compensated state estimate to a flight command.
+
+Thesis §3.4.4 and §3.7.3; tum_ardrone ``DroneController``. Each tick the executive calls
+``update(state, t)`` with the estimator's state at "now + command delay" and the clock time ``t``;
+behaviours set the target and poll ``reached(t)`` / ``hold_time(t)`` / ``status``.
+
+Per tick:
+
+1. No target, no state, a stale state (older than ``max_state_age_s``, tum: 110 ms), one from the
+   future beyond ``max_state_lead_s`` (a clock mismatch) or a non-finite one: the hover command
+   (the firmware holds position on its own optical flow), integrators frozen, hold dropped.
+2. Errors: ``e = target - estimate`` in the world, rotated into the level body frame by the
+   estimated yaw, ``e_body = Rz(yaw)^T e_world``; the estimated world velocity likewise. The yaw
+   error is wrapped to [-pi, pi), so the drone turns the short way and a target past ±180 deg
+   completes.
+3. Loops (``u = factor (kp e + ki I - kd v)``, `PidAxis`): forward error -> pitch (positive =
+   nose down = accelerate +x body); left error -> minus roll (positive roll accelerates -y);
+   height error -> gaz (descending commands divided by the model's descend gain 2); yaw error ->
+   yaw (positive = turn left).
+4. ``factor`` = ``lost_factor`` (0.75) while the localisation source is lost, times the map-scale
+   accuracy floored at ``min_scale_factor`` (tum multiplies by the accuracy without a floor).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from numpy.typing import NDArray
+
+from labdrone.autopilot.gains import AutopilotGains
+from labdrone.autopilot.pid import PidAxis, PidTerms
+from labdrone.autopilot.reached import ReachCriteria, ReachMonitor
+from labdrone.autopilot.setpoint import Setpoint
+from labdrone.drone.types import Command
+from labdrone.estimation.frames import angle_diff, rot_z
+from labdrone.estimation.params import PredictionParams
+from labdrone.estimation.state import StateEstimate
+
+__all__ = ["Autopilot", "AutopilotStatus", "LOST_SOURCES"]
+
+LOST_SOURCES: frozenset[str] = frozenset({"none", "lost"})
+
+
+@dataclass(frozen=True, eq=False)
+class AutopilotStatus:
+    """What the autopilot did on its last ``update`` (for feedback messages and telemetry).
+
+    Attributes
+    ----------
+    t : float
+        Clock time of that update (s); nan before the first.
+    mode : str
+        "idle" (no target), "stale" (no fresh or valid state: hover sent) or "active".
+    reason : str
+        Why, in words (e.g. "state 0.35 s old > 0.11 s").
+    target : Setpoint or None
+        The target flown to.
+    error_world : ndarray (3,)
+        Target minus estimated position (m, world); zeros when not active.
+    yaw_error : float
+        Wrapped target minus estimated yaw (rad).
+    distance : float
+        Norm of ``error_world`` (m); nan when not active.
+    factor : float
+        Gain factor applied (lost localisation, scale accuracy).
+    terms : dict
+        "x", "y", "z", "yaw" -> `PidTerms` of the last active update.
+    command : Command
+        The command returned.
+    """
+
+    t: float
+    mode: str
+    reason: str
+    target: Setpoint | None
+    error_world: NDArray[np.float64] = field(repr=False)
+    yaw_error: float
+    distance: float
+    factor: float
+    terms: dict[str, PidTerms] = field(repr=False)
+    command: Command
+
+
+def _finite_time(t: float) -> float:
+    v = float(t)
+    if not math.isfinite(v):
+        raise ValueError(f"Autopilot: the clock time t must be finite; got {t!r}")
+    return v
+
+
+class Autopilot:
+    """Four PID loops, a target and its reached rule.
+
+    Parameters
+    ----------
+    gains : AutopilotGains
+        Loop gains (defaults: the tuned ones, see ``docs/tuning.md``).
+    criteria : ReachCriteria
+        The reached rule (tum's 0.2 m / 5 deg, 0.5 m for 2 s).
+    params : PredictionParams
+        Model constants; the descend gain is inverted on the gaz output.
+    max_state_age_s : float
+        A state whose time is older than ``t - max_state_age_s`` is stale (tum: 110 ms).
+    max_state_lead_s : float
+        A state more than this ahead of ``t`` is rejected (the estimator predicts by the command
+        delay, 0.05-0.2 s; far more means mixed clocks).
+    retarget_distance, retarget_angle : float
+        A `set_target` closer than these (m, rad) to the current target refines it (a landmark
+        re-estimated each frame) and keeps the integrators and the hold; a farther one is a new
+        target: integrators and the reached rule are reset.
+    """
+
+    def __init__(
+        self,
+        *,
+        gains: AutopilotGains = AutopilotGains(),
+        criteria: ReachCriteria = ReachCriteria(),
+        params: PredictionParams = PredictionParams(),
+        max_state_age_s: float = 0.11,
+        max_state_lead_s: float = 0.5,
+        retarget_distance: float = 0.05,
+        retarget_angle: float = math.radians(2.0),
+    ) -> None:
+        self.gains = gains
+        self.criteria = criteria
+        self.params = params
+        self.max_state_age_s = float(max_state_age_s)
+        self.max_state_lead_s = float(max_state_lead_s)
+        self.retarget_distance = float(retarget_distance)
+        self.retarget_angle = float(retarget_angle)
+        self._pid = {
+            "x": PidAxis(gains.x, unwind_rate=gains.unwind_rate),
+            "y": PidAxis(gains.y, unwind_rate=gains.unwind_rate),
+            "z": PidAxis(gains.z, unwind_rate=gains.unwind_rate, negative_scale=1.0 / params.descend_gain),
+            "yaw": PidAxis(gains.yaw, unwind_rate=gains.unwind_rate),
+        }
+        self._reach = ReachMonitor(criteria)
+        self._target: Setpoint | None = None
+        self._target_set_count = 0
+        self._last_active_t: float | None = None
+        self._status = self._idle_status(math.nan, "no target set")
+
+    # ------------------------------------------------------------------ target
+    @property
+    def target(self) -> Setpoint | None:
+        """The current target, or None."""
+        return self._target
+
+    @property
+    def target_count(self) -> int:
+        """How many distinct (non-refining) targets have been set; lets a behaviour see a change."""
+        return self._target_set_count
+
+    def set_target(self, setpoint: Setpoint) -> bool:
+        """Fly to ``setpoint``. Returns True if it counted as a new target (state reset).
+
+        A setpoint within ``retarget_distance`` / ``retarget_angle`` of the current one only
+        refines it (False): integrators, hold and reached state are kept.
+        """
+        if not isinstance(setpoint, Setpoint):
+            raise TypeError(f"Autopilot.set_target expects a Setpoint; got {type(setpoint).__name__}")
+        old = self._target
+        self._target = setpoint
+        if old is not None:
+            moved = float(np.linalg.norm(setpoint.position - old.position))
+            turned = abs(angle_diff(setpoint.yaw, old.yaw))
+            if moved <= self.retarget_distance and turned <= self.retarget_angle:
+                return False
+        for pid in self._pid.values():
+            pid.reset()
+        self._reach.reset()
+        self._target_set_count += 1
+        return True
+
+    def clear_target(self) -> None:
+        """No target: `update` returns the hover command."""
+        self._target = None
+        for pid in self._pid.values():
+            pid.reset()
+        self._reach.reset()
+
+    # ------------------------------------------------------------------ reached
+    def reached(self, t: float) -> bool:
+        """True while the target is held within the stay region for at least ``stay_time``."""
+        return self._target is not None and self._reach.reached(_finite_time(t))
+
+    def hold_time(self, t: float) -> float:
+        """Seconds the target has been held so far (0 when not within it)."""
+        return self._reach.hold_time(_finite_time(t)) if self._target is not None else 0.0
+
+    @property
+    def completed_at(self) -> float | None:
+        """First time the current target was reached (latched), else None."""
+        return self._reach.completed_at
+
+    @property
+    def status(self) -> AutopilotStatus:
+        """What the last `update` did."""
+        return self._status
+
+    # ------------------------------------------------------------------ control
+    def gain_factor(self, *, lost: bool, scale_accuracy: float | None) -> float:
+        """The factor on every loop: ``lost_factor`` if lost, times the floored scale accuracy."""
+        f = self.gains.lost_factor if lost else 1.0
+        if scale_accuracy is not None:
+            acc = float(scale_accuracy)
+            if not math.isfinite(acc):
+                raise ValueError(f"scale_accuracy must be finite in [0, 1]; got {scale_accuracy!r}")
+            f *= min(1.0, max(self.gains.min_scale_factor, acc))
+        return f
+
+    def _idle_status(self, t: float, reason: str, mode: str = "idle") -> AutopilotStatus:
+        return AutopilotStatus(
+            t=t, mode=mode, reason=reason, target=self._target, error_world=np.zeros(3),
+            yaw_error=0.0, distance=math.nan, factor=0.0, terms={}, command=Command.hover_command(),
+        )
+
+    def _hover(self, t: float, reason: str, mode: str) -> Command:
+        self._reach.invalidate()
+        self._last_active_t = None  # the next active step does not integrate over the gap
+        self._status = self._idle_status(t, reason, mode)
+        return self._status.command
+
+    def _check_state(self, state: StateEstimate | None, t: float) -> str | None:
+        if state is None:
+            return "no state estimate"
+        x = np.asarray(state.x, dtype=float)
+        if x.shape != (10,):
+            return f"state vector has shape {x.shape}; expected (10,)"
+        if not np.all(np.isfinite(x)):
+            return "state vector is not finite"
+        age = t - float(state.t)
+        if age > self.max_state_age_s:
+            return f"state {age:.3f} s old > {self.max_state_age_s:.3f} s"
+        if -age > self.max_state_lead_s:
+            return f"state {-age:.3f} s ahead of the clock > {self.max_state_lead_s:.3f} s"
+        return None
+
+    def update(
+        self,
+        state: StateEstimate | None,
+        t: float,
+        *,
+        lost: bool | None = None,
+        scale_accuracy: float | None = None,
+    ) -> Command:
+        """The command for clock time ``t`` (s) from ``state`` (the estimate at now + delay).
+
+        Parameters
+        ----------
+        state : StateEstimate or None
+            World-frame state (x (10,): m, m/s, rad, rad/s). None: no estimate yet.
+        t : float
+            Clock time (s) of this tick; ``dt`` for the integral is taken between active ticks.
+        lost : bool, optional
+            True while the localisation source is lost (gains x ``lost_factor``). Default: lost
+            when ``state.source`` is "none" (no source has corrected the pose).
+        scale_accuracy : float, optional
+            Map-scale accuracy in [0, 1] from the estimator; None: no scale factor.
+        """
+        t = _finite_time(t)
+        if self._target is None:
+            self._status = self._idle_status(t, "no target set")
+            return self._status.command
+        problem = self._check_state(state, t)
+        if problem is not None or state is None:
+            return self._hover(t, problem or "no state estimate", "stale")
+        target = self._target
+        x = np.asarray(state.x, dtype=float)
+        yaw = float(x[8])
+        world_to_level = rot_z(yaw).T  # level body frame: rotate by the estimated yaw only
+        e_world = target.position - x[0:3]
+        e_body = world_to_level @ e_world
+        v_body = world_to_level @ x[3:6]
+        e_yaw = angle_diff(target.yaw, yaw)
+        is_lost = (state.source in LOST_SOURCES) if lost is None else bool(lost)
+        factor = self.gain_factor(lost=is_lost, scale_accuracy=scale_accuracy)
+        dt = 0.0 if self._last_active_t is None else t - self._last_active_t
+        self._last_active_t = t
+        forward = self._pid["x"].update(e_body[0], v_body[0], dt, factor=factor)
+        left = self._pid["y"].update(e_body[1], v_body[1], dt, factor=factor)
+        up = self._pid["z"].update(e_body[2], v_body[2], dt, factor=factor)
+        turn = self._pid["yaw"].update(e_yaw, float(x[9]), dt, factor=factor)
+        # positive pitch accelerates +x body; positive roll accelerates -y body (frames.py)
+        command = Command(roll=-left, pitch=forward, gaz=up, yaw=turn)
+        distance = float(np.linalg.norm(e_world))
+        self._reach.update(distance, e_yaw, t)
+        self._status = AutopilotStatus(
+            t=t, mode="active", reason="lost: gains reduced" if is_lost else "tracking",
+            target=target, error_world=e_world, yaw_error=e_yaw, distance=distance, factor=factor,
+            terms={axis: pid.last for axis, pid in self._pid.items()}, command=command,
+        )
+        return command

@@ -1,0 +1,164 @@
+"""PID gains of the four loops (x, y, z, yaw) and the factors that scale them in flight.
+
+Units are SI and the sign conventions of ``labdrone.drone.types.Command``: each loop's output is a
+normalised command per unit of error (m or rad), per unit of measured rate (m/s or rad/s) for the
+D term and per unit of integrated error (m s or rad s) for the I term. The x and y loops act on the
+error rotated into the body frame (forward, left), so their gains are body-axis gains.
+
+``AutopilotGains()`` holds the shipped, tuned defaults; ``AutopilotGains.tum_reference()`` the
+tum_ardrone defaults (``cfg/AutopilotParams.cfg``, reference/tum-ardrone.md) converted to these
+units, kept for comparison. The tuning and its margins are in ``loop_analysis`` and
+``docs/tuning.md``; ``tests/autopilot/test_margins.py`` holds the shipped gains to them.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field, fields, replace
+
+__all__ = ["AxisGains", "AutopilotGains", "AXES", "check_axis"]
+
+AXES: tuple[str, ...] = ("x", "y", "z", "yaw")
+
+
+def check_axis(axis: str) -> str:
+    """Return ``axis`` if it names one of the four loops, else raise ``ValueError``."""
+    if axis not in AXES:
+        raise ValueError(f"unknown autopilot axis; expected one of {AXES}, got {axis!r}")
+    return axis
+
+
+def _check_finite(where: str, value: float, *, minimum: float | None = None) -> float:
+    v = float(value)
+    if not math.isfinite(v):
+        raise ValueError(f"{where} must be finite; got {value!r}")
+    if minimum is not None and v < minimum:
+        raise ValueError(f"{where} must be >= {minimum}; got {value!r}")
+    return v
+
+
+@dataclass(frozen=True)
+class AxisGains:
+    """Gains and limits of one loop.
+
+    Attributes
+    ----------
+    kp : float
+        Command per unit of error (1/m, or 1/rad for yaw).
+    ki : float
+        Command per unit of integrated error (1/(m s), 1/(rad s)); 0 disables the integral.
+    kd : float
+        Command per unit of measured rate (s/m, s/rad); applied to the estimated velocity (or yaw
+        rate) with a minus sign, never to a difference of errors.
+    integral_limit : float
+        Largest magnitude of the integral's contribution ``ki * I`` to the command (normalised).
+    output_min, output_max : float
+        Limits of the loop's command (normalised, inside [-1, 1]).
+    """
+
+    kp: float
+    ki: float
+    kd: float
+    integral_limit: float
+    output_min: float
+    output_max: float
+
+    def __post_init__(self) -> None:
+        for name in ("kp", "ki", "kd", "integral_limit"):
+            _check_finite(f"AxisGains.{name}", getattr(self, name), minimum=0.0)
+        lo = _check_finite("AxisGains.output_min", self.output_min, minimum=-1.0)
+        hi = _check_finite("AxisGains.output_max", self.output_max)
+        if not lo < 0.0 < hi <= 1.0:
+            raise ValueError(
+                "AxisGains output limits must satisfy -1 <= output_min < 0 < output_max <= 1; "
+                f"got output_min={self.output_min!r}, output_max={self.output_max!r}"
+            )
+
+
+def _horizontal() -> AxisGains:
+    # loop_analysis at 100 ms command delay + half a 30 Hz period: PM 54 deg, GM 15 dB, PM 45 deg
+    # at 200 ms; step: rise 1.7 s, overshoot < 1 %, settling 2.9 s. tum (kp 0.5, kd 0.35) has
+    # PM 43 deg here. No integral by default (as tum): any ki > 0.005 adds a slow creep that
+    # triples the settling time; the anti-windup integral is there for a lab with a steady
+    # draught (integral_limit 0.1 = tum's cap). The limit 0.5 is
+    # PredictionParams.tilt_command_clip: beyond it the model (and tum) saturates.
+    return AxisGains(kp=0.35, ki=0.0, kd=0.35, integral_limit=0.1, output_min=-0.5, output_max=0.5)
+
+
+def _vertical() -> AxisGains:
+    # tum: kp 0.6, ki 0.001, kd 0.1 with gaz in [-0.25, 0.8] after its rise factor 2.5 (crossover
+    # 0.33 rad/s, rise 4.3 s). We invert the model's doubled descent gain instead of a rise factor
+    # (see Autopilot), so one linear plant holds both ways: PM 63 deg, GM 34 dB, rise 2.5 s,
+    # overshoot 8 %, settling 8.9 s. The small ki takes up a steady gaz bias (battery sag,
+    # ground effect) within the integral cap 0.2 (tum's).
+    return AxisGains(kp=1.2, ki=0.01, kd=0.5, integral_limit=0.2, output_min=-0.25, output_max=0.8)
+
+
+def _yaw() -> AxisGains:
+    # tum: 0.05 per degree = 2.86 per rad (PM 50 deg, GM 7.7 dB, 3 dB left at 200 ms). kp 1.8 and a
+    # little D on the yaw rate: PM 69 deg, GM 13 dB (8 dB at 200 ms), rise 0.45 s, no overshoot.
+    # The command is limited to 0.5 (45 deg/s in the model): tum's fast pure rotations made PTAM
+    # lose tracking.
+    return AxisGains(kp=1.8, ki=0.0, kd=0.05, integral_limit=0.0, output_min=-0.5, output_max=0.5)
+
+
+@dataclass(frozen=True)
+class AutopilotGains:
+    """The four loops' gains and the in-flight gain factors.
+
+    Attributes
+    ----------
+    x, y : AxisGains
+        Body forward and body left loops (output: pitch, and minus roll).
+    z : AxisGains
+        Height loop (output: gaz).
+    yaw : AxisGains
+        Heading loop (output: yaw command).
+    lost_factor : float
+        Factor on every loop's output while the localisation source is lost (tum: 0.75, thesis
+        §3.4.4 "reducing all the PID parameters by a factor").
+    min_scale_factor : float
+        Floor of the map-scale-accuracy factor (tum multiplies by the accuracy without a floor;
+        a factor near 0 would leave the drone uncontrolled, so we stop at this fraction).
+    unwind_rate : float
+        How much faster the integral decays when the error has the opposite sign (tum: 2.5).
+    """
+
+    x: AxisGains = field(default_factory=_horizontal)
+    y: AxisGains = field(default_factory=_horizontal)
+    z: AxisGains = field(default_factory=_vertical)
+    yaw: AxisGains = field(default_factory=_yaw)
+    lost_factor: float = 0.75
+    min_scale_factor: float = 0.5
+    unwind_rate: float = 2.5
+
+    def __post_init__(self) -> None:
+        for name in ("lost_factor", "min_scale_factor"):
+            v = _check_finite(f"AutopilotGains.{name}", getattr(self, name), minimum=0.0)
+            if not 0.0 < v <= 1.0:
+                raise ValueError(f"AutopilotGains.{name} must be in (0, 1]; got {v!r}")
+        _check_finite("AutopilotGains.unwind_rate", self.unwind_rate, minimum=1.0)
+
+    def axis(self, name: str) -> AxisGains:
+        """The gains of loop ``name`` ("x", "y", "z" or "yaw")."""
+        return getattr(self, check_axis(name))
+
+    def with_axis(self, name: str, **changes: float) -> "AutopilotGains":
+        """A copy with some fields of one loop changed, e.g. ``with_axis("z", kp=0.8)``."""
+        known = {f.name for f in fields(AxisGains)}
+        unknown = set(changes) - known
+        if unknown:
+            raise ValueError(f"unknown AxisGains field(s) {sorted(unknown)}; expected some of {sorted(known)}")
+        return replace(self, **{check_axis(name): replace(self.axis(name), **changes)})
+
+    @classmethod
+    def tum_reference(cls) -> "AutopilotGains":
+        """tum_ardrone's defaults in our units (yaw 0.05/deg -> 2.865/rad; caps as its code)."""
+        horizontal = AxisGains(kp=0.5, ki=0.0, kd=0.35, integral_limit=0.1, output_min=-1.0, output_max=1.0)
+        return cls(
+            x=horizontal,
+            y=horizontal,
+            z=AxisGains(kp=0.6, ki=0.001, kd=0.1, integral_limit=0.2, output_min=-0.25, output_max=0.8),
+            yaw=AxisGains(kp=math.degrees(0.05), ki=0.0, kd=0.0, integral_limit=0.0,
+                          output_min=-1.0, output_max=1.0),
+        )

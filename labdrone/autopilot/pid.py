@@ -1,0 +1,143 @@
+"""One PID loop with the derivative on the measured rate and an anti-windup integral.
+
+``u = factor * (kp e + ki I - kd v)``, clipped to ``[output_min, output_max]``, where ``e`` is the
+error (setpoint minus estimate), ``v`` the estimated rate of the controlled quantity (velocity,
+yaw rate) and ``I`` the integral of ``e``. The D term on ``-v`` equals ``kd de/dt`` for a fixed
+setpoint without the derivative kick of a setpoint change, and without differentiating a noisy
+pose (tum_ardrone ``DroneController::calcControl``).
+
+Anti-windup (tum's ``i_term_increase`` plus conditional integration):
+
+- the integral's contribution ``ki I`` is clamped to ``+-integral_limit``;
+- when the error has the sign opposite to ``I``, ``I`` decays ``unwind_rate`` times faster and
+  stops at 0 instead of crossing it;
+- while the output is saturated, ``I`` does not grow in the saturating direction;
+- the first time the error changes sign after a reset (the first crossing of a new target),
+  ``I`` is reset: what it had accumulated on the way is overshoot, not a bias;
+- steps with ``dt <= 0`` or ``dt > max_dt`` (a gap: hover, stale state) do not integrate.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from labdrone.autopilot.gains import AxisGains
+
+__all__ = ["PidTerms", "PidAxis"]
+
+
+@dataclass(frozen=True)
+class PidTerms:
+    """The parts of one loop's last output (normalised command units; ``factor`` applied).
+
+    Attributes
+    ----------
+    p, i, d : float
+        Proportional, integral and derivative contributions.
+    output : float
+        The command after clipping.
+    saturated : bool
+        True when the unclipped sum was outside the output limits.
+    """
+
+    p: float
+    i: float
+    d: float
+    output: float
+    saturated: bool
+
+
+class PidAxis:
+    """A stateful PID loop over one axis.
+
+    Parameters
+    ----------
+    gains : AxisGains
+        Gains and limits.
+    unwind_rate : float
+        Decay factor of the integral when the error opposes it (tum: 2.5).
+    max_dt : float
+        Longest step (s) still integrated; longer ones are treated as a gap.
+    negative_scale : float
+        Factor on a negative sum before clipping (the z loop passes ``1 / descend_gain`` to invert
+        the model's doubled descent gain, so the loop sees one linear plant both ways).
+    """
+
+    def __init__(
+        self, gains: AxisGains, *, unwind_rate: float = 2.5, max_dt: float = 0.25, negative_scale: float = 1.0
+    ) -> None:
+        if not (math.isfinite(negative_scale) and negative_scale > 0.0):
+            raise ValueError(f"negative_scale must be a positive finite number; got {negative_scale!r}")
+        self.gains = gains
+        self.unwind_rate = float(unwind_rate)
+        self.max_dt = float(max_dt)
+        self.negative_scale = float(negative_scale)
+        self._integral = 0.0
+        self._last_error: float | None = None
+        self._crossed = False
+        self.last = PidTerms(0.0, 0.0, 0.0, 0.0, False)
+
+    @property
+    def integral(self) -> float:
+        """The integrated error ``I`` (m s or rad s)."""
+        return self._integral
+
+    def reset(self) -> None:
+        """Forget the integral and the crossing state (a new target)."""
+        self._integral = 0.0
+        self._last_error = None
+        self._crossed = False
+        self.last = PidTerms(0.0, 0.0, 0.0, 0.0, False)
+
+    def _integrate(self, error: float, dt: float, pushing_up: bool | None) -> None:
+        g = self.gains
+        if g.ki <= 0.0 or dt <= 0.0 or dt > self.max_dt:
+            return
+        inc = error * dt
+        if self._integral > 0.0 and error < 0.0:
+            self._integral = max(0.0, self._integral + self.unwind_rate * inc)
+        elif self._integral < 0.0 and error > 0.0:
+            self._integral = min(0.0, self._integral + self.unwind_rate * inc)
+        elif pushing_up is None or (pushing_up != (inc > 0.0)):
+            # conditional integration: never wind further into a saturated output
+            self._integral += inc
+        cap = g.integral_limit / g.ki
+        self._integral = min(cap, max(-cap, self._integral))
+
+    def update(self, error: float, rate: float, dt: float, *, factor: float = 1.0) -> float:
+        """The command for this step.
+
+        Parameters
+        ----------
+        error : float
+            Setpoint minus estimate (m, or rad already wrapped for yaw).
+        rate : float
+            Estimated rate of the controlled quantity (m/s, rad/s), same axis and frame as ``error``.
+        dt : float
+            Time since the previous update (s); 0 on the first one.
+        factor : float
+            Gain factor in (0, 1] (lost localisation, scale accuracy).
+        """
+        e, v = float(error), float(rate)
+        if not (math.isfinite(e) and math.isfinite(v)):
+            raise ValueError(f"PID input must be finite; got error={error!r}, rate={rate!r}")
+        g = self.gains
+        if self._last_error is not None and not self._crossed and self._last_error * e < 0.0:
+            self._crossed = True
+            self._integral = 0.0
+        self._last_error = e
+        # saturation state of the previous output decides whether I may grow
+        pushing_up: bool | None = None
+        if self.last.saturated:
+            pushing_up = self.last.output > 0.0
+        self._integrate(e, dt, pushing_up)
+        p = factor * g.kp * e
+        i = factor * g.ki * self._integral
+        d = -factor * g.kd * v
+        raw = p + i + d
+        if raw < 0.0:
+            raw *= self.negative_scale
+        out = min(g.output_max, max(g.output_min, raw))
+        self.last = PidTerms(p, i, d, out, out != raw)
+        return out
