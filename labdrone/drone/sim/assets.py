@@ -6,7 +6,8 @@ exactly (seeded, OpenCV drawing only)::
     python -m labdrone.drone.sim.assets            # rewrite labdrone/trees/assets/*.png
     python -m labdrone.drone.sim.assets --check    # exit 1 if the shipped files differ
 
-All images are 8-bit grayscale. Walls and floor carry multi-scale texture (posters, cabinets,
+All images are 8-bit grayscale, with grey levels 1..255 (0 never occurs, so a test can tell an
+unpainted pixel). Walls and floor carry multi-scale texture (posters, cabinets,
 speckled floor tiles) so visual tracking has corners to follow, with deliberately plain regions
 (a door, a fresh grey floor patch) where optical flow and the SLAM sensor model lose texture. The
 instrument panels have screens, knobs, buttons and labels; the oscilloscope's screen rectangle is
@@ -68,7 +69,8 @@ def _text(img: NDArray[np.float64], text: str, org: tuple[int, int], scale: floa
 
 
 def _to_u8(x: NDArray[np.float64]) -> Image:
-    return np.clip(np.rint(x), 0, 255).astype(np.uint8)
+    # grey level 0 is left out of every asset: in a rendered image it means "nothing drawn here"
+    return np.clip(np.rint(x), 1, 255).astype(np.uint8)
 
 
 def wall_texture(seed: int = 1, *, px_per_m: int = 96, perimeter_m: float = 28.0, height_m: float = 3.0) -> Image:
@@ -248,7 +250,7 @@ def teacher_image() -> Image:
 
     rgb = data.astronaut()
     gray = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
-    return np.ascontiguousarray(gray[0:300, 110:370])
+    return np.ascontiguousarray(np.maximum(gray[0:300, 110:370], 1))
 
 
 def _all_assets() -> dict[str, Image]:

@@ -49,6 +49,26 @@ def _clip_near(points_cam: NDArray[np.float64], near: float) -> NDArray[np.float
     return np.array(out) if out else np.zeros((0, 3))
 
 
+def _clip_rect(poly: NDArray[np.float64], x0: float, y0: float, x1: float, y1: float) -> NDArray[np.float64]:
+    """Sutherland-Hodgman clip of a convex 2D polygon (N, 2) to the rectangle [x0, x1] x [y0, y1]."""
+    for axis, bound, keep_above in ((0, x0, True), (0, x1, False), (1, y0, True), (1, y1, False)):
+        if len(poly) == 0:
+            break
+        out = []
+        n = len(poly)
+        for i in range(n):
+            a, b = poly[i], poly[(i + 1) % n]
+            a_in = a[axis] >= bound if keep_above else a[axis] <= bound
+            b_in = b[axis] >= bound if keep_above else b[axis] <= bound
+            if a_in:
+                out.append(a)
+            if a_in != b_in:
+                s = (bound - a[axis]) / (b[axis] - a[axis])
+                out.append(a + s * (b - a))
+        poly = np.array(out) if out else np.zeros((0, 2))
+    return poly
+
+
 class Renderer:
     """Renders either camera of a lab at any pose.
 
@@ -133,6 +153,9 @@ class Renderer:
         poly = self._image_polygon(self.scene.plane(plane_name), cam.K, invert_transform(camera_to_world), t)
         if poly is None:
             return 0.0
+        poly = _clip_rect(poly, -2.0, -2.0, cam.width + 1.0, cam.height + 1.0)
+        if len(poly) < 3:
+            return 0.0
         mask = np.zeros((cam.height, cam.width), np.uint8)
         cv2.fillConvexPoly(mask, np.round(poly * 16).astype(np.int32), 1, cv2.LINE_8, 4)
         return float(mask.mean())
@@ -162,8 +185,11 @@ class Renderer:
         poly = self._image_polygon(plane, k, world_to_camera, t)
         if poly is None:
             return
-        # the polygon can be huge when a corner is near the camera: clamp before rasterising
-        poly = np.clip(poly, -4.0 * w_img, 5.0 * w_img)
+        # the polygon can be huge when a corner is near the camera: clip it to the image (plus a
+        # margin) exactly, edge by edge, before rasterising
+        poly = _clip_rect(poly, -2.0, -2.0, w_img + 1.0, h_img + 1.0)
+        if len(poly) < 3:
+            return
         x0 = max(int(math.floor(poly[:, 0].min())), 0)
         y0 = max(int(math.floor(poly[:, 1].min())), 0)
         x1 = min(int(math.ceil(poly[:, 0].max())) + 1, w_img)

@@ -107,7 +107,7 @@ def _bench_texture(rng: np.random.Generator, w: int, h: int, base: float) -> Ima
     img = base + cv2.GaussianBlur(rng.standard_normal((h, w)), (0, 0), 6.0) * 12.0
     img[:4, :] = img[-4:, :] = base - 60.0
     img[:, :4] = img[:, -4:] = base - 60.0
-    return np.clip(img, 0, 255).astype(np.uint8)
+    return np.clip(img, 1, 255).astype(np.uint8)
 
 
 class Scene:
