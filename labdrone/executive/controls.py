@@ -1,0 +1,252 @@
+"""py_trees composites for the BehaviorTree.CPP control nodes whose semantics py_trees lacks.
+
+Sequence, ReactiveSequence, Fallback and ReactiveFallback map straight onto
+``py_trees.composites.Sequence``/``Selector`` (memory True/False) and are built in `nodes.py`;
+the classes here are the ones that need their own tick (docs/bt_mapping.md has the table):
+
+- `SequenceWithMemory`: after a FAILURE, the next tick resumes at the child that failed;
+- `ParallelCounts`: BT.CPP ``Parallel(success_count, failure_count)``, children that finished
+  are not ticked again, -1 means "all", -2 "all but one"...;
+- `ParallelAll`: BT.CPP ``ParallelAll(max_failures)``, runs every child to completion;
+- `IfThenElse`, `WhileDoElse`.
+
+Each follows the py_trees composite contract: ``tick()`` is a generator yielding every ticked
+node and finally itself; ``stop(INVALID)`` halts running children (``Composite.stop``).
+"""
+
+from __future__ import annotations
+
+import typing
+
+import py_trees
+from py_trees.behaviour import Behaviour
+from py_trees.common import Status
+
+from labdrone.behaviours.ports import PortValues
+
+__all__ = ["SequenceWithMemory", "ParallelCounts", "ParallelAll", "IfThenElse", "WhileDoElse",
+           "resolve_threshold"]
+
+
+def resolve_threshold(value: int, n_children: int, *, what: str) -> int:
+    """BT.CPP's threshold rule: ``value >= 0`` as is, negative counts from the end (-1 = all).
+
+    Raises
+    ------
+    ValueError
+        If the resulting threshold is outside 0..n_children.
+    """
+    threshold = value if value >= 0 else n_children + value + 1
+    if not 0 <= threshold <= n_children:
+        raise ValueError(f"{what}={value} needs between 0 and {n_children} children to be met "
+                         f"(this node has {n_children})")
+    return threshold
+
+
+def _halt_running(children: typing.Iterable[Behaviour]) -> None:
+    for child in children:
+        if child.status == Status.RUNNING:
+            child.stop(Status.INVALID)
+
+
+class SequenceWithMemory(py_trees.composites.Composite):
+    """Ticks children in order; RUNNING resumes at the running child, and so does FAILURE.
+
+    BT.CPP ``SequenceWithMemory``: a failed child is ticked again first on the next tick, the
+    children that already succeeded are not (py_trees' ``Sequence(memory=True)`` restarts from the
+    first child after a failure). The index survives a halt, as in BT.CPP.
+    """
+
+    def __init__(self, name: str, children: typing.Sequence[Behaviour] | None = None):
+        super().__init__(name, children)
+        self.index = 0
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        n = len(self.children)
+        if self.index >= n:
+            self.index = 0
+        while self.index < n:
+            child = self.children[self.index]
+            self.current_child = child
+            yield from child.tick()
+            if child.status == Status.RUNNING:
+                self.status = Status.RUNNING
+                yield self
+                return
+            if child.status == Status.FAILURE:
+                self.stop(Status.FAILURE)
+                yield self
+                return
+            self.index += 1
+        self.index = 0
+        self.stop(Status.SUCCESS)
+        yield self
+
+
+class _Counted(py_trees.composites.Composite):
+    """Common part of the two parallels: tick the children that have not finished yet."""
+
+    def __init__(self, name: str, children: typing.Sequence[Behaviour] | None, ports: PortValues):
+        super().__init__(name, children)
+        self.ports = ports
+        self.finished: dict[int, Status] = {}
+
+    def _tick_unfinished(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            for child in self.children:
+                if child.status != Status.INVALID:
+                    child.stop(Status.INVALID)
+            self.finished = {}
+            self.initialise()
+        for i, child in enumerate(self.children):
+            if i in self.finished:
+                continue
+            yield from child.tick()
+            if child.status in (Status.SUCCESS, Status.FAILURE):
+                self.finished[i] = child.status
+
+    def _finish(self, status: Status) -> None:
+        _halt_running(self.children)
+        self.finished = {}
+        self.stop(status)
+
+    def _counts(self) -> tuple[int, int]:
+        successes = sum(1 for s in self.finished.values() if s == Status.SUCCESS)
+        return successes, len(self.finished) - successes
+
+
+class ParallelCounts(_Counted):
+    """BT.CPP ``Parallel``: SUCCESS once ``success_count`` children succeeded, FAILURE once
+    ``failure_count`` failed or success became impossible; finished children are not re-ticked.
+
+    Ports ``success_count`` (default -1: all) and ``failure_count`` (default 1) are read when
+    the node starts.
+    """
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        n = len(self.children)
+        if self.status != Status.RUNNING:
+            try:
+                self.success_threshold = resolve_threshold(self.ports.get("success_count"), n,
+                                                           what="success_count")
+                self.failure_threshold = resolve_threshold(self.ports.get("failure_count"), n,
+                                                           what="failure_count")
+            except ValueError as exc:
+                self.feedback_message = str(exc)
+                self._finish(Status.FAILURE)
+                yield self
+                return
+        yield from self._tick_unfinished()
+        successes, failures = self._counts()
+        if successes >= self.success_threshold:
+            self.feedback_message = f"{successes} of {n} succeeded"
+            self._finish(Status.SUCCESS)
+        elif failures >= self.failure_threshold or n - failures < self.success_threshold:
+            self.feedback_message = f"{failures} of {n} failed"
+            self._finish(Status.FAILURE)
+        else:
+            self.feedback_message = f"{successes} succeeded, {failures} failed, {n - len(self.finished)} running"
+            self.status = Status.RUNNING
+        yield self
+
+
+class ParallelAll(_Counted):
+    """BT.CPP ``ParallelAll``: every child runs to completion; FAILURE if at least
+    ``max_failures`` of them failed (default 1; negative counts from the end), else SUCCESS."""
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        n = len(self.children)
+        if self.status != Status.RUNNING:
+            try:
+                self.failure_threshold = resolve_threshold(self.ports.get("max_failures"), n,
+                                                           what="max_failures")
+            except ValueError as exc:
+                self.feedback_message = str(exc)
+                self._finish(Status.FAILURE)
+                yield self
+                return
+        yield from self._tick_unfinished()
+        if len(self.finished) < n:
+            self.status = Status.RUNNING
+            yield self
+            return
+        _, failures = self._counts()
+        self.feedback_message = f"{failures} of {n} failed (max_failures {self.failure_threshold})"
+        self._finish(Status.FAILURE if failures >= self.failure_threshold else Status.SUCCESS)
+        yield self
+
+
+class IfThenElse(py_trees.composites.Composite):
+    """BT.CPP ``IfThenElse``: tick the first child until it finishes, then the second (on
+    SUCCESS) or the third (on FAILURE; FAILURE if there is none) until that one finishes.
+    The condition is not re-ticked while a branch runs."""
+
+    def __init__(self, name: str, children: typing.Sequence[Behaviour] | None = None):
+        super().__init__(name, children)
+        self.branch = 0
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.branch = 0
+            self.initialise()
+        if self.branch == 0:
+            condition = self.children[0]
+            self.current_child = condition
+            yield from condition.tick()
+            if condition.status == Status.RUNNING:
+                self.status = Status.RUNNING
+                yield self
+                return
+            if condition.status == Status.SUCCESS:
+                self.branch = 1
+            elif len(self.children) == 3:
+                self.branch = 2
+            else:
+                self.stop(Status.FAILURE)
+                yield self
+                return
+        child = self.children[self.branch]
+        self.current_child = child
+        yield from child.tick()
+        if child.status == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            self.stop(child.status)
+        yield self
+
+
+class WhileDoElse(py_trees.composites.Composite):
+    """BT.CPP ``WhileDoElse``: the condition is ticked every tick; SUCCESS ticks the second child
+    (halting the third), FAILURE the third (halting the second; FAILURE if there is none)."""
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        condition = self.children[0]
+        yield from condition.tick()
+        if condition.status == Status.RUNNING:
+            self.current_child = condition
+            self.status = Status.RUNNING
+            yield self
+            return
+        if condition.status == Status.SUCCESS:
+            active, other = 1, 2
+        else:
+            active, other = 2, 1
+        if other < len(self.children) and self.children[other].status == Status.RUNNING:
+            self.children[other].stop(Status.INVALID)
+        if active >= len(self.children):
+            self.current_child = condition
+            self.stop(Status.FAILURE)
+            yield self
+            return
+        child = self.children[active]
+        self.current_child = child
+        yield from child.tick()
+        if child.status == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            self.stop(child.status)
+        yield self

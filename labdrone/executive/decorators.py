@@ -1,0 +1,188 @@
+"""py_trees decorators for the BehaviorTree.CPP decorators that count, wait or remember.
+
+Inverter, ForceSuccess, ForceFailure and KeepRunningUntilFailure map straight onto py_trees'
+Inverter, FailureIsSuccess, SuccessIsFailure and SuccessIsRunning (built in `nodes.py`). The
+classes here read their ports when they start and take the executive's clock instead of
+``time.monotonic`` (py_trees' own Timeout reads the wall clock, which a simulated mission
+cannot use):
+
+- `Repeat` (``num_cycles``, -1 = forever) and `Retry` (``num_attempts``, -1 = forever): one
+  child run per tick (BT.CPP loops within one tick when the child finishes at once; a
+  non-blocking tick loop should not, so this is an intended difference);
+- `Timeout` (``msec``): FAILURE, halting the child, once the time has passed;
+- `Delay` (``delay_msec``): RUNNING for that long, then the child's own status;
+- `RunOnce` (``then_skip``): runs the child to completion once; afterwards returns the
+  "skipped" status (see `conditions.skip_status`) or repeats the child's final status.
+- `SubTree`: marks a SubTree instance in the py_trees tree (its child has its own blackboard).
+"""
+
+from __future__ import annotations
+
+import typing
+
+import py_trees
+from py_trees.behaviour import Behaviour
+from py_trees.common import Status
+
+from labdrone.behaviours.base import SupportsNow
+from labdrone.behaviours.blackboard import Blackboard
+from labdrone.behaviours.ports import PortValues
+
+__all__ = ["Repeat", "Retry", "Timeout", "Delay", "RunOnce", "SubTree"]
+
+
+class Repeat(py_trees.decorators.Decorator):
+    """SUCCESS after the child succeeded ``num_cycles`` times (RUNNING in between; -1: never);
+    FAILURE as soon as the child fails."""
+
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
+        super().__init__(name=name, child=child)
+        self.ports = ports
+        self.num_cycles = 0
+        self.successes = 0
+
+    def initialise(self) -> None:
+        self.num_cycles = self.ports.get("num_cycles")
+        self.successes = 0
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        if status == Status.FAILURE:
+            self.feedback_message = f"child failed after {self.successes} successful cycles"
+            return Status.FAILURE
+        if status == Status.SUCCESS:
+            self.successes += 1
+            if 0 <= self.num_cycles <= self.successes:
+                self.feedback_message = f"{self.successes} cycles done"
+                return Status.SUCCESS
+        total = "forever" if self.num_cycles < 0 else str(self.num_cycles)
+        self.feedback_message = f"cycle {self.successes + 1} of {total}"
+        return Status.RUNNING
+
+
+class Retry(py_trees.decorators.Decorator):
+    """BT.CPP ``RetryUntilSuccessful``: SUCCESS when the child succeeds; a failed child is run
+    again (next tick) until ``num_attempts`` runs have failed (-1: forever), then FAILURE."""
+
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
+        super().__init__(name=name, child=child)
+        self.ports = ports
+        self.num_attempts = 0
+        self.failures = 0
+
+    def initialise(self) -> None:
+        self.num_attempts = self.ports.get("num_attempts")
+        self.failures = 0
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        if status == Status.SUCCESS:
+            self.feedback_message = f"succeeded after {self.failures} failed attempts"
+            return Status.SUCCESS
+        if status == Status.FAILURE:
+            self.failures += 1
+            if 0 <= self.num_attempts <= self.failures:
+                self.feedback_message = f"all {self.failures} attempts failed"
+                return Status.FAILURE
+        total = "unlimited" if self.num_attempts < 0 else str(self.num_attempts)
+        self.feedback_message = f"attempt {self.failures + 1} of {total}"
+        return Status.RUNNING
+
+
+class Timeout(py_trees.decorators.Decorator):
+    """FAILURE (halting the child) once ``msec`` have passed since the node started and the
+    child is still running; otherwise the child's status."""
+
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues, clock: SupportsNow):
+        super().__init__(name=name, child=child)
+        self.ports = ports
+        self.clock = clock
+        self.deadline = 0.0
+
+    def initialise(self) -> None:
+        self.deadline = self.clock.now() + self.ports.get("msec")
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status == Status.RUNNING and self.clock.now() >= self.deadline:
+            # Time is up before the child is ticked again: halt it, do not give it one more tick.
+            self.feedback_message = "timed out"
+            self.stop(Status.FAILURE)
+            yield self
+            return
+        yield from super().tick()
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        if status == Status.RUNNING and self.clock.now() >= self.deadline:
+            self.feedback_message = "timed out"
+            return Status.FAILURE
+        return status
+
+
+class Delay(py_trees.decorators.Decorator):
+    """RUNNING for ``delay_msec`` after the node starts, then ticks the child and returns its
+    status."""
+
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues, clock: SupportsNow):
+        super().__init__(name=name, child=child)
+        self.ports = ports
+        self.clock = clock
+        self.t_release = 0.0
+
+    def initialise(self) -> None:
+        self.t_release = self.clock.now() + self.ports.get("delay_msec")
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        if self.clock.now() < self.t_release:
+            self.feedback_message = f"delaying {self.t_release - self.clock.now():.2f} s more"
+            self.status = Status.RUNNING
+            yield self
+            return
+        yield from self.decorated.tick()
+        new_status = self.decorated.status
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
+    def update(self) -> Status:
+        return self.decorated.status
+
+
+class RunOnce(py_trees.decorators.Decorator):
+    """Run the child to completion once; later ticks do not tick it and return ``skip`` (when
+    ``then_skip`` is true, BT.CPP's SKIPPED) or the child's final status."""
+
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues, skip: Status):
+        super().__init__(name=name, child=child)
+        self.then_skip = bool(ports.get("then_skip"))
+        self.skip = skip
+        self.final_status: Status | None = None
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.final_status is not None:
+            self.feedback_message = "already ran"
+            self.status = self.skip if self.then_skip else self.final_status
+            yield self
+            return
+        yield from super().tick()
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        if status in (Status.SUCCESS, Status.FAILURE):
+            self.final_status = status
+        return status
+
+
+class SubTree(py_trees.decorators.Decorator):
+    """A SubTree instance: passes its child's status through; ``blackboard`` is the child's scope."""
+
+    def __init__(self, name: str, child: Behaviour, *, tree_id: str, blackboard: Blackboard):
+        super().__init__(name=name, child=child)
+        self.tree_id = tree_id
+        self.blackboard = blackboard
+
+    def update(self) -> Status:
+        return self.decorated.status
