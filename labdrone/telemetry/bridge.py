@@ -1,0 +1,501 @@
+"""`MavlinkBridge`: the vehicle's one MAVLink service (issue 6).
+
+The executive calls, once per tick and on the tick thread:
+
+- ``publish(snapshot)``: handle what arrived (heartbeats, parameters, commands), resolve pending
+  commands against the snapshot, announce stage/failsafe changes by STATUSTEXT, send every stream
+  that is due on the executive clock. Never blocks (non-blocking sockets; a reader thread receives).
+- ``poll_commands()``: the `GroundCommand` s queued since the last call, for the blackboard.
+- ``ground_link_lost(t)``: the ground-link failsafe condition.
+
+Commands never act here: see `labdrone.telemetry.commands` for the ACK design.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections import deque
+from dataclasses import dataclass, field
+from types import MappingProxyType
+from typing import Callable, Mapping, Protocol
+
+from pymavlink.dialects.v20 import development as mavlink2
+
+from labdrone import __version__
+from labdrone.estimation.state import StateEstimate
+from labdrone.telemetry.commands import (
+    CommandPolicy,
+    DecodeError,
+    GroundCommand,
+    MavCmd,
+    MavResult,
+    RetryFilter,
+    StagePolicy,
+    decode_command,
+)
+from labdrone.telemetry.export import check_estimate
+from labdrone.telemetry.ground_watch import MAV_TYPE_GCS, GroundLinkWatch
+from labdrone.telemetry.link import Link, LinkStats, parse_endpoint
+from labdrone.telemetry.params import ParameterStore, ParamSpec, ParamType
+from labdrone.telemetry.snapshot import DEFAULT_STAGES, LabOrigin, VehicleSnapshot, check_stage_map
+from labdrone.telemetry.streams import DEFAULT_RATES_HZ, MSG, StreamEncoder, StreamSchedule, check_rates
+from labdrone.telemetry.tlog import TlogWriter
+
+__all__ = ["Clock", "BridgeOptions", "MavlinkBridge", "Severity", "BRIDGE_PARAMS"]
+
+M = mavlink2
+_MSG_NAME = {v: k for k, v in MSG.items()}
+_GET_HOME_POSITION = 410
+_CAPABILITIES = (
+    M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
+    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
+)
+_NOT_SELECTABLE = ("FAILSAFE", "EMERGENCY")
+
+BRIDGE_PARAMS = (
+    ParamSpec("GCS_TIMEOUT", 5.0, 1.0, 60.0, ParamType.REAL32, "s", "ground heartbeat silence that raises the link failsafe"),
+    ParamSpec("CMD_TIMEOUT", 5.0, 0.5, 60.0, ParamType.REAL32, "s", "wait for an IN_PROGRESS command's effect before FAILED"),
+)
+
+
+class Severity:
+    """MAV_SEVERITY: 0-3 red in QGC, 4-5 orange, 6-7 normal."""
+
+    EMERGENCY, ALERT, CRITICAL, ERROR, WARNING, NOTICE, INFO, DEBUG = range(8)
+
+
+class Clock(Protocol):
+    """The executive clock (simulated or monotonic wall time)."""
+
+    def now(self) -> float:
+        """Current time (s)."""
+
+
+@dataclass(frozen=True)
+class BridgeOptions:
+    """How the bridge talks.
+
+    Attributes
+    ----------
+    url : str
+        ``udpout:HOST:PORT`` (default: a ground station on this machine), ``udpin:`` or ``tcpin:``.
+    allow_remote : bool
+        Permit non-loopback endpoints.
+    source_system, source_component : int
+        Our identity; QGC only creates a vehicle for component 1.
+    rates_hz : Mapping[str, float]
+        Overrides of `DEFAULT_RATES_HZ` (0 = off).
+    max_rate_hz : float
+        Fastest stream rate accepted (the executive tick rate: streams go out from ``publish``).
+    signing_key : bytes or None
+        32-byte MAVLink 2 signing key; unsigned incoming messages are then refused.
+    tlog_path : str or None
+        Record every message sent and received there.
+    origin : LabOrigin
+        Geodetic anchor for GLOBAL_POSITION_INT and HOME_POSITION.
+    stages : Mapping[int, str]
+        The custom_mode map (AVAILABLE_MODES, DO_SET_MODE checks).
+    instrument_count : int or None
+        Number of instruments in the lab description (bounds MISSION_START/USER_1); None = unchecked.
+    ground_timeout_s, command_timeout_s : float
+        Defaults of the GCS_TIMEOUT and CMD_TIMEOUT parameters.
+    retry_window_s : float
+        How long a command is remembered for retry recognition.
+    """
+
+    url: str = "udpout:127.0.0.1:14550"
+    allow_remote: bool = False
+    source_system: int = 1
+    source_component: int = 1
+    rates_hz: Mapping[str, float] = field(default_factory=dict)
+    max_rate_hz: float = 30.0
+    signing_key: bytes | None = field(default=None, repr=False)
+    tlog_path: str | None = None
+    origin: LabOrigin = field(default_factory=LabOrigin)
+    stages: Mapping[int, str] = field(default_factory=lambda: dict(DEFAULT_STAGES))
+    instrument_count: int | None = None
+    ground_timeout_s: float = 5.0
+    command_timeout_s: float = 5.0
+    retry_window_s: float = 5.0
+
+
+@dataclass
+class _Pending:
+    command: GroundCommand
+    deadline: float
+
+
+class MavlinkBridge:
+    """Streams the vehicle out, takes ground commands and parameters in.
+
+    Parameters
+    ----------
+    clock : Clock
+        ``clock.now()`` in s; every schedule, timeout and timestamp (except the tlog's and the
+        signing's wall-clock stamps) uses it.
+    options : BridgeOptions
+    params : ParameterStore or None
+        The tunables to serve; the bridge adds `BRIDGE_PARAMS` if absent and freezes the store.
+    policy : CommandPolicy or None
+        Whether the mission takes a command now; `StagePolicy` by default.
+    wall_time : callable () -> float
+        UNIX time for the tlog and signing timestamps.
+    """
+
+    def __init__(
+        self,
+        clock: Clock,
+        *,
+        options: BridgeOptions = BridgeOptions(),
+        params: ParameterStore | None = None,
+        policy: CommandPolicy | None = None,
+        wall_time: Callable[[], float] = time.time,
+    ) -> None:
+        self._clock = clock
+        self.options = options
+        self._stages = MappingProxyType(check_stage_map(options.stages))
+        rates = dict(DEFAULT_RATES_HZ)
+        rates.update(check_rates(options.rates_hz, max_rate_hz=options.max_rate_hz))
+        self._schedule = StreamSchedule(rates)
+        self.params = params if params is not None else ParameterStore()
+        for spec in BRIDGE_PARAMS:
+            if spec.name not in self.params and not self.params.frozen:
+                self.params.register(spec)
+        if "GCS_TIMEOUT" in self.params:
+            self.params.set("GCS_TIMEOUT", options.ground_timeout_s)
+        if "CMD_TIMEOUT" in self.params:
+            self.params.set("CMD_TIMEOUT", options.command_timeout_s)
+        self.params.freeze()
+        self._policy: CommandPolicy = policy if policy is not None else StagePolicy()
+        endpoint = parse_endpoint(options.url, allow_remote=options.allow_remote)
+        self._tlog = TlogWriter(options.tlog_path, wall_time=wall_time) if options.tlog_path else None
+        self.link = Link(
+            endpoint,
+            source_system=options.source_system,
+            source_component=options.source_component,
+            signing_key=options.signing_key,
+            tlog=self._tlog,
+            wall_time=wall_time,
+        )
+        self._boot = clock.now()
+        self._encoder = StreamEncoder(self.link.mav, origin=options.origin, boot_time=self._boot, link_quality=self._link_quality)
+        self._watch = GroundLinkWatch(timeout_s=self._param("GCS_TIMEOUT", options.ground_timeout_s))
+        self._retry = RetryFilter(window_s=options.retry_window_s)
+        self._queue: list[GroundCommand] = []
+        self._pending: dict[int, _Pending] = {}
+        self._next_id = 1
+        self._snapshot: VehicleSnapshot | None = None
+        self._history: deque[StateEstimate] = deque(maxlen=64)
+        self._announced_lost = False
+        self._refused_reported = 0
+        self._refused_report_t = -math.inf
+        self._closed = False
+
+    # -- helpers ----------------------------------------------------------------------------
+    def _param(self, name: str, default: float) -> float:
+        return self.params.get(name) if name in self.params else default
+
+    def _link_quality(self) -> tuple[int, int]:
+        st = self.link.stats()
+        bad = st.rx_bad + st.rx_truncated + st.rx_oversized
+        total = bad + st.rx_packets
+        return (int(round(10000.0 * bad / total)) if total else 0), bad
+
+    def _send(self, msg: mavlink2.MAVLink_message) -> None:
+        self.link.send(msg)
+
+    def _ack(self, command: int, result: MavResult, source: tuple[int, int], progress: int = 0) -> None:
+        self._send(self.link.mav.command_ack_encode(command, int(result), progress, 0, source[0], source[1]))
+
+    def _prev_estimate(self, cur: StateEstimate, *, min_dt: float = 0.1) -> StateEstimate | None:
+        # Differencing over >= 0.1 s keeps the finite-difference roll/pitch rates from being noise.
+        for e in reversed(self._history):
+            if cur.t - e.t >= min_dt:
+                return e
+        return None
+
+    # -- public API -------------------------------------------------------------------------
+    def status_text(self, severity: int, text: str) -> None:
+        """Send a STATUSTEXT now (severity 0-7, `Severity`); long texts go out in chunks."""
+        if not 0 <= int(severity) <= 7:
+            raise ValueError(f"status_text: severity must be in 0..7 (MAV_SEVERITY); got {severity!r}")
+        for msg in self._encoder.statustext(int(severity), text):
+            self._send(msg)
+
+    def publish(self, snapshot: VehicleSnapshot) -> None:
+        """One tick of telemetry: handle input, announce changes, send what is due."""
+        if snapshot.estimate is not None:
+            check_estimate(snapshot.estimate, where="VehicleSnapshot.estimate")
+        now = self._clock.now()
+        self._service(now)
+        self._announce(self._snapshot, snapshot, now)
+        self._snapshot = snapshot
+        self._resolve_pending(snapshot, now)
+        prev = self._prev_estimate(snapshot.estimate) if snapshot.estimate is not None else None
+        intended = self._intended_stage()
+        for name in self._schedule.due(now):
+            for msg in self._encoder.encode(name, snapshot, prev=prev, intended=intended):
+                self._send(msg)
+        if snapshot.estimate is not None:
+            self._history.append(snapshot.estimate)
+
+    def poll_commands(self) -> list[GroundCommand]:
+        """Commands queued since the last call, oldest first (handles pending input first)."""
+        self._service(self._clock.now())
+        out, self._queue = self._queue, []
+        return out
+
+    def ground_link_lost(self, t: float) -> bool:
+        """True when a ground station was seen and has been silent longer than GCS_TIMEOUT."""
+        self._watch.timeout_s = self._param("GCS_TIMEOUT", self._watch.timeout_s)
+        return self._watch.lost(t)
+
+    @property
+    def ground_station_seen(self) -> bool:
+        return self._watch.seen
+
+    def stream_rate(self, name: str) -> float:
+        """Current rate (Hz) of a stream."""
+        return self._schedule.rate(name)
+
+    def stats(self) -> LinkStats:
+        """Link counters (packets, bad/truncated/oversized/unsigned refused)."""
+        return self.link.stats()
+
+    def close(self) -> None:
+        """Stop the reader thread, close the socket and the tlog (idempotent)."""
+        if self._closed:
+            return
+        self._closed = True
+        self.link.close()
+        if self._tlog is not None:
+            self._tlog.close()
+
+    def __enter__(self) -> "MavlinkBridge":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # -- announcements ----------------------------------------------------------------------
+    def _announce(self, old: VehicleSnapshot | None, new: VehicleSnapshot, now: float) -> None:
+        if old is None or old.stage != new.stage:
+            self.status_text(Severity.INFO, f"Stage {new.stage.name} ({new.stage.id})")
+            self._send(self._encoder.current_mode(new, self._intended_stage()))
+        if new.failsafe and (old is None or old.failsafe != new.failsafe):
+            self.status_text(Severity.CRITICAL, f"Failsafe: {new.failsafe}")
+        if new.battery_low and (old is None or not old.battery_low):
+            self.status_text(Severity.WARNING, f"Battery low ({new.battery * 100:.0f}%)")
+        if old is not None:
+            for part in ("navdata", "vision"):
+                if getattr(old.health, part) and not getattr(new.health, part):
+                    self.status_text(Severity.WARNING, f"{part} lost")
+                elif not getattr(old.health, part) and getattr(new.health, part):
+                    self.status_text(Severity.INFO, f"{part} back")
+        lost = self.ground_link_lost(now)
+        if lost and not self._announced_lost:
+            self.status_text(Severity.CRITICAL, "Ground link lost")
+        self._announced_lost = lost
+        refused = self.link.stats().rx_unsigned_refused
+        if refused > self._refused_reported and now - self._refused_report_t >= 5.0:
+            self.status_text(Severity.WARNING, f"Signing on: refused {refused} unsigned messages")
+            self._refused_reported, self._refused_report_t = refused, now
+
+    def _intended_stage(self) -> int | None:
+        for p in self._pending.values():
+            if "stage" in p.command.params:
+                return int(p.command.params["stage"])
+        return None
+
+    def _resolve_pending(self, snapshot: VehicleSnapshot, now: float) -> None:
+        for cid, p in list(self._pending.items()):
+            if self._policy.effect_seen(p.command, snapshot):
+                result = MavResult.ACCEPTED
+            elif now >= p.deadline:
+                result = MavResult.FAILED
+                self.status_text(Severity.WARNING, f"{p.command.kind.value} not carried out (timeout)")
+            else:
+                continue
+            del self._pending[cid]
+            self._retry.update_ack(cid, result)
+            self._ack(p.command.mav_cmd, result, p.command.source, 100)
+
+    # -- input ------------------------------------------------------------------------------
+    def _service(self, now: float) -> None:
+        for msg in self.link.receive():
+            self._handle(msg, now)
+
+    def _for_us(self, msg: mavlink2.MAVLink_message) -> bool:
+        ts = getattr(msg, "target_system", 0)
+        tc = getattr(msg, "target_component", 0)
+        return ts in (0, self.options.source_system) and tc in (0, self.options.source_component)
+
+    def _handle(self, msg: mavlink2.MAVLink_message, now: float) -> None:
+        kind = msg.get_type()
+        source = (msg.get_srcSystem(), msg.get_srcComponent())
+        if kind == "HEARTBEAT":
+            if msg.type == MAV_TYPE_GCS:
+                if self._watch.heartbeat(source, now):
+                    self.status_text(Severity.INFO, f"Ground station {source[0]}:{source[1]} connected")
+            return
+        if not self._for_us(msg):
+            return
+        if kind == "COMMAND_LONG":
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+            self._command(source, msg.command, params, msg.confirmation, now)
+        elif kind == "COMMAND_INT":
+            params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
+            self._command(source, msg.command, params, None, now)
+        elif kind == "PARAM_REQUEST_LIST":
+            for name in self.params:
+                self._param_value(name)
+        elif kind == "PARAM_REQUEST_READ":
+            name = self.params.name_at(msg.param_index) if msg.param_index >= 0 else _param_id(msg.param_id)
+            if name is not None and name in self.params:
+                self._param_value(name)
+        elif kind == "PARAM_SET":
+            self._param_set(_param_id(msg.param_id), msg.param_value)
+        elif kind == "MISSION_REQUEST_LIST":
+            # No waypoint missions: say so at once so ground stations do not time out.
+            self._send(self.link.mav.mission_count_encode(source[0], source[1], 0, msg.mission_type))
+
+    def _param_value(self, name: str) -> None:
+        spec = self.params.spec(name)
+        self._send(
+            self.link.mav.param_value_encode(
+                name.encode("ascii"), self.params.get(name), int(spec.type), len(self.params), self.params.index(name)
+            )
+        )
+
+    def _param_set(self, name: str, value: float) -> None:
+        result = self.params.set(name, value)
+        if name in self.params:
+            self._param_value(name)  # always answer: the new value, or the old one if refused
+        if not result.accepted:
+            self.status_text(Severity.WARNING, f"PARAM_SET refused: {result.reason}")
+
+    # -- commands ---------------------------------------------------------------------------
+    def _command(self, source: tuple[int, int], command: int, params: tuple, confirmation: int | None, now: float) -> None:
+        key = RetryFilter.key(source, command, params, confirmation is None)
+        original = self._retry.original(key, confirmation, now)
+        if original is not None:
+            self._retry.remember(key, confirmation, now, original.command_id, original.ack)
+            self._ack(command, original.ack, source)
+            return
+        result, command_id = self._execute(source, command, params, now)
+        self._retry.remember(key, confirmation, now, command_id, result)
+
+    def _execute(self, source: tuple[int, int], command: int, params: tuple, now: float) -> tuple[MavResult, int]:
+        served = self._serve_request(source, command, params)
+        if served is not None:
+            return served, 0
+        try:
+            decoded = decode_command(command, params, stages=self._stages, instrument_count=self.options.instrument_count)
+        except DecodeError as exc:
+            self._ack(command, MavResult.DENIED, source)
+            self.status_text(Severity.WARNING, f"Command denied: {exc}")
+            return MavResult.DENIED, 0
+        if decoded is None:
+            self._ack(command, MavResult.UNSUPPORTED, source)
+            return MavResult.UNSUPPORTED, 0
+        kind, args = decoded
+        cmd = GroundCommand(kind, MappingProxyType(args), now, self._next_id, int(command), source)
+        verdict = self._policy.verdict(cmd, self._snapshot)
+        result = verdict.result
+        if result in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
+            self._next_id += 1
+            self._queue.append(cmd)
+            if result is MavResult.IN_PROGRESS:
+                self._pending[cmd.id] = _Pending(cmd, now + self._param("CMD_TIMEOUT", self.options.command_timeout_s))
+            self._ack(command, result, source)
+            return result, cmd.id
+        if result not in (MavResult.DENIED, MavResult.TEMPORARILY_REJECTED):
+            raise ValueError(f"CommandPolicy.verdict: expected ACCEPTED/IN_PROGRESS/DENIED/TEMPORARILY_REJECTED; got {result!r}")
+        self._ack(command, result, source)
+        word = "denied" if result is MavResult.DENIED else "not now"
+        self.status_text(Severity.NOTICE, f"{kind.value} {word}: {verdict.reason}")
+        return result, 0
+
+    def _serve_request(self, source: tuple[int, int], command: int, params: tuple) -> MavResult | None:
+        """Requests the bridge answers itself; None if ``command`` is not one of them."""
+        if command == MavCmd.SET_MESSAGE_INTERVAL:
+            name = _MSG_NAME.get(int(params[0])) if math.isfinite(params[0]) else None
+            interval_us = params[1]
+            if name is None or not math.isfinite(interval_us):
+                result = MavResult.DENIED
+            elif interval_us == -1:
+                self._schedule.set_rate(name, 0.0)
+                result = MavResult.ACCEPTED
+            elif interval_us == 0:
+                self._schedule.set_rate(name, DEFAULT_RATES_HZ[name])
+                result = MavResult.ACCEPTED
+            elif interval_us > 0 and 1e6 / interval_us <= self.options.max_rate_hz:
+                self._schedule.set_rate(name, 1e6 / interval_us)
+                result = MavResult.ACCEPTED
+            else:
+                result = MavResult.DENIED
+            self._ack(command, result, source)
+            return result
+        if command == MavCmd.REQUEST_MESSAGE:
+            msgs = self._requested(int(params[0]) if math.isfinite(params[0]) else -1, params[1])
+            if msgs is None:
+                self._ack(command, MavResult.UNSUPPORTED, source)
+                return MavResult.UNSUPPORTED
+            if not msgs:
+                self._ack(command, MavResult.TEMPORARILY_REJECTED, source)
+                return MavResult.TEMPORARILY_REJECTED
+            self._ack(command, MavResult.ACCEPTED, source)
+            for m in msgs:
+                self._send(m)
+            return MavResult.ACCEPTED
+        if command in (MavCmd.REQUEST_AUTOPILOT_CAPABILITIES, _GET_HOME_POSITION):
+            msg_id = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION if command != _GET_HOME_POSITION else M.MAVLINK_MSG_ID_HOME_POSITION
+            msgs = self._requested(msg_id, 0.0) or []
+            result = MavResult.ACCEPTED if msgs else MavResult.TEMPORARILY_REJECTED
+            self._ack(command, result, source)
+            for m in msgs:
+                self._send(m)
+            return result
+        return None
+
+    def _requested(self, msg_id: int, param2: float) -> list | None:
+        """Messages for REQUEST_MESSAGE (None = we cannot produce that message; [] = not yet)."""
+        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
+            return [self._autopilot_version()]
+        if msg_id == M.MAVLINK_MSG_ID_AVAILABLE_MODES:
+            return self._available_modes(int(param2) if math.isfinite(param2) else 0)
+        name = _MSG_NAME.get(msg_id)
+        if name is None:
+            return None
+        if self._snapshot is None:
+            return []
+        prev = self._prev_estimate(self._snapshot.estimate) if self._snapshot.estimate is not None else None
+        return self._encoder.encode(name, self._snapshot, prev=prev, intended=self._intended_stage())
+
+    def _autopilot_version(self) -> mavlink2.MAVLink_message:
+        parts = [int(p) if p.isdigit() else 0 for p in (__version__.split(".") + ["0", "0"])[:3]]
+        sw = (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | M.FIRMWARE_VERSION_TYPE_DEV
+        return self.link.mav.autopilot_version_encode(_CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
+
+    def _available_modes(self, index: int) -> list | None:
+        modes = sorted(self._stages.items())
+        if index < 0 or index > len(modes):
+            return None
+        chosen = range(1, len(modes) + 1) if index == 0 else [index]
+        out = []
+        for i in chosen:
+            mode, name = modes[i - 1]
+            props = M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE if name in _NOT_SELECTABLE else 0
+            out.append(self.link.mav.available_modes_encode(len(modes), i, M.MAV_STANDARD_MODE_NON_STANDARD, mode, props, name.encode("ascii")))
+        return out
+
+
+def _param_id(raw: object) -> str:
+    """A PARAM_* param_id as str (pymavlink gives str or bytes, NUL-padded)."""
+    if isinstance(raw, (bytes, bytearray)):
+        raw = raw.decode("ascii", "replace")
+    return str(raw).split("\x00", 1)[0]

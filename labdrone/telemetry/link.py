@@ -1,0 +1,393 @@
+"""The MAVLink byte link: sockets, a reader thread, parsing, signing checks, counters.
+
+The reader thread owns the receive side (sockets' reads, one pymavlink parser per stream) and
+hands decoded messages to the tick thread through a bounded queue; the tick thread owns the send
+side (`Link.send`, non-blocking). Nothing here interprets messages: that is `bridge`'s job.
+
+Endpoints (``--mavlink URL``): ``udpout:HOST:PORT`` (send to a ground station, default
+``udpout:127.0.0.1:14550``; replies come back to our source port), ``udpin:HOST:PORT`` (listen;
+send to every peer heard), ``tcpin:HOST:PORT`` (listen; every accepted client). Binding or sending
+to a non-loopback address is refused unless ``allow_remote=True``.
+
+Robustness: each UDP datagram is parsed on its own, so garbage, truncated frames or oversized
+datagrams cost only themselves; every such event is counted in `LinkStats`.
+"""
+
+from __future__ import annotations
+
+import ipaddress
+import os
+import queue
+import select
+import socket
+import threading
+import time
+from dataclasses import dataclass
+from typing import Callable
+
+from pymavlink.dialects.v20 import development as mavlink2
+
+from labdrone.telemetry.tlog import TlogWriter
+
+__all__ = ["Endpoint", "LinkStats", "Link", "parse_endpoint", "load_signing_key", "SIGNING_EPOCH"]
+
+SIGNING_EPOCH = 1420070400  # 2015-01-01 UTC: MAVLink 2 signing timestamps count 10 µs from it
+
+
+@dataclass(frozen=True)
+class Endpoint:
+    """A parsed link URL."""
+
+    kind: str  # "udpout", "udpin", "tcpin"
+    host: str
+    port: int
+
+    @property
+    def url(self) -> str:
+        return f"{self.kind}:{self.host}:{self.port}"
+
+
+def parse_endpoint(url: str, *, allow_remote: bool = False) -> Endpoint:
+    """Parse ``udpout:|udpin:|tcpin:HOST:PORT``; non-loopback hosts need ``allow_remote``."""
+    parts = url.split(":")
+    if len(parts) != 3 or parts[0] not in ("udpout", "udpin", "tcpin"):
+        raise ValueError(f"MAVLink endpoint: expected udpout:|udpin:|tcpin:HOST:PORT; got {url!r}")
+    kind, host, port_s = parts
+    try:
+        port = int(port_s)
+    except ValueError:
+        raise ValueError(f"MAVLink endpoint {url!r}: port must be an integer; got {port_s!r}") from None
+    if not 0 < port < 65536 and not (port == 0 and kind != "udpout"):
+        raise ValueError(f"MAVLink endpoint {url!r}: port must be in 1..65535; got {port}")
+    try:
+        address = ipaddress.ip_address(socket.gethostbyname(host))
+    except (OSError, ValueError) as exc:
+        raise ValueError(f"MAVLink endpoint {url!r}: cannot resolve host {host!r} ({exc})") from None
+    if not address.is_loopback and not allow_remote:
+        raise ValueError(
+            f"MAVLink endpoint {url!r}: {host} is not a loopback address; pass allow_remote=True "
+            "(--mavlink-remote) to expose the vehicle beyond this machine"
+        )
+    return Endpoint(kind, str(address), port)
+
+
+def load_signing_key(*, path: str | None = None, env: str = "LABDRONE_MAVLINK_KEY") -> bytes | None:
+    """The 32-byte signing key from a file (raw 32 bytes or 64 hex chars) or ``$env`` (64 hex chars).
+
+    Returns None when neither is given. MAVProxy's ``signing setup PASS`` uses sha256(PASS): give
+    ``hashlib.sha256(PASS.encode()).hexdigest()`` here for the same key.
+    """
+    raw: bytes | None = None
+    where = ""
+    if path is not None:
+        with open(path, "rb") as f:
+            raw = f.read().strip()
+        where = path
+    elif os.environ.get(env):
+        raw = os.environ[env].strip().encode()
+        where = f"${env}"
+    if raw is None:
+        return None
+    if len(raw) == 32 and path is not None and not all(chr(b) in "0123456789abcdefABCDEF" for b in raw):
+        return raw
+    try:
+        key = bytes.fromhex(raw.decode("ascii"))
+    except (UnicodeDecodeError, ValueError):
+        key = b""
+    if len(key) != 32:
+        raise ValueError(f"signing key from {where}: expected 32 raw bytes or 64 hex characters; got {len(raw)} bytes")
+    return key
+
+
+@dataclass(frozen=True)
+class LinkStats:
+    """Counters since the link opened (a copy; read with `Link.stats`)."""
+
+    rx_packets: int = 0  # valid messages handed to the bridge
+    rx_bad: int = 0  # garbage runs, CRC/length errors
+    rx_truncated: int = 0  # datagrams ending in an incomplete frame
+    rx_oversized: int = 0  # datagrams larger than max_datagram_bytes, dropped unparsed
+    rx_unknown: int = 0  # well-formed frames of message ids we do not know
+    rx_unsigned_refused: int = 0  # unsigned (or badly signed) frames refused in signed mode
+    rx_queue_dropped: int = 0  # messages dropped because the tick thread fell behind
+    tx_packets: int = 0
+    tx_errors: int = 0
+
+
+class _Counters:
+    def __init__(self) -> None:
+        self.values = {name: 0 for name in LinkStats.__dataclass_fields__}
+
+    def add(self, name: str, n: int = 1) -> None:
+        self.values[name] += n
+
+
+class _Sink:
+    """The ``file`` pymavlink's sender writes packed frames into."""
+
+    def __init__(self, write: Callable[[bytes], None]) -> None:
+        self.write = write
+
+
+class Link:
+    """Sockets + reader thread + parser. `send` from the tick thread; `receive` drains the queue.
+
+    Parameters
+    ----------
+    endpoint : Endpoint
+        Where to talk.
+    source_system, source_component : int
+        Our MAVLink identity (1, 1).
+    signing_key : bytes or None
+        32-byte key: outgoing frames are signed and unsigned incoming frames refused.
+    tlog : TlogWriter or None
+        Records every valid frame sent and received.
+    wall_time : callable () -> float
+        UNIX time (s), for signing timestamps and the tlog only.
+    max_datagram_bytes : int
+        Larger datagrams are dropped (and counted) without parsing.
+    queue_size : int
+        Bound of the hand-over queue; the oldest messages are dropped when full.
+    """
+
+    def __init__(
+        self,
+        endpoint: Endpoint,
+        *,
+        source_system: int = 1,
+        source_component: int = 1,
+        signing_key: bytes | None = None,
+        tlog: TlogWriter | None = None,
+        wall_time: Callable[[], float] = time.time,
+        max_datagram_bytes: int = 4096,
+        queue_size: int = 2000,
+    ) -> None:
+        if signing_key is not None and len(signing_key) != 32:
+            raise ValueError(f"Link.signing_key: expected 32 bytes; got {len(signing_key)}")
+        self.endpoint = endpoint
+        self._tlog = tlog
+        self._wall_time = wall_time
+        self._max_datagram = int(max_datagram_bytes)
+        self._signed = signing_key is not None
+        self._counters = _Counters()
+        self._inbox: queue.Queue = queue.Queue(maxsize=queue_size)
+        self._stop = threading.Event()
+        self._peers_lock = threading.Lock()
+        self._udp_peers: list[tuple[str, int]] = []
+        self._tcp_clients: dict[socket.socket, mavlink2.MAVLink] = {}
+        self._listen: socket.socket | None = None
+        self._udp: socket.socket | None = None
+        self._open_sockets()
+
+        self.mav = mavlink2.MAVLink(_Sink(self._write), srcSystem=source_system, srcComponent=source_component)
+        self.mav.robust_parsing = True
+        if signing_key is not None:
+            self.mav.signing.secret_key = signing_key
+            self.mav.signing.sign_outgoing = True
+            self.mav.signing.link_id = 0
+            self.mav.signing.timestamp = self._signing_now()
+        self._udp_parser = self._new_parser(signing_key)
+        self._key = signing_key
+        self._thread = threading.Thread(target=self._run, name=f"mavlink-reader {endpoint.url}", daemon=True)
+        self._thread.start()
+
+    # -- setup ------------------------------------------------------------------------------
+    def _signing_now(self) -> int:
+        return int(max(0.0, self._wall_time() - SIGNING_EPOCH) * 1e5)
+
+    def _new_parser(self, key: bytes | None) -> mavlink2.MAVLink:
+        parser = mavlink2.MAVLink(None, srcSystem=0, srcComponent=0)
+        parser.robust_parsing = True
+        if key is not None:
+            parser.signing.secret_key = key
+            parser.signing.timestamp = self._signing_now()  # refuse replays older than a minute
+
+            def refuse_unsigned(_mav: object, _msg_id: int) -> bool:
+                self._counters.add("rx_unsigned_refused")
+                return False
+
+            parser.signing.allow_unsigned_callback = refuse_unsigned
+        return parser
+
+    def _open_sockets(self) -> None:
+        ep = self.endpoint
+        if ep.kind in ("udpout", "udpin"):
+            s = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+            if ep.kind == "udpin":
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                s.bind((ep.host, ep.port))
+            else:
+                # Bind the source side to loopback too when talking to loopback.
+                s.bind(("127.0.0.1" if ipaddress.ip_address(ep.host).is_loopback else "0.0.0.0", 0))
+                self._udp_peers.append((ep.host, ep.port))
+            s.setblocking(False)
+            self._udp = s
+        else:
+            s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+            s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+            s.bind((ep.host, ep.port))
+            s.listen(4)
+            s.setblocking(False)
+            self._listen = s
+
+    @property
+    def local_port(self) -> int:
+        """The bound port (useful with port 0 in tests)."""
+        sock = self._udp if self._udp is not None else self._listen
+        return int(sock.getsockname()[1]) if sock is not None else 0
+
+    # -- send (tick thread) -----------------------------------------------------------------
+    def _write(self, buf: bytes) -> None:
+        ok = False
+        with self._peers_lock:
+            if self._udp is not None:
+                for peer in self._udp_peers:
+                    try:
+                        self._udp.sendto(buf, peer)
+                        ok = True
+                    except OSError:  # ECONNREFUSED after ICMP, EAGAIN when the buffer is full
+                        self._counters.add("tx_errors")
+            for client in list(self._tcp_clients):
+                try:
+                    sent = client.send(buf)
+                    ok = ok or sent == len(buf)
+                    if sent != len(buf):  # a half-written frame would corrupt the stream
+                        raise OSError("short write")
+                except OSError:
+                    self._counters.add("tx_errors")
+                    self._drop_client(client)
+        if ok:
+            self._counters.add("tx_packets")
+
+    def send(self, msg: mavlink2.MAVLink_message) -> None:
+        """Pack (sign if configured), send to every peer, record in the tlog. Never blocks."""
+        self.mav.send(msg)
+        if self._tlog is not None:
+            self._tlog.write(msg.get_msgbuf())
+
+    # -- receive (reader thread) ------------------------------------------------------------
+    def _drop_client(self, client: socket.socket) -> None:
+        self._tcp_clients.pop(client, None)
+        try:
+            client.close()
+        except OSError:
+            pass
+
+    def _hand_over(self, msgs: list, peer: tuple[str, int] | None) -> None:
+        now = self._wall_time()
+        for m in msgs:
+            if isinstance(m, mavlink2.MAVLink_bad_data):
+                reason = str(getattr(m, "reason", ""))
+                if reason == "Invalid signature":
+                    continue  # counted by the refuse_unsigned callback
+                self._counters.add("rx_bad")
+                continue
+            if isinstance(m, mavlink2.MAVLink_unknown):
+                self._counters.add("rx_unknown")
+                continue
+            if self._tlog is not None:
+                self._tlog.write(m.get_msgbuf(), unix_time=now)
+            try:
+                self._inbox.put_nowait(m)
+            except queue.Full:
+                try:
+                    self._inbox.get_nowait()
+                except queue.Empty:
+                    pass
+                self._counters.add("rx_queue_dropped")
+                self._inbox.put_nowait(m)
+            self._counters.add("rx_packets")
+        if peer is not None and msgs and self.endpoint.kind == "udpin":
+            with self._peers_lock:
+                if peer not in self._udp_peers:
+                    self._udp_peers.append(peer)
+                    del self._udp_peers[:-8]  # keep the 8 most recent ground stations
+
+    def _parse_datagram(self, data: bytes, peer: tuple[str, int]) -> None:
+        if len(data) > self._max_datagram:
+            self._counters.add("rx_oversized")
+            return
+        parser = self._udp_parser
+        msgs = parser.parse_buffer(data) or []
+        if parser.buf_len() > 0:
+            # An incomplete frame at the end of a datagram never completes: UDP frames do not
+            # span datagrams. Reset so it cannot swallow the start of the next datagram.
+            self._counters.add("rx_truncated")
+            parser.buf = bytearray()
+            parser.buf_index = 0
+            parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
+        self._hand_over(msgs, peer)
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            with self._peers_lock:
+                readers = [s for s in (self._udp, self._listen) if s is not None] + list(self._tcp_clients)
+            try:
+                ready, _, _ = select.select(readers, [], [], 0.05)
+            except (OSError, ValueError):
+                if self._stop.is_set():
+                    return
+                continue
+            for sock in ready:
+                try:
+                    self._service(sock)
+                except OSError:
+                    if sock in self._tcp_clients:
+                        with self._peers_lock:
+                            self._drop_client(sock)
+
+    def _service(self, sock: socket.socket) -> None:
+        if sock is self._udp:
+            for _ in range(64):  # drain a burst, then let select() look again
+                try:
+                    data, peer = sock.recvfrom(65536)
+                except (BlockingIOError, InterruptedError):
+                    return
+                except ConnectionRefusedError:  # ICMP from an absent udpout peer
+                    return
+                self._parse_datagram(data, peer)
+        elif sock is self._listen:
+            client, _ = sock.accept()
+            client.setblocking(False)
+            with self._peers_lock:
+                self._tcp_clients[client] = self._new_parser(self._key)
+        else:
+            data = sock.recv(65536)
+            if not data:
+                with self._peers_lock:
+                    self._drop_client(sock)
+                return
+            parser = self._tcp_clients.get(sock)
+            if parser is not None:
+                self._hand_over(parser.parse_buffer(data) or [], None)
+
+    # -- tick-thread API --------------------------------------------------------------------
+    def receive(self, *, limit: int = 500) -> list[mavlink2.MAVLink_message]:
+        """Up to ``limit`` messages received since the last call (never blocks)."""
+        out = []
+        for _ in range(limit):
+            try:
+                out.append(self._inbox.get_nowait())
+            except queue.Empty:
+                break
+        return out
+
+    @property
+    def signed(self) -> bool:
+        return self._signed
+
+    def stats(self) -> LinkStats:
+        return LinkStats(**self._counters.values)
+
+    def close(self) -> None:
+        """Stop the reader thread and close the sockets (idempotent)."""
+        self._stop.set()
+        if self._thread.is_alive() and threading.current_thread() is not self._thread:
+            self._thread.join(timeout=1.0)
+        with self._peers_lock:
+            for client in list(self._tcp_clients):
+                self._drop_client(client)
+            for s in (self._udp, self._listen):
+                if s is not None:
+                    s.close()
+            self._udp = self._listen = None

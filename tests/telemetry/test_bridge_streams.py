@@ -1,0 +1,128 @@
+"""Loopback: a pymavlink ground station finds the vehicle and receives every stream at its rate."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labdrone.estimation.frames import euler_to_matrix
+from labdrone.telemetry import DEFAULT_RATES_HZ, DEFAULT_STAGES, LandedState, Stage
+from labdrone.telemetry.streams import MSG
+
+pytestmark = pytest.mark.network
+
+
+def test_vehicle_is_found_with_identity_and_stage(harness):
+    """HEARTBEAT from 1:1, quadrotor, generic autopilot, custom_mode = stage, armed flag when flying."""
+    h = harness()
+    h.tick()
+    hb = h.of_type("HEARTBEAT")
+    assert len(hb) == 1
+    assert (hb[0].get_srcSystem(), hb[0].get_srcComponent()) == (1, 1)
+    assert (hb[0].type, hb[0].autopilot) == (2, 0)
+    assert hb[0].base_mode == 1 and hb[0].custom_mode == 0 and hb[0].system_status == 3
+    h.fly(Stage(3, "INSPECT"))
+    h.tick(31)
+    hb = h.of_type("HEARTBEAT")[-1]
+    assert hb.custom_mode == 3
+    assert hb.base_mode == 1 | 128  # custom mode enabled + safety armed
+    assert hb.system_status == 4  # ACTIVE
+
+
+def test_every_stream_arrives_at_its_rate_within_20_percent(harness):
+    """20 simulated seconds at 30 Hz ticks: each stream's count / 20 s is its default rate ±20%."""
+    h = harness()
+    h.extra = {"named_values": {"map_scale": 1.02, "trk_score": 0.9}}
+    duration = 20.0
+    h.tick(int(round(duration * 30)))
+    per_name = {"NAMED_VALUE_FLOAT": 3}  # loc_src + the two named values
+    for name, rate in DEFAULT_RATES_HZ.items():
+        n = len(h.of_type(name)) / per_name.get(name, 1)
+        # CURRENT_MODE also goes out once on the first stage announcement.
+        if name == "CURRENT_MODE":
+            n -= 1
+        assert n == pytest.approx(rate * duration, rel=0.2), f"{name}: {n} in {duration} s, expected {rate} Hz"
+
+
+def test_set_message_interval_changes_and_stops_a_stream(harness):
+    """SET_MESSAGE_INTERVAL 50 ms -> ATTITUDE at 20 Hz; -1 -> off; 0 -> default again; 1 ms -> DENIED."""
+    h = harness()
+    h.tick()
+    att = MSG["ATTITUDE"]
+    acks = h.command(511, att, 50_000)
+    assert [a.result for a in acks] == [0]
+    start = len(h.of_type("ATTITUDE"))
+    h.tick(300)  # 10 s
+    assert len(h.of_type("ATTITUDE")) - start == pytest.approx(200, rel=0.2)
+    assert [a.result for a in h.command(511, att, -1)] == [0]
+    start = len(h.of_type("ATTITUDE"))
+    h.tick(60)
+    assert len(h.of_type("ATTITUDE")) == start
+    assert [a.result for a in h.command(511, att, 0)] == [0]
+    assert h.bridge.stream_rate("ATTITUDE") == DEFAULT_RATES_HZ["ATTITUDE"]
+    assert [a.result for a in h.command(511, att, 1000)] == [2]  # 1 kHz > the 30 Hz tick
+    assert [a.result for a in h.command(511, 24, 100_000)] == [2]  # GPS_RAW_INT: not a stream of ours
+
+
+def test_pose_streams_carry_the_frd_export_of_the_estimate(harness):
+    """LOCAL_POSITION_NED/ATTITUDE/ODOMETRY: y, z, pitch, yaw negated; ODOMETRY frames FRD, VIO."""
+    h = harness()
+    h.x = np.array([1.0, 2.0, 1.5, 0.3, -0.2, 0.1, 0.05, 0.1, 0.7, 0.2])
+    h.fly(Stage(2, "DETECT"))
+    h.tick(10)
+    lp = h.of_type("LOCAL_POSITION_NED")[-1]
+    assert (lp.x, lp.y, lp.z) == pytest.approx((1.0, -2.0, -1.5), abs=1e-6)  # float32 on the wire
+    assert (lp.vx, lp.vy, lp.vz) == pytest.approx((0.3, 0.2, -0.1), abs=1e-6)
+    att = h.of_type("ATTITUDE")[-1]
+    assert (att.roll, att.pitch, att.yaw) == pytest.approx((0.05, -0.1, -0.7), abs=1e-6)
+    odo = h.of_type("ODOMETRY")[-1]
+    assert (odo.frame_id, odo.child_frame_id, odo.estimator_type) == (20, 12, 3)
+    assert odo.pose_covariance[0] == pytest.approx(0.01, rel=1e-6)
+    assert odo.pose_covariance[20] == pytest.approx(4e-4, rel=1e-6)  # yaw variance on the diagonal
+    assert odo.quality == round(100 * (1 - math.sqrt(0.01 + 0.01)))  # 1-sigma horizontal, 100 at 0 m
+    body_to_world = euler_to_matrix(0.05, 0.1, 0.7)
+    v_body_frd = np.diag([1.0, -1.0, -1.0]) @ body_to_world.T @ np.array([0.3, -0.2, 0.1])
+    assert (odo.vx, odo.vy, odo.vz) == pytest.approx(tuple(v_body_frd), abs=1e-6)
+    gp = h.of_type("GLOBAL_POSITION_INT")[-1]
+    assert gp.relative_alt == 1500
+    hud = h.of_type("VFR_HUD")[-1]
+    assert hud.groundspeed == pytest.approx(math.hypot(0.3, 0.2), abs=1e-6)
+    assert h.of_type("EXTENDED_SYS_STATE")[-1].landed_state == int(LandedState.IN_AIR)
+
+
+def test_stage_changes_failsafes_and_warnings_are_announced(harness):
+    """STATUSTEXT on each stage change (INFO), failsafe (CRITICAL) and low battery (WARNING)."""
+    h = harness()
+    h.tick()
+    h.fly(Stage(1, "INITIALISE"))
+    h.tick()
+    h.stage = Stage(4, "GO_HOME")
+    h.extra = {"failsafe": "low battery", "battery": 0.12, "battery_low": True}
+    h.tick()
+    by_text = {m.text: m.severity for m in h.of_type("STATUSTEXT")}
+    assert by_text["Stage IDLE (0)"] == 6
+    assert by_text["Stage INITIALISE (1)"] == 6
+    assert by_text["Stage GO_HOME (4)"] == 6
+    assert by_text["Failsafe: low battery"] == 2
+    assert by_text["Battery low (12%)"] == 4
+    h.tick(31)  # BATTERY_STATUS is a 1 Hz stream
+    assert h.of_type("BATTERY_STATUS")[-1].charge_state == 2  # LOW
+    assert h.of_type("HEARTBEAT")[-1].system_status == 5  # CRITICAL while a failsafe is active
+    modes = [m.custom_mode for m in h.of_type("CURRENT_MODE")]
+    assert modes[:3] == [0, 1, 4]
+
+
+def test_available_modes_and_autopilot_version_on_request(harness):
+    """REQUEST_MESSAGE 435 lists every stage by name; 148 gives MAVLink 2 + C-cast params capability."""
+    h = harness()
+    h.tick()
+    assert [a.result for a in h.command(512, 435, 0)] == [0]
+    modes = h.of_type("AVAILABLE_MODES")
+    assert {m.custom_mode: m.mode_name for m in modes} == dict(DEFAULT_STAGES)
+    assert all(m.number_modes == len(DEFAULT_STAGES) for m in modes)
+    assert [a.result for a in h.command(512, 148)] == [0]
+    ver = h.of_type("AUTOPILOT_VERSION")[-1]
+    assert ver.capabilities & 8192 and ver.capabilities & 131072
+    assert [a.result for a in h.command(512, 24)] == [3]  # GPS_RAW_INT: UNSUPPORTED
