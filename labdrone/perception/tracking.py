@@ -1,0 +1,367 @@
+"""The homography estimation loop of thesis Fig. 3.9: detect, track by ECC, recover, declare loss.
+
+Per frame (`PlanarTracker.process`):
+
+- while tracking: ECC from the previous homography (or the caller's prediction of it, from the
+  drone's motion); the frame is *tracked* when ECC converges with enough correlation, the
+  homography is a plausible rigid view, and the pose moved less than D = 30 cm and beta = 15 deg
+  from the previous (or predicted) pose;
+- otherwise tracking is lost and recovery runs in the same frame: SIFT (ratio 0.8, RANSAC, at
+  least N = 8 inliers) when the object is near, template matching on the image pyramid
+  (correlation above alpha = 0.8) when it is far or its distance is unknown, the other method
+  second; a candidate is accepted after ECC refinement, with a verification correlation and the
+  plausibility checks (a false match rarely survives both);
+- the frame is *detected* when recovery succeeds, *lost* when it does not.
+
+Homographies map template pixels to *ideal* (undistorted) pixels of the camera's K. When the camera
+has distortion the tracker undistorts each image first (remap tables computed once); for a camera
+without distortion ideal pixels are the image's pixels.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from enum import Enum
+
+import cv2
+import numpy as np
+from numpy.typing import NDArray
+
+from labdrone.perception.camera import CameraModel
+from labdrone.perception.detection import TemplateDetector
+from labdrone.perception.ecc import EccAligner
+from labdrone.perception.homography_pose import (
+    ObjectPose,
+    check_homography,
+    pose_difference,
+    pose_from_homography,
+    project_object_corners,
+)
+from labdrone.perception.plausibility import PlausibilityLimits, check_homography_geometry, check_pose_geometry
+from labdrone.perception.sift_matching import SiftMatcher
+from labdrone.perception.template import Template, to_gray
+
+__all__ = ["TrackStatus", "TrackMethod", "TrackResult", "TrackerParams", "PlanarTracker"]
+
+
+class TrackStatus(Enum):
+    """What the frame gave."""
+
+    DETECTED = "detected"  # found without a prior (first detection or recovery after a loss)
+    TRACKED = "tracked"  # followed from the previous frame by ECC
+    LOST = "lost"  # not found in this frame
+
+
+class TrackMethod(Enum):
+    """Which method produced the homography (all are refined by ECC before use)."""
+
+    TEMPLATE = "template"
+    ECC = "ecc"
+    SIFT = "sift"
+    NONE = "none"
+
+
+@dataclass(frozen=True, eq=False)
+class TrackResult:
+    """One frame's answer.
+
+    Attributes
+    ----------
+    status : TrackStatus
+    method : TrackMethod
+    score : float
+        The method's own criterion: template: normalised correlation of the best match (thesis
+        alpha test); ecc: the ECC correlation; sift: the number of RANSAC inliers (thesis N test).
+        0 when lost.
+    correlation : float
+        ECC correlation of the final homography (every found frame is ECC-refined), 0 when lost.
+    homography : ndarray (3, 3) or None
+        Template pixels to ideal image pixels (module docstring); None when lost.
+    pose : ObjectPose or None
+        Camera pose relative to the object with its (6, 6) covariance; None when lost.
+    corners_px : ndarray (4, 2) or None
+        The object's outer corners in the *observed* (distorted) image (px), for display.
+    elapsed_s : float
+        Processing time of this frame (s), measured with the tracker's timer.
+    reason : str
+        Why the frame was lost, or which failure preceded a recovery; empty when tracked.
+    """
+
+    status: TrackStatus
+    method: TrackMethod
+    score: float
+    correlation: float
+    homography: NDArray[np.float64] | None = field(repr=False)
+    pose: ObjectPose | None = field(repr=False)
+    corners_px: NDArray[np.float64] | None = field(repr=False)
+    elapsed_s: float
+    reason: str = ""
+
+    @property
+    def found(self) -> bool:
+        return self.status is not TrackStatus.LOST
+
+    @property
+    def object_to_camera(self) -> NDArray[np.float64] | None:
+        return None if self.pose is None else self.pose.object_to_camera
+
+    @property
+    def camera_to_object(self) -> NDArray[np.float64] | None:
+        return None if self.pose is None else self.pose.camera_to_object
+
+    @property
+    def covariance(self) -> NDArray[np.float64] | None:
+        """(6, 6) pose covariance (``homography_pose`` convention), None when lost."""
+        return None if self.pose is None else self.pose.covariance
+
+    @property
+    def distance(self) -> float | None:
+        return None if self.pose is None else self.pose.distance
+
+
+@dataclass(frozen=True)
+class TrackerParams:
+    """Thresholds of the Fig. 3.9 loop.
+
+    Attributes
+    ----------
+    max_distance_m : float
+        Farthest detection distance (sizes the matching template, see `TemplateDetector`).
+    near_distance_m : float
+        Below this (predicted or last known) distance, SIFT is tried first on recovery.
+    jump_distance_m, jump_angle_deg : float
+        Loss when consecutive poses differ by more (thesis D = 30 cm, beta = 15 deg; the angle is
+        the full rotation angle, which bounds each of the roll, pitch, yaw differences).
+    min_track_correlation : float
+        Lowest ECC correlation accepted while tracking.
+    min_detect_correlation : float
+        Lowest ECC correlation accepted to confirm a new detection (guards false detections).
+    template_threshold : float
+        Template matching alpha (thesis 0.8).
+    sift_ratio : float
+        Lowe ratio (thesis 0.8).
+    sift_min_inliers : int
+        SIFT inliers needed (thesis N = 8).
+    max_candidates : int
+        Template candidates verified by ECC per frame.
+    corner_sigma_px : float
+        Effective corner noise of an ECC homography for the covariance (px).
+    ecc_max_template_width_px : int
+        Template width cap for ECC (px).
+    limits : PlausibilityLimits
+    """
+
+    max_distance_m: float = 4.5
+    near_distance_m: float = 1.2
+    jump_distance_m: float = 0.30
+    jump_angle_deg: float = 15.0
+    min_track_correlation: float = 0.6
+    min_detect_correlation: float = 0.75
+    template_threshold: float = 0.8
+    sift_ratio: float = 0.8
+    sift_min_inliers: int = 8
+    max_candidates: int = 3
+    corner_sigma_px: float = 0.5
+    ecc_max_template_width_px: int = 160
+    limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
+
+
+class PlanarTracker:
+    """Detects and tracks one planar object in one camera's images (thesis Fig. 3.9).
+
+    Parameters
+    ----------
+    template : Template
+        The object (instrument front panel, landing pad).
+    camera : CameraModel
+        The camera that sees it; images must be ``camera.width x camera.height``.
+    params : TrackerParams
+        Thresholds.
+    undistort : bool, optional
+        Remap images to the ideal pinhole before processing; default: when the camera has
+        distortion.
+    use_sift : bool
+        Allow SIFT recovery (off for textures too poor for keypoints).
+    timer : callable
+        Monotonic seconds, used only to report ``elapsed_s`` (default ``time.perf_counter``).
+    """
+
+    def __init__(
+        self,
+        template: Template,
+        camera: CameraModel,
+        *,
+        params: TrackerParams | None = None,
+        undistort: bool | None = None,
+        use_sift: bool = True,
+        timer: Callable[[], float] = time.perf_counter,
+    ) -> None:
+        self.template = template
+        self.camera = camera
+        self.params = params or TrackerParams()
+        p = self.params
+        self.undistort = camera.has_distortion if undistort is None else bool(undistort)
+        # Everything downstream works in ideal pixels: the pinhole model of the same K.
+        self.model = camera.without_distortion() if self.undistort else camera
+        self._maps = camera.undistortion_maps() if self.undistort else None
+        self.detector = TemplateDetector(template, self.model, max_distance_m=p.max_distance_m,
+                                         threshold=p.template_threshold)
+        self.ecc = EccAligner(template, max_template_width_px=p.ecc_max_template_width_px)
+        self.sift = (
+            SiftMatcher(template, ratio=p.sift_ratio, min_inliers=p.sift_min_inliers) if use_sift else None
+        )
+        self._timer = timer
+        self._h: NDArray[np.float64] | None = None
+        self._pose: ObjectPose | None = None
+        self._last_distance: float | None = None
+
+    # ------------------------------------------------------------------ state
+    @property
+    def tracking(self) -> bool:
+        """True while the previous frame found the object."""
+        return self._h is not None
+
+    @property
+    def last_homography(self) -> NDArray[np.float64] | None:
+        return None if self._h is None else self._h.copy()
+
+    def reset(self) -> None:
+        """Forget the object (next frame runs a full detection)."""
+        self._h = None
+        self._pose = None
+        self._last_distance = None
+
+    # ------------------------------------------------------------------ helpers
+    def _prepare(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+        gray = to_gray(image, name="PlanarTracker.process image")
+        if gray.shape != (self.camera.height, self.camera.width):
+            raise ValueError(
+                f"PlanarTracker({self.template.name}): image is {gray.shape[1]}x{gray.shape[0]}, expected "
+                f"{self.camera.width}x{self.camera.height} for camera {self.camera.name!r}"
+            )
+        if self._maps is not None:
+            gray = cv2.remap(gray, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
+        return gray
+
+    def _verify(self, gray: NDArray[np.uint8], h_init: NDArray[np.float64], min_corr: float
+                ) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, str]:
+        """ECC-refine, check plausibility and compute the pose: (h, pose, rho, reason)."""
+        res = self.ecc.align(gray, h_init)
+        if not res.converged:
+            return None, None, 0.0, res.reason
+        if res.correlation < min_corr:
+            return None, None, res.correlation, f"ECC correlation {res.correlation:.2f} < {min_corr:.2f}"
+        why = check_homography_geometry(res.homography, self.template, self.model, self.params.limits)
+        if why:
+            return None, None, res.correlation, why
+        pose = pose_from_homography(res.homography, self.template, self.model,
+                                    corner_sigma_px=self.params.corner_sigma_px)
+        why = check_pose_geometry(pose, self.params.limits)
+        if why:
+            return None, None, res.correlation, why
+        return res.homography, pose, res.correlation, ""
+
+    def _result(self, status: TrackStatus, method: TrackMethod, score: float, rho: float,
+                h: NDArray[np.float64] | None, pose: ObjectPose | None, t0: float, reason: str) -> TrackResult:
+        if h is not None and pose is not None:
+            self._h, self._pose, self._last_distance = h, pose, pose.distance
+            corners = project_object_corners(h, self.template)
+            if self.undistort:
+                corners = self.camera.distort_points(corners)
+        else:
+            self._h = None
+            self._pose = None
+            corners = None
+        return TrackResult(status, method, float(score), float(rho), h, pose, corners, self._timer() - t0, reason)
+
+    def _try_template(self, gray, predicted_distance):
+        """(h, pose, score, rho, reason) of the best verified template candidate."""
+        cands = self.detector.detect_candidates(gray, predicted_distance=predicted_distance)
+        best_score = cands[0].score if cands else -1.0
+        reasons = []
+        for det in cands[: self.params.max_candidates]:
+            if not det.detected:
+                break
+            h, pose, rho, why = self._verify(gray, det.homography, self.params.min_detect_correlation)
+            if h is not None:
+                return h, pose, det.score, rho, ""
+            reasons.append(why)
+        if best_score < self.params.template_threshold:
+            return None, None, 0.0, 0.0, (
+                f"template: best correlation {best_score:.2f} < {self.params.template_threshold:.2f}"
+            )
+        return None, None, 0.0, 0.0, "template: no candidate verified (" + "; ".join(reasons) + ")"
+
+    def _try_sift(self, gray):
+        m = self.sift.match(gray)
+        if not m.found:
+            return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers < {self.params.sift_min_inliers}"
+        h, pose, rho, why = self._verify(gray, m.homography, self.params.min_detect_correlation)
+        if h is None:
+            return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers but {why}"
+        return h, pose, float(m.inliers), rho, ""
+
+    # ------------------------------------------------------------------ the loop
+    def process(
+        self,
+        image: NDArray[np.uint8],
+        *,
+        predicted_homography: NDArray[np.float64] | None = None,
+        predicted_distance: float | None = None,
+    ) -> TrackResult:
+        """Run Fig. 3.9 on one frame.
+
+        Parameters
+        ----------
+        image : ndarray (H, W) or (H, W, 3) uint8
+            The camera image as captured (distorted if the camera is).
+        predicted_homography : ndarray (3, 3), optional
+            Template px -> ideal px expected in this frame (the previous one moved by the drone's
+            motion); used as ECC's start and as the reference of the jump test.
+        predicted_distance : float, optional
+            Expected camera-object distance (m): narrows the template search and chooses
+            SIFT (near) or template matching (far) for recovery.
+        """
+        t0 = self._timer()
+        gray = self._prepare(image)
+        p = self.params
+        lost_reason = ""
+        if self._h is not None:
+            h_start = self._h if predicted_homography is None else check_homography("predicted_homography",
+                                                                                    predicted_homography)
+            ref_pose = self._pose
+            if predicted_homography is not None:
+                ref_pose = pose_from_homography(h_start, self.template, self.model, refine=False)
+            h, pose, rho, why = self._verify(gray, h_start, p.min_track_correlation)
+            if h is not None and ref_pose is not None:
+                dt, da = pose_difference(pose.camera_to_object, ref_pose.camera_to_object)
+                if dt > p.jump_distance_m or da > math.radians(p.jump_angle_deg):
+                    why = f"pose jumped {100 * dt:.0f} cm / {math.degrees(da):.0f} deg"
+                    h = None
+            if h is not None:
+                return self._result(TrackStatus.TRACKED, TrackMethod.ECC, rho, rho, h, pose, t0, "")
+            lost_reason = f"ecc: {why}"
+        # Detection / recovery.
+        hint = predicted_distance if predicted_distance is not None else self._last_distance
+        near = hint is not None and hint < p.near_distance_m
+        if self.sift is None:
+            order = [TrackMethod.TEMPLATE]
+        elif near:
+            order = [TrackMethod.SIFT, TrackMethod.TEMPLATE]
+        elif hint is None:
+            order = [TrackMethod.TEMPLATE, TrackMethod.SIFT]
+        else:
+            order = [TrackMethod.TEMPLATE]
+        reasons = [lost_reason] if lost_reason else []
+        for method in order:
+            if method is TrackMethod.SIFT:
+                h, pose, score, rho, why = self._try_sift(gray)
+            else:
+                h, pose, score, rho, why = self._try_template(gray, predicted_distance)
+            if h is not None:
+                return self._result(TrackStatus.DETECTED, method, score, rho, h, pose, t0, "; ".join(reasons))
+            reasons.append(why)
+        return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0, "; ".join(reasons))
