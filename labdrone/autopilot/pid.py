@@ -11,7 +11,8 @@ Anti-windup (tum's ``i_term_increase`` plus conditional integration):
 - the integral's contribution ``ki I`` is clamped to ``+-integral_limit``;
 - when the error has the sign opposite to ``I``, ``I`` decays ``unwind_rate`` times faster and
   stops at 0 instead of crossing it;
-- while the output is saturated, ``I`` does not grow in the saturating direction;
+- a step whose output is saturated does not let ``I`` grow in the saturating direction
+  (conditional integration);
 - the first time the error changes sign after a reset (the first crossing of a new target),
   ``I`` is reset: what it had accumulated on the way is overshoot, not a bias;
 - steps with ``dt <= 0`` or ``dt > max_dt`` (a gap: hover, stale state) do not integrate.
@@ -90,7 +91,7 @@ class PidAxis:
         self._crossed = False
         self.last = PidTerms(0.0, 0.0, 0.0, 0.0, False)
 
-    def _integrate(self, error: float, dt: float, pushing_up: bool | None) -> None:
+    def _integrate(self, error: float, dt: float) -> None:
         g = self.gains
         if g.ki <= 0.0 or dt <= 0.0 or dt > self.max_dt:
             return
@@ -99,11 +100,21 @@ class PidAxis:
             self._integral = max(0.0, self._integral + self.unwind_rate * inc)
         elif self._integral < 0.0 and error > 0.0:
             self._integral = min(0.0, self._integral + self.unwind_rate * inc)
-        elif pushing_up is None or (pushing_up != (inc > 0.0)):
-            # conditional integration: never wind further into a saturated output
+        else:
             self._integral += inc
         cap = g.integral_limit / g.ki
         self._integral = min(cap, max(-cap, self._integral))
+
+    def _output(self, e: float, v: float, factor: float) -> PidTerms:
+        g = self.gains
+        p = factor * g.kp * e
+        i = factor * g.ki * self._integral
+        d = -factor * g.kd * v
+        raw = p + i + d
+        if raw < 0.0:
+            raw *= self.negative_scale
+        out = min(g.output_max, max(g.output_min, raw))
+        return PidTerms(p, i, d, out, out != raw)
 
     def update(self, error: float, rate: float, dt: float, *, factor: float = 1.0) -> float:
         """The command for this step.
@@ -122,22 +133,16 @@ class PidAxis:
         e, v = float(error), float(rate)
         if not (math.isfinite(e) and math.isfinite(v)):
             raise ValueError(f"PID input must be finite; got error={error!r}, rate={rate!r}")
-        g = self.gains
         if self._last_error is not None and not self._crossed and self._last_error * e < 0.0:
             self._crossed = True
             self._integral = 0.0
         self._last_error = e
-        # saturation state of the previous output decides whether I may grow
-        pushing_up: bool | None = None
-        if self.last.saturated:
-            pushing_up = self.last.output > 0.0
-        self._integrate(e, dt, pushing_up)
-        p = factor * g.kp * e
-        i = factor * g.ki * self._integral
-        d = -factor * g.kd * v
-        raw = p + i + d
-        if raw < 0.0:
-            raw *= self.negative_scale
-        out = min(g.output_max, max(g.output_min, raw))
-        self.last = PidTerms(p, i, d, out, out != raw)
-        return out
+        before = self._integral
+        self._integrate(e, dt)
+        terms = self._output(e, v, factor)
+        if terms.saturated and abs(self._integral) > abs(before) and self._integral * terms.output > 0.0:
+            # conditional integration: never wind further into a saturated output
+            self._integral = before
+            terms = self._output(e, v, factor)
+        self.last = terms
+        return terms.output

@@ -138,8 +138,9 @@ def fronto_parallel_camera_to_object(
         Offset of the camera centre from the plane's centre, in the plane's x (right) and y (down)
         axes (m); 0, 0 centres the landmark in the image.
     roll_about_axis : float
-        Rotation of the camera about its optical axis (rad); for the bottom camera over the pad
-        this picks the heading relative to the pad's x axis.
+        Rotation of the camera about its optical axis (rad, right-handed about the axis); for the
+        bottom camera over the pad this picks the heading: the axis points down, so a positive
+        angle turns the drone clockwise seen from above (yaw decreases).
     """
     d = _finite("distance", distance)
     if d <= 0.0:
