@@ -201,9 +201,10 @@ def check_port_value(spec: PortSpec, value: Any) -> Any:
 
 @dataclass(frozen=True)
 class Literal:
-    """A port set to a constant in the XML (already converted)."""
+    """A port set to a constant in the XML: the converted ``value`` and the XML ``text``."""
 
     value: Any
+    text: str = ""
 
 
 @dataclass(frozen=True)
@@ -240,7 +241,7 @@ def parse_binding(spec: PortSpec, text: str) -> Binding:
         raise PortError(
             f"port '{spec.name}' is an {spec.direction} port and needs a blackboard entry "
             f"('{{key}}'); got the literal {text!r}")
-    return Literal(check_port_value(spec, text))
+    return Literal(check_port_value(spec, text), text)
 
 
 class PortValues:
@@ -306,5 +307,8 @@ class PortValues:
         """Bindings as text, for display: ``{'altitude': '1.2', 'out': '{pose}'}``."""
         out = {}
         for name, binding in self._bindings.items():
-            out[name] = repr(binding.value) if isinstance(binding, Literal) else "{" + binding.key + "}"
+            if isinstance(binding, Literal):
+                out[name] = binding.text or repr(binding.value)
+            else:
+                out[name] = "{" + binding.key + "}"
         return out

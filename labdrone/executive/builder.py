@@ -35,6 +35,8 @@ EXPLICIT_KINDS = ("Action", "Condition", "Control", "Decorator")
 CONDITION_ATTRS = PRE_CONDITIONS + POST_CONDITIONS
 _FALLBACKS = ("Fallback", "ReactiveFallback")
 _MAX_DEPTH = 200
+_FIELD = {"_failureIf": "failure_if", "_successIf": "success_if", "_skipIf": "skip_if", "_while": "while_",
+          "_onSuccess": "on_success", "_onFailure": "on_failure", "_onHalted": "on_halted", "_post": "post"}
 
 
 @dataclass(frozen=True)
@@ -134,7 +136,8 @@ class _Builder:
         self.origins[node.id] = Origin(el.file, el.line, node_id, placeholder)
         if conditions is None:
             return node
-        wrapper = Conditioned(f"{node.name} [conditions]", node, conditions=conditions, blackboard=scope, skip=skip)
+        present = [key for key in CONDITION_ATTRS if getattr(conditions, _FIELD[key]) is not None]
+        wrapper = Conditioned(f"{node.name} [{' '.join(present)}]", node, conditions=conditions, blackboard=scope, skip=skip)
         self.origins[wrapper.id] = Origin(el.file, el.line, node_id, placeholder)
         return wrapper
 

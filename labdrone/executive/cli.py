@@ -1,0 +1,73 @@
+"""The ``labdrone`` command: a table of subcommands, each a lazily imported module.
+
+Every subcommand module exposes ``add_arguments(parser)`` and ``run(args) -> int``; only the
+module of the command asked for is imported, so one broken or heavy subsystem does not slow
+or break the others. Adding a command is one line in `COMMANDS`.
+
+Exit status: 0 success, 1 the mission/check failed, 2 bad input (tree file errors, bad options),
+130 interrupted.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+__all__ = ["COMMANDS", "main"]
+
+# name -> (module, one-line help)
+COMMANDS: dict[str, tuple[str, str]] = {
+    "run": ("labdrone.executive.run_command", "fly a mission tree (stub drone by default)"),
+    "validate": ("labdrone.executive.validate_command", "check tree files without running them"),
+    "show": ("labdrone.executive.show_command", "print a tree; write it as dot or SVG"),
+    "nodes": ("labdrone.executive.nodes_command", "list the registered nodes; write a Groot2 TreeNodesModel"),
+    "tune": ("labdrone.autopilot.tune_command", "analyse and check the autopilot loops"),
+}
+
+
+def _parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="labdrone", description="Behaviour-tree mission executive for the AR.Drone 2.0 of a remote lab.")
+    parser.add_argument("--version", action="version", version=f"labdrone {_version()}")
+    return parser
+
+
+def _version() -> str:
+    from labdrone import __version__
+
+    return __version__
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the console script; returns the exit status."""
+    args_in = list(sys.argv[1:] if argv is None else argv)
+    parser = _parser()
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    chosen = next((a for a in args_in if not a.startswith("-")), None)
+    for name, (module_name, help_text) in COMMANDS.items():
+        p = sub.add_parser(name, help=help_text, description=help_text)
+        if name == chosen:
+            try:
+                module = importlib.import_module(module_name)
+            except ImportError as exc:
+                print(f"labdrone {name}: this command is not available ({exc})", file=sys.stderr)
+                return 2
+            module.add_arguments(p)
+            p.set_defaults(_run=module.run)
+    try:
+        args = parser.parse_args(args_in)
+    except SystemExit as exc:  # argparse exits 2 on bad options, 0 on --help
+        return int(exc.code or 0)
+    if getattr(args, "_run", None) is None:
+        parser.print_help(sys.stderr)
+        return 2
+    try:
+        return int(args._run(args))
+    except KeyboardInterrupt:
+        print("labdrone: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

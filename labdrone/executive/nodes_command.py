@@ -1,0 +1,43 @@
+"""``labdrone nodes``: list every registered node with its ports; ``--groot FILE`` writes the
+TreeNodesModel Groot2 reads."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .groot import tree_nodes_model_xml
+from .registry import NodeRegistry
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--groot", metavar="FILE", help="write a Groot2 TreeNodesModel of our leaves to FILE ('-': stdout)")
+    parser.add_argument("--kind", choices=("Action", "Condition", "Control", "Decorator"), help="list only this kind")
+
+
+def run(args: argparse.Namespace) -> int:
+    registry = NodeRegistry.default()
+    if args.groot:
+        text = tree_nodes_model_xml(registry)
+        if args.groot == "-":
+            sys.stdout.write(text)
+        else:
+            try:
+                with open(args.groot, "w", encoding="utf-8") as fh:
+                    fh.write(text)
+            except OSError as exc:
+                print(f"labdrone nodes: cannot write {args.groot}: {exc.strerror}", file=sys.stderr)
+                return 2
+            print(f"wrote {args.groot}")
+        return 0
+    for decl in registry:
+        if args.kind and decl.kind != args.kind:
+            continue
+        services = f"  [needs {', '.join(decl.services)}]" if decl.services else ""
+        print(f"{decl.node_id} ({decl.kind}){services}: {decl.description}")
+        for port in decl.ports:
+            default = f" = {port.default}" if port.has_default else (" (required)" if port.required else "")
+            print(f"    {port.direction} {port.name}: {port.type}{default}  {port.description}")
+    return 0

@@ -1,0 +1,98 @@
+"""``labdrone run TREE``: build the tree against the chosen drone and fly it.
+
+On SIGINT/SIGTERM the runner stops before its next tick, halts the tree and tells the drone to
+land (the failsafe shutdown), then the drone link is closed. ``--record DIR`` writes the flight
+record to ``DIR/flight_record.jsonl``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import sys
+from types import FrameType
+
+from .builder import load_tree
+from .errors import TreeError
+from .errors_cli import report_tree_error
+from .record import FlightRecord
+from .registry import NodeRegistry
+from .runner import Runner
+from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, make_services
+
+__all__ = ["add_arguments", "run"]
+
+
+def _positive(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number; got {text!r}") from None
+    if not value > 0 or value != value or value == float("inf"):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0; got {text!r}")
+    return value
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("tree", help="BehaviorTree.CPP v4 XML file")
+    parser.add_argument("--tree", dest="tree_id", metavar="ID", help="which <BehaviorTree> to run")
+    parser.add_argument("--drone", choices=sorted(DRONES), default=DEFAULT_DRONE,
+                        help=f"what to fly (default: {DEFAULT_DRONE})")
+    parser.add_argument("--max-time", type=_positive, default=None, metavar="S",
+                        help="stop (and land) after S seconds of clock time")
+    parser.add_argument("--rate-hz", type=_positive, default=30.0, metavar="HZ", help="tick rate (default 30)")
+    parser.add_argument("--seed", type=int, default=0, help="seed of simulated randomness (default 0)")
+    parser.add_argument("--record", metavar="DIR", help="write the flight record to DIR/flight_record.jsonl")
+    parser.add_argument("--quiet", action="store_true", help="print only the final line")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        services = make_services(args.drone, seed=args.seed)
+    except DroneUnavailable as exc:
+        print(f"labdrone run: {exc}", file=sys.stderr)
+        return 2
+    drone = services.drone
+    try:
+        try:
+            tree = load_tree(args.tree, registry=NodeRegistry.default(), services=services, tree_id=args.tree_id)
+        except TreeError as exc:
+            return report_tree_error(exc, prog="run")
+        for warning in tree.document.warnings:
+            print(f"warning: {warning}", file=sys.stderr)
+        stream = None
+        if args.record:
+            os.makedirs(args.record, exist_ok=True)
+            stream = open(os.path.join(args.record, "flight_record.jsonl"), "w", encoding="utf-8")
+        try:
+            ids = {k: o.node_id for k, o in tree.origins.items()}
+            record = FlightRecord(tree.root, stream=stream, keep=False, node_ids=ids)
+            runner = Runner(tree.root, services=services, rate_hz=args.rate_hz, max_time=args.max_time,
+                            record=record)
+            result = _run_with_signals(runner)
+        finally:
+            if stream is not None:
+                stream.close()
+    finally:
+        drone.close()
+    if not args.quiet:
+        print(f"tree {tree.tree_id!r} ({tree.node_count()} nodes) on the {args.drone} drone: "
+              f"{result.ticks} ticks, {result.t_end:.2f} s {'simulated' if DRONES[args.drone].simulated else 'wall'} "
+              f"time, {record.changes} status changes")
+    print(f"{result.reason}: root {result.status.name}" + (" (failsafe landing)" if result.landed_by_failsafe else ""))
+    if result.reason.startswith("stopped"):
+        return 130
+    return 0 if result.ok else 1
+
+
+def _run_with_signals(runner: Runner):  # type: ignore[no-untyped-def]
+    def handler(signum: int, frame: FrameType | None) -> None:
+        runner.request_stop(signal.Signals(signum).name)
+
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        return runner.run()
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)

@@ -1,0 +1,53 @@
+"""``labdrone show TREE``: print the tree; ``--dot FILE`` / ``--svg FILE`` write drawings."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from .builder import load_tree
+from .display import dot_tree, svg_tree, text_tree
+from .errors import TreeError
+from .errors_cli import report_tree_error
+from .registry import NodeRegistry
+from .session import DEFAULT_DRONE, DroneUnavailable, make_services
+
+__all__ = ["add_arguments", "run"]
+
+
+def add_arguments(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("tree", help="BehaviorTree.CPP v4 XML file")
+    parser.add_argument("--tree", dest="tree_id", metavar="ID", help="which <BehaviorTree> to show")
+    parser.add_argument("--stub-unknown", action="store_true",
+                        help="draw unknown nodes (other projects' leaves, controls, decorators) as placeholders")
+    parser.add_argument("--dot", metavar="FILE", help="also write Graphviz dot source to FILE")
+    parser.add_argument("--svg", metavar="FILE", help="also write an SVG drawing to FILE")
+
+
+def run(args: argparse.Namespace) -> int:
+    try:
+        services = make_services(DEFAULT_DRONE)
+    except DroneUnavailable as exc:
+        print(f"labdrone show: {exc}", file=sys.stderr)
+        return 2
+    registry = NodeRegistry.default()
+    try:
+        tree = load_tree(args.tree, registry=registry, services=services, tree_id=args.tree_id,
+                         stub_unknown=args.stub_unknown)
+    except TreeError as exc:
+        return report_tree_error(exc, prog="show")
+    finally:
+        services.drone.close()
+    sys.stdout.write(text_tree(tree))
+    kinds = {decl.node_id: decl.kind for decl in registry}
+    for path, render in ((args.dot, dot_tree), (args.svg, svg_tree)):
+        if not path:
+            continue
+        try:
+            with open(path, "w", encoding="utf-8") as fh:
+                fh.write(render(tree, kinds=kinds))
+        except OSError as exc:
+            print(f"labdrone show: cannot write {path}: {exc.strerror}", file=sys.stderr)
+            return 2
+        print(f"wrote {path}")
+    return 0
