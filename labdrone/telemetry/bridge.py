@@ -376,7 +376,7 @@ class MavlinkBridge:
         if name in self.params:
             self._param_value(name)  # always answer: the new value, or the old one if refused
         if not result.accepted:
-            self.status_text(Severity.WARNING, f"PARAM_SET refused: {result.reason}")
+            self.status_text(Severity.WARNING, f"PARAM_SET {result.reason}")
 
     # -- commands ---------------------------------------------------------------------------
     def _command(self, source: tuple[int, int], command: int, params: tuple, confirmation: int | None, now: float) -> None:

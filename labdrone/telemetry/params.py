@@ -201,13 +201,13 @@ class ParameterStore:
         if not math.isfinite(v):
             return SetResult(name, False, old, f"{name}: expected a finite number; got {v}")
         if spec.type is ParamType.INT32 and v != round(v):
-            return SetResult(name, False, old, f"{name}: INT32 needs a whole number; got {v}")
+            return SetResult(name, False, old, f"{name}: {v:g} is not a whole number")
         stored = _as_stored(spec, v)
         # float32 rounding may step just outside a bound: compare against float32 bounds too.
         lo, hi = _as_stored(spec, spec.minimum), _as_stored(spec, spec.maximum)
         if not (min(lo, spec.minimum) <= stored <= max(hi, spec.maximum)):
             return SetResult(
-                name, False, old, f"{name}: {v} outside [{spec.minimum}, {spec.maximum}] {spec.unit}".rstrip()
+                name, False, old, f"{name}: {v:g} outside [{spec.minimum:g}, {spec.maximum:g}] {spec.unit}".rstrip()
             )
         if stored != old:
             self._values[name] = stored

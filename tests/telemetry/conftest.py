@@ -45,7 +45,9 @@ def make_estimate(t: float, *, x=None, P=None, source: str = "world") -> StateEs
 class Harness:
     """Bridge (udpout) -> ground station (udpin on an ephemeral port), one simulated tick at a time."""
 
-    def __init__(self, tmp_path, *, params: ParameterStore | None = None, gcs_key: bytes | None = None, **options) -> None:
+    def __init__(
+        self, tmp_path, *, params: ParameterStore | None = None, policy=None, gcs_key: bytes | None = None, **options
+    ) -> None:
         self.gcs = mavutil.mavlink_connection(
             "udpin:127.0.0.1:0", dialect="development", source_system=255, source_component=190
         )
@@ -56,7 +58,7 @@ class Harness:
         self.tlog = tmp_path / "session.tlog"
         options.setdefault("tlog_path", str(self.tlog))
         self.bridge = MavlinkBridge(
-            self.clock, options=BridgeOptions(url=f"udpout:127.0.0.1:{port}", **options), params=params
+            self.clock, options=BridgeOptions(url=f"udpout:127.0.0.1:{port}", **options), params=params, policy=policy
         )
         self.received: list = []  # (clock time, message)
         self.stage = Stage(0, "IDLE")
@@ -134,7 +136,17 @@ class Harness:
         self.wait_delivered(before)
 
     def texts(self) -> list[str]:
-        return [m.text for m in self.of_type("STATUSTEXT")]
+        """STATUSTEXTs as a person reads them: chunks (same non-zero id) joined."""
+        out: list[str] = []
+        chunks: dict[int, list[str]] = {}
+        for m in self.of_type("STATUSTEXT"):
+            if m.id == 0:
+                out.append(m.text)
+                continue
+            chunks.setdefault(m.id, []).append(m.text)
+            if len(m.text) < 50:
+                out.append("".join(chunks.pop(m.id)))
+        return out
 
     def close(self) -> None:
         self.bridge.close()

@@ -111,7 +111,9 @@ def test_stage_changes_failsafes_and_warnings_are_announced(harness):
     assert h.of_type("BATTERY_STATUS")[-1].charge_state == 2  # LOW
     assert h.of_type("HEARTBEAT")[-1].system_status == 5  # CRITICAL while a failsafe is active
     modes = [m.custom_mode for m in h.of_type("CURRENT_MODE")]
-    assert modes[:3] == [0, 1, 4]
+    distinct = [m for i, m in enumerate(modes) if i == 0 or modes[i - 1] != m]
+    assert distinct == [0, 1, 4]  # sent on each change, not only at the 0.5 Hz stream rate
+    assert len(modes) >= 4
 
 
 def test_available_modes_and_autopilot_version_on_request(harness):

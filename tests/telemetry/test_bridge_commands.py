@@ -1,0 +1,152 @@
+"""Loopback: every ground command gets the right COMMAND_ACK and reaches the mission only via poll_commands."""
+
+from __future__ import annotations
+
+import pytest
+
+from labdrone.telemetry import CommandKind, LandedState, MavResult, Stage, Verdict
+
+pytestmark = pytest.mark.network
+
+ACCEPTED, TEMP, DENIED, UNSUPPORTED, FAILED, IN_PROGRESS = 0, 1, 2, 3, 4, 5
+
+
+def results(acks):
+    return [(a.result, a.progress) if a.result in (ACCEPTED, IN_PROGRESS) else a.result for a in acks]
+
+
+def test_mission_start_in_progress_then_accepted_when_the_tree_acts(harness):
+    """MISSION_START 1 on the pad: IN_PROGRESS, queued once; ACCEPTED (100%) when the stage leaves IDLE."""
+    h = harness(instrument_count=3)
+    h.tick()
+    assert results(h.command(300, 1)) == [(IN_PROGRESS, 0)]
+    cmds = h.bridge.poll_commands()
+    assert [(c.kind, dict(c.params), c.source) for c in cmds] == [(CommandKind.MISSION_START, {"instrument": 1}, (255, 190))]
+    # The executive wrote it into the blackboard; the tree took off for instrument 1:
+    h.fly(Stage(1, "INITIALISE"))
+    h.instrument = 1
+    start = len(h.received)
+    h.tick()
+    final = [m for _, m in h.received[start:] if m.get_type() == "COMMAND_ACK"]
+    assert results(final) == [(ACCEPTED, 100)]
+    assert h.bridge.poll_commands() == []
+
+
+def test_retry_with_higher_confirmation_is_not_acted_on_twice(harness):
+    """A resend with confirmation 1, 2 gets the original's ACK state and is never queued again."""
+    h = harness()
+    h.tick()
+    assert results(h.command(300, 0)) == [(IN_PROGRESS, 0)]
+    assert results(h.command(300, 0, confirmation=1)) == [(IN_PROGRESS, 0)]
+    assert len(h.bridge.poll_commands()) == 1
+    h.fly(Stage(1, "INITIALISE"))
+    h.instrument = 0
+    h.tick()
+    assert results(h.command(300, 0, confirmation=2)) == [(ACCEPTED, 0)]  # the final result, again
+    assert h.bridge.poll_commands() == []
+    # A fresh command (confirmation 0) is a new request: now the mission is running.
+    assert results(h.command(300, 0)) == [TEMP]
+
+
+def test_command_int_duplicates_are_recognised(harness):
+    """COMMAND_INT has no confirmation: an identical one inside the window is a retry."""
+    h = harness()
+    h.fly(Stage(3, "INSPECT"))
+    h.tick()
+    for _ in range(2):
+        before = h.rx_count()
+        h.gcs.mav.command_int_send(1, 1, 0, 21, 0, 0, 0, 0, 0, 0, 0, 0, 0)
+        h.wait_delivered(before)
+        assert results(h.acks_after_tick(21)) == [(IN_PROGRESS, 0)]
+    assert [c.kind for c in h.bridge.poll_commands()] == [CommandKind.LAND]
+
+
+def test_land_and_return_home_acks_depend_on_the_flight_state(harness):
+    """NAV_LAND on the ground DENIED; in the air IN_PROGRESS -> ACCEPTED; RTL ignored by the tree -> FAILED."""
+    h = harness(command_timeout_s=2.0)
+    h.tick()
+    assert results(h.command(21)) == [DENIED]
+    assert any("land denied: on the ground" in t for t in h.texts())
+    h.fly(Stage(3, "INSPECT"))
+    h.tick()
+    assert results(h.command(21)) == [(IN_PROGRESS, 0)]
+    h.landed = LandedState.LANDING
+    assert results(h.acks_after_tick(21)) == [(ACCEPTED, 100)]
+    h.landed = LandedState.IN_AIR
+    assert results(h.command(20)) == [(IN_PROGRESS, 0)]
+    h.tick(int(2.0 * 30) - 2)  # the tree never switches to GO_HOME
+    assert results([m for m in h.of_type("COMMAND_ACK") if m.command == 20]) == [(IN_PROGRESS, 0)]
+    h.tick(3)
+    assert results([m for m in h.of_type("COMMAND_ACK") if m.command == 20]) == [(IN_PROGRESS, 0), FAILED]
+    assert "return_home not carried out (timeout)" in h.texts()
+    assert [c.kind for c in h.bridge.poll_commands()] == [CommandKind.LAND, CommandKind.RETURN_HOME]
+
+
+def test_arm_disarm_force_and_flight_termination(harness):
+    """Disarm in flight DENIED; with 21196 an emergency stop, ACCEPTED; DO_FLIGHTTERMINATION ACCEPTED."""
+    h = harness()
+    h.tick()
+    assert results(h.command(400, 1)) == [(ACCEPTED, 0)]
+    h.fly(Stage(2, "DETECT"))
+    h.tick()
+    assert results(h.command(400, 1)) == [DENIED]
+    assert results(h.command(400, 0)) == [DENIED]
+    assert results(h.command(400, 0, 21196)) == [(ACCEPTED, 0)]
+    assert results(h.command(185, 1)) == [(ACCEPTED, 0)]
+    assert results(h.command(185, 0)) == [DENIED]
+    kinds = [c.kind for c in h.bridge.poll_commands()]
+    assert kinds == [CommandKind.ARM, CommandKind.EMERGENCY_STOP, CommandKind.FLIGHT_TERMINATION]
+
+
+def test_set_mode_user_commands_and_unknown_ids(harness):
+    """DO_SET_MODE to a stage, USER_1 instrument bounds, USER_2 call/release, unknown -> UNSUPPORTED."""
+    h = harness(instrument_count=3)
+    h.fly(Stage(2, "DETECT"))
+    h.tick()
+    assert results(h.command(176, 1, 4)) == [(IN_PROGRESS, 0)]  # GO_HOME
+    h.stage = Stage(4, "GO_HOME")
+    assert results(h.acks_after_tick(176)) == [(ACCEPTED, 100)]
+    assert results(h.command(176, 1, 42)) == [DENIED]  # not a stage
+    assert results(h.command(176, 0, 4)) == [DENIED]  # custom-mode flag missing
+    assert results(h.command(31010, 5)) == [DENIED]  # 3 instruments: 0..2
+    assert results(h.command(31010, 1.5)) == [DENIED]
+    h.stage = Stage(2, "DETECT")
+    h.tick()
+    assert results(h.command(31010, 2)) == [(IN_PROGRESS, 0)]
+    assert results(h.command(31011, 0)) == [DENIED]  # no teacher call to release
+    assert results(h.command(31011, 1)) == [(IN_PROGRESS, 0)]
+    assert results(h.command(183, 1, 1500)) == [UNSUPPORTED]  # DO_SET_SERVO
+    cmds = h.bridge.poll_commands()
+    assert [(c.kind, dict(c.params)) for c in cmds] == [
+        (CommandKind.SET_STAGE, {"stage": 4}),
+        (CommandKind.INSPECT_INSTRUMENT, {"instrument": 2}),
+        (CommandKind.CALL_TEACHER, {}),
+    ]
+    assert [c.id for c in cmds] == sorted(c.id for c in cmds)
+
+
+def test_commands_for_another_system_are_ignored(harness):
+    """A COMMAND_LONG addressed to system 2 gets no ACK and no effect."""
+    h = harness()
+    h.tick()
+    assert h.command(300, 0, target=2) == []
+    assert h.bridge.poll_commands() == []
+
+
+def test_a_custom_policy_decides_acceptance(harness):
+    """The executive's policy object is what says ACCEPTED or TEMPORARILY_REJECTED."""
+
+    class OnlyLand:
+        def verdict(self, command, snapshot):
+            if command.kind is CommandKind.LAND:
+                return Verdict(MavResult.ACCEPTED)
+            return Verdict(MavResult.TEMPORARILY_REJECTED, "busy")
+
+        def effect_seen(self, command, snapshot):
+            return True
+
+    h = harness(policy=OnlyLand())
+    h.tick()
+    assert results(h.command(21)) == [(ACCEPTED, 0)]
+    assert results(h.command(20)) == [TEMP]
+    assert [c.kind for c in h.bridge.poll_commands()] == [CommandKind.LAND]

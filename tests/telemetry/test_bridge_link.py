@@ -1,0 +1,171 @@
+"""Loopback: parameters, broken packets, signing, the ground-link watch and the .tlog."""
+
+from __future__ import annotations
+
+import hashlib
+import shutil
+import socket
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from labdrone.telemetry import Stage
+
+pytestmark = pytest.mark.network
+
+
+def _param_values(h) -> dict:
+    return {m.param_id: m for m in h.of_type("PARAM_VALUE")}
+
+
+def test_param_list_set_applied_and_refused(harness, tuning_params):
+    """PARAM_REQUEST_LIST lists all with count/index; in-bounds set applied; out-of-bounds keeps the old value."""
+    h = harness(params=tuning_params)
+    h.tick()
+    before = h.rx_count()
+    h.gcs.mav.param_request_list_send(1, 1)
+    h.wait_delivered(before)
+    h.tick()
+    values = _param_values(h)
+    names = list(tuning_params)
+    assert set(values) == set(names) and "GCS_TIMEOUT" in values
+    assert {v.param_count for v in values.values()} == {len(names)}
+    assert sorted(v.param_index for v in values.values()) == list(range(len(names)))
+    assert values["SEARCH_STEPS"].param_type == 6 and values["PID_X_KP"].param_type == 9
+
+    def param_set(name, value):
+        start = len(h.received)
+        before = h.rx_count()
+        h.gcs.mav.param_set_send(1, 1, name.encode(), value, 9)
+        h.wait_delivered(before)
+        h.tick()
+        return [m for _, m in h.received[start:] if m.get_type() == "PARAM_VALUE" and m.param_id == name]
+
+    reply = param_set("PID_X_KP", 1.25)
+    assert [r.param_value for r in reply] == [1.25]
+    assert tuning_params.get("PID_X_KP") == 1.25
+    version = tuning_params.version
+    reply = param_set("PID_X_KP", 7.0)  # bound is [0, 2]
+    assert [r.param_value for r in reply] == [1.25]
+    assert tuning_params.get("PID_X_KP") == 1.25 and tuning_params.version == version
+    assert any("PARAM_SET PID_X_KP: 7 outside [0, 2] 1/s" in t for t in h.texts())
+    reply = param_set("SEARCH_STEPS", 12.5)  # INT32 must be whole
+    assert [r.param_value for r in reply] == [12.0]
+    reply = param_set("NO_SUCH", 1.0)
+    assert reply == [] and any("unknown parameter 'NO_SUCH'" in t for t in h.texts())
+    before = h.rx_count()
+    h.gcs.mav.param_request_read_send(1, 1, b"INSP_TIME", -1)
+    h.wait_delivered(before)
+    start = len(h.received)
+    h.tick()
+    assert [m.param_value for _, m in h.received[start:] if m.get_type() == "PARAM_VALUE"] == [10.0]
+
+
+def test_garbage_truncated_and_oversized_packets_do_not_stop_the_bridge(harness):
+    """Random bytes, a cut frame, a bad CRC and a 10 kB datagram are counted; commands still work."""
+    h = harness()
+    h.tick()
+    rng = np.random.default_rng(6)
+    frame = h.gcs.mav.command_long_encode(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0).pack(h.gcs.mav)
+    bad_crc = bytearray(frame)
+    bad_crc[-1] ^= 0xFF
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.bind(("127.0.0.1", 0))
+    dest = ("127.0.0.1", h.bridge.link.local_port)
+    datagrams = [
+        bytes(rng.integers(0, 256, 300, dtype=np.uint8).tolist()).replace(b"\xfd", b"\x00").replace(b"\xfe", b"\x00"),
+        frame[:20],
+        bytes(bad_crc),
+        bytes(rng.integers(0, 256, 10_000, dtype=np.uint8).tolist()),
+    ]
+    for d in datagrams:
+        before = h.rx_count()
+        raw.sendto(d, dest)
+        h.wait_delivered(before)
+    raw.close()
+    st = h.bridge.stats()
+    assert st.rx_bad >= 2  # the garbage run and the bad CRC
+    assert st.rx_truncated == 1
+    assert st.rx_oversized == 1
+    assert st.rx_packets == 0  # none of them was taken for a message
+    h.fly(Stage(3, "INSPECT"))
+    h.tick()
+    assert [a.result for a in h.command(21)] == [5]  # the link still works
+    h.tick(31)
+    sys_status = h.of_type("SYS_STATUS")[-1]
+    assert sys_status.errors_comm == st.rx_bad + 2 and sys_status.drop_rate_comm > 0
+
+
+def test_signed_mode_refuses_unsigned_commands_while_telemetry_flows(harness):
+    """With a key: unsigned COMMAND_LONG gets no ACK and no effect; a signed one works; telemetry is signed."""
+    key = hashlib.sha256(b"labdrone test passphrase").digest()
+    h = harness(signing_key=key)
+    h.fly(Stage(3, "INSPECT"))
+    h.tick(30)
+    hb = h.of_type("HEARTBEAT")
+    assert hb and all(m.get_signed() is False for m in hb)  # our GCS has no key: it cannot verify...
+    # ...but the frames carry a signature: the incompat flag is set on every one.
+    assert all(m.get_msgbuf()[2] & 0x01 for m in hb)
+    assert h.command(21) == []
+    assert h.bridge.poll_commands() == []
+    assert h.bridge.stats().rx_unsigned_refused == 1
+    n_att = len(h.of_type("ATTITUDE"))
+    h.tick(30)
+    assert len(h.of_type("ATTITUDE")) > n_att  # telemetry keeps flowing
+    assert any("refused 1 unsigned" in t for t in h.texts())
+    # A ground station with a wrong key is refused too; with the right key it is obeyed.
+    h.gcs.setup_signing(hashlib.sha256(b"wrong").digest(), sign_outgoing=True)
+    assert h.command(21) == []
+    h.gcs.setup_signing(key, sign_outgoing=True)
+    assert [a.result for a in h.command(21)] == [5]
+    assert h.of_type("COMMAND_ACK")[-1].get_signed() is True  # verified by the ground's key now
+
+
+def test_ground_link_lost_only_after_a_ground_station_was_seen(harness):
+    """No GCS yet: never lost. After a GCS heartbeat, > 5 s of silence is lost; a new heartbeat restores."""
+    h = harness()
+    h.tick(200)
+    assert not h.bridge.ground_link_lost(h.clock.now())
+    h.heartbeat()
+    h.tick()
+    t_hb = h.clock.now()
+    assert "Ground station 255:190 connected" in h.texts()
+    assert not h.bridge.ground_link_lost(t_hb + 5.0)
+    assert h.bridge.ground_link_lost(t_hb + 5.01)
+    h.tick(int(5.2 * 30))
+    assert "Ground link lost" in h.texts()
+    h.heartbeat()
+    h.tick()
+    assert not h.bridge.ground_link_lost(h.clock.now())
+
+
+def _mavlogdump() -> list[str]:
+    exe = shutil.which("mavlogdump.py") or str(Path(sys.executable).with_name("mavlogdump.py"))
+    return [sys.executable, exe]
+
+
+def test_tlog_records_sent_and_received_and_reads_back_with_mavlogdump(harness, tmp_path):
+    """mavlogdump.py decodes the .tlog: our HEARTBEATs and ATTITUDEs, and the ground's COMMAND_LONG."""
+    h = harness()
+    h.fly(Stage(3, "INSPECT"))
+    h.tick(60)
+    h.command(21)
+    h.tick(5)
+    sent_att = len(h.of_type("ATTITUDE"))
+    h.close()
+    out = subprocess.run(
+        _mavlogdump() + ["--dialect", "development", "--format", "csv", "--types", "ATTITUDE", str(h.tlog)],
+        capture_output=True, text=True, timeout=60, check=True,
+    ).stdout.strip().splitlines()
+    assert out[0].startswith("timestamp,") and "roll" in out[0]
+    assert len(out) - 1 == sent_att
+    dump = subprocess.run(
+        _mavlogdump() + ["--dialect", "development", "--types", "HEARTBEAT,COMMAND_LONG,COMMAND_ACK", str(h.tlog)],
+        capture_output=True, text=True, timeout=60, check=True,
+    ).stdout
+    assert dump.count("HEARTBEAT {type : 2") == 3  # t = 0, 1, 2 s
+    assert dump.count("COMMAND_LONG {target_system : 1, target_component : 1, command : 21") == 1
+    assert dump.count("COMMAND_ACK {command : 21, result : 5") == 1
