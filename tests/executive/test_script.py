@@ -1,0 +1,104 @@
+"""The script language: values against hand-computed oracles, and rejections with a column."""
+
+import pytest
+
+from labdrone.behaviours.blackboard import Blackboard
+from labdrone.executive.script import ScriptError, compile_script
+
+
+def run(code, **entries):
+    bb = Blackboard()
+    for k, v in entries.items():
+        bb.set(k, v)
+    return compile_script(code).run(bb), bb
+
+
+@pytest.mark.parametrize("code, expected", [
+    ("1 + 2 * 3", 7),
+    ("(1 + 2) * 3", 9),
+    ("7 / 2", 3.5),
+    ("-3 + +1", -2),
+    ("0x10 + 1", 17),
+    ("2.5e1", 25.0),
+    ("1 < 2 && 2 <= 2", True),
+    ("1 > 2 || !(3 != 3)", True),
+    ("true and not false", True),
+    ("3 == 3.0", True),
+    ("'abc' == 'abc'", True),
+    ("'a' .. 'b' .. 1", "ab1"),
+    ("1 < 2 ? 'yes' : 'no'", "yes"),
+    ("false || false ? 1 : 2", 2),
+])
+def test_expressions_match_oracle(code, expected):
+    """Arithmetic, comparisons, logic, concatenation and ?: give the values C-like precedence gives."""
+    value, _ = run(code)
+    assert value == expected and type(value) is type(expected)
+
+
+def test_assignments_and_sequences():
+    """:= creates, = and compound forms update, ';' sequences run in order, last value returned."""
+    value, bb = run("a := 2; b := a * 10; a += 3; b -= a; b *= 2; b /= 4; a = 'x'")
+    assert bb.get("a") == "x"
+    assert bb.get("b") == pytest.approx((20 - 5) * 2 / 4)
+    assert value == "x"
+
+
+def test_string_entries_read_as_numbers_and_booleans():
+    """Entries written as strings (SetBlackboard) are used as numbers/booleans where needed."""
+    assert run("n + 1", n="41")[0] == 42
+    assert run("ok && 1 < 2", ok="true")[0] is True
+    assert run("level > 0.5", level="0.75")[0] is True
+
+
+def test_root_scope_reference():
+    """@name reads and writes the root scope from a child scope."""
+    root = Blackboard()
+    root.set("count", 1)
+    child = Blackboard(parent=root)
+    compile_script("@count += 4; local := @count").run(child)
+    assert root.get("count") == 5 and child.get("local") == 5 and not root.contains("local")
+
+
+@pytest.mark.parametrize("code, column", [
+    ("a & b", 3),
+    ("a | b", 3),
+    ("x ^ 2", 3),
+    ("foo(1)", 4),
+    ("a < b < c", 7),
+    ("1 +", 4),
+    ("(1 + 2", 7),
+    ("a.b", 2),
+    ("", 1),
+    ("1 2", 3),
+    ("x = ", 5),
+    ("[1]", 1),
+    ("a % 2", 3),
+])
+def test_unsupported_syntax_is_rejected_with_column(code, column):
+    """Everything outside the grammar fails to compile, naming the column of the problem."""
+    with pytest.raises(ScriptError) as info:
+        compile_script(code)
+    assert info.value.column == column
+
+
+@pytest.mark.parametrize("code, entries, fragment", [
+    ("missing + 1", {}, "has not been written"),
+    ("x = 1", {}, "does not exist"),
+    ("1 / 0", {}, "division by zero"),
+    ("'a' + 1", {}, "expected a number"),
+    ("true < false", {}, "cannot order"),
+    ("s && true", {"s": "maybe"}, "expected a boolean"),
+])
+def test_runtime_errors_are_script_errors(code, entries, fragment):
+    """Type errors, missing entries and division by zero raise ScriptError, nothing else."""
+    with pytest.raises(ScriptError, match=fragment):
+        run(code, **entries)
+
+
+def test_deep_nesting_is_bounded():
+    """Absurdly nested input is rejected instead of exhausting the Python stack."""
+    compile_script("(" * 20 + "1" + ")" * 20)
+    with pytest.raises(ScriptError, match="nested deeper"):
+        compile_script("(" * 500 + "1" + ")" * 500)
+    with pytest.raises(ScriptError, match="nested deeper"):
+        compile_script("!" * 500 + "true")
