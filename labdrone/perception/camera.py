@@ -176,7 +176,9 @@ class CameraModel:
         p = check_points2d("pixels", pixels)
         if not self.has_distortion:
             return p.copy()
-        out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.distortion, P=self.K)
+        # The default 5 fixed-point iterations leave 0.02 px at the corners of this strong lens.
+        criteria = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-9)
+        out = cv2.undistortPoints(p.reshape(-1, 1, 2), self.K, self.distortion, R=None, P=self.K, criteria=criteria)
         return out.reshape(-1, 2)
 
     def distort_points(self, ideal_pixels: Any) -> NDArray[np.float64]:

@@ -9,6 +9,7 @@ isolate the algorithms from the renderer.
 from __future__ import annotations
 
 import math
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -119,3 +120,10 @@ def panel() -> Template:
 @pytest.fixture
 def background() -> np.ndarray:
     return draw_background(np.random.default_rng(11))
+
+
+@pytest.fixture
+def synth() -> SimpleNamespace:
+    """The frame-making helpers of this module (test modules cannot import conftest directly
+    under --import-mode=importlib)."""
+    return SimpleNamespace(render=render, view_pose=view_pose, draw_background=draw_background, draw_panel=draw_panel)

@@ -1,0 +1,56 @@
+"""CameraModel: intrinsics, projection, undistortion, configuration."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from labdrone.lab import load_lab, default_lab_path
+from labdrone.perception.camera import CameraModel
+
+
+def test_front_default_is_the_ardrone2_calibration():
+    """The default front camera carries ardrone_autonomy's 640x360 calibration."""
+    cam = CameraModel.ardrone2_front()
+    assert (cam.width, cam.height) == (640, 360)
+    np.testing.assert_allclose(cam.K, [[569.883, 0, 331.403], [0, 568.007, 135.879], [0, 0, 1]])
+    np.testing.assert_allclose(cam.distortion, [-0.52663, 0.27436, 0.021143, -0.0063942, 0.0])
+    np.testing.assert_allclose(cam.K @ cam.K_inv, np.eye(3), atol=1e-12)
+
+
+def test_projection_of_a_pinhole_matches_the_closed_form():
+    """Without distortion a point (x, y, z) projects to (fx x / z + cx, fy y / z + cy)."""
+    cam = CameraModel.ardrone2_front().without_distortion()
+    p = np.array([[0.1, -0.2, 2.0], [0.0, 0.0, 1.0]])
+    expected = np.column_stack([cam.fx * p[:, 0] / p[:, 2] + cam.cx, cam.fy * p[:, 1] / p[:, 2] + cam.cy])
+    np.testing.assert_allclose(cam.project(p), expected, atol=1e-12)
+
+
+def test_undistort_inverts_distort_over_the_image():
+    """undistort_points(distort_points(p)) == p to 1e-3 px over the AR.Drone's fisheye-like lens."""
+    cam = CameraModel.ardrone2_front()
+    u, v = np.meshgrid(np.linspace(60, 580, 9), np.linspace(40, 320, 7))
+    ideal = np.column_stack([u.ravel(), v.ravel()])
+    observed = cam.distort_points(ideal)
+    assert np.abs(observed - ideal).max() > 5.0  # the lens really distorts (tens of px at the edges)
+    np.testing.assert_allclose(cam.undistort_points(observed), ideal, atol=1e-3)  # iterative solver
+
+
+def test_from_config_reads_the_lab_cameras():
+    """from_config takes labdrone.lab.CameraConfig (front and bottom of the default lab)."""
+    lab = load_lab(default_lab_path())
+    front = CameraModel.from_config(lab.front_camera)
+    bottom = CameraModel.from_config(lab.bottom_camera)
+    np.testing.assert_allclose(front.K, lab.front_camera.K)
+    np.testing.assert_allclose(front.distortion, lab.front_camera.dist_coeffs)
+    assert (bottom.width, bottom.height, bottom.name) == (320, 240, "bottom")
+
+
+def test_invalid_intrinsics_are_refused_with_the_field_named():
+    """A non-positive focal length or a wrong distortion length raises ValueError naming the field."""
+    with pytest.raises(ValueError, match="fx"):
+        CameraModel(640, 360, -1.0, 500.0, 320.0, 180.0)
+    with pytest.raises(ValueError, match="distortion"):
+        CameraModel(640, 360, 500.0, 500.0, 320.0, 180.0, np.zeros(4))
+    with pytest.raises(ValueError, match="z > 0"):
+        CameraModel.ardrone2_front().project([0.0, 0.0, -1.0])
