@@ -235,6 +235,9 @@ class VisualPose:
         In [0, 1], the source's own confidence.
     source : str
         Which localiser produced it (e.g. "sim_slam_sensor", "marker_board").
+    map_id : int
+        Which map the pose is in; it changes when the source re-initialises (a new map has a new,
+        unknown scale and origin: the map-scale estimate must start again).
     """
 
     t_capture: float
@@ -243,3 +246,4 @@ class VisualPose:
     tracking: bool
     quality: float
     source: str
+    map_id: int = 0
