@@ -86,7 +86,7 @@ class ParamSpec:
                     )
         if not self.minimum <= self.default <= self.maximum:
             raise ParamError(
-                f"ParamSpec {self.name}: default {self.default} outside [{self.minimum}, {self.maximum}]"
+                f"ParamSpec {self.name}: default {self.default:g} outside [{self.minimum:g}, {self.maximum:g}]"
             )
 
 
