@@ -27,6 +27,7 @@ from labdrone.telemetry.snapshot import (
     Stage,
     VehicleSnapshot,
     custom_mode_map,
+    install_custom_mode_map,
 )
 from labdrone.telemetry.streams import DEFAULT_RATES_HZ
 from labdrone.telemetry.tlog import TlogWriter
@@ -60,6 +61,7 @@ __all__ = [
     "Stage",
     "VehicleSnapshot",
     "custom_mode_map",
+    "install_custom_mode_map",
     "DEFAULT_RATES_HZ",
     "TlogWriter",
 ]

@@ -8,9 +8,11 @@ installed for MAVProxy by `custom_mode_map`).
 
 from __future__ import annotations
 
+import json
 import math
 from dataclasses import dataclass, field
 from enum import IntEnum
+from pathlib import Path
 from types import MappingProxyType
 from typing import Mapping
 
@@ -24,6 +26,7 @@ __all__ = [
     "LabOrigin",
     "VehicleSnapshot",
     "custom_mode_map",
+    "install_custom_mode_map",
     "check_stage_map",
 ]
 
@@ -68,6 +71,28 @@ def custom_mode_map(stages: Mapping[int, str] = DEFAULT_STAGES) -> dict[str, dic
     pymavlink keys it by MAV_TYPE (2 = quadrotor), then by custom_mode, both as strings.
     """
     return {"2": {str(mode): name for mode, name in sorted(check_stage_map(stages).items())}}
+
+
+def install_custom_mode_map(
+    directory: str | Path | None = None, *, stages: Mapping[int, str] = DEFAULT_STAGES
+) -> Path:
+    """Write `custom_mode_map` to ``directory/custom_mode_map.json`` (default ``~/.pymavlink``).
+
+    pymavlink reads it when ``mavutil`` is imported, so MAVProxy started afterwards prints
+    "Mode INSPECT" instead of ArduCopter names. An existing map for other vehicle types is kept.
+    """
+    folder = Path(directory) if directory is not None else Path.home() / ".pymavlink"
+    folder.mkdir(parents=True, exist_ok=True)
+    path = folder / "custom_mode_map.json"
+    data: dict = {}
+    if path.exists():
+        try:
+            data = json.loads(path.read_text())
+        except json.JSONDecodeError as exc:
+            raise ValueError(f"{path}: existing custom mode map is not valid JSON ({exc})") from exc
+    data.update(custom_mode_map(stages))
+    path.write_text(json.dumps(data, indent=2) + "\n")
+    return path
 
 
 @dataclass(frozen=True)

@@ -84,6 +84,7 @@ _NAVDATA_SENSORS = (
 _VISION = M.MAV_SYS_STATUS_SENSOR_VISION_POSITION
 _TRACKER = M.MAV_SYS_STATUS_SENSOR_XY_POSITION_CONTROL  # object-relative position control
 _BATTERY = M.MAV_SYS_STATUS_SENSOR_BATTERY
+_AHRS = M.MAV_SYS_STATUS_AHRS  # the EKF
 _U16_UNKNOWN = 65535
 
 
@@ -258,13 +259,15 @@ class StreamEncoder:
     def sys_status(self, s: VehicleSnapshot) -> mavlink2.MAVLink_message:
         """SYS_STATUS: navdata / vision / tracker / battery health; battery % (voltage unknown)."""
         h = s.health
-        present = _NAVDATA_SENSORS | _VISION | _TRACKER | _BATTERY
-        enabled = _NAVDATA_SENSORS | _VISION | _BATTERY | (_TRACKER if h.tracker_enabled else 0)
+        present = _NAVDATA_SENSORS | _VISION | _TRACKER | _BATTERY | _AHRS
+        enabled = _NAVDATA_SENSORS | _VISION | _BATTERY | _AHRS | (_TRACKER if h.tracker_enabled else 0)
         healthy = (
-            (_NAVDATA_SENSORS if h.navdata else 0)
+            M.MAV_SYS_STATUS_GEOFENCE  # no fence, so never breached (MAVProxy reads 0 as "fence breach")
+            | (_NAVDATA_SENSORS if h.navdata else 0)
             | (_VISION if h.vision else 0)
             | (_TRACKER if h.tracker or not h.tracker_enabled else 0)
             | (0 if s.battery_low else _BATTERY)
+            | (_AHRS if s.estimate is not None else 0)
         )
         drop_cpct, errors = self._link_quality()
         return self.mav.sys_status_encode(
