@@ -132,6 +132,33 @@ class EccAligner:
         sy = img.shape[0] / self.template.height_px
         return img, pixel_scaling(sx, sy)
 
+    def correlation(self, image: NDArray[np.uint8], h: NDArray[np.float64]) -> float:
+        """Normalised correlation (thesis eq. 3.13, means removed) of the template and the image
+        warped back by ``h``, at the resolution ECC's finest level uses, without ECC's smoothing;
+        only template pixels that fall inside the image count. In [-1, 1]; -1 when nothing is
+        visible. A stricter check than ECC's own value, which 8 free parameters can inflate on
+        clutter."""
+        h = np.asarray(h, dtype=float)
+        corners = cv2.perspectiveTransform(self.template.corners_px.reshape(-1, 1, 2), h).reshape(-1, 2)
+        if not np.all(np.isfinite(corners)):
+            return -1.0
+        width = 0.5 * (np.linalg.norm(corners[1] - corners[0]) + np.linalg.norm(corners[2] - corners[3]))
+        tpl, s_tpl = self._template_at(int(max(self.min_level_width_px, min(self.max_template_width_px, round(width)))))
+        w = h @ np.linalg.inv(s_tpl)
+        size = (tpl.shape[1], tpl.shape[0])
+        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
+        warped = cv2.warpPerspective(image, w, size, flags=flags)
+        valid = cv2.warpPerspective(np.full(image.shape[:2], 255, np.uint8), w, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
+        m = valid > 0
+        if int(m.sum()) < 64:
+            return -1.0
+        a = warped[m].astype(np.float64)
+        b = tpl[m].astype(np.float64)
+        a -= a.mean()
+        b -= b.mean()
+        den = math.sqrt(float(a @ a) * float(b @ b))
+        return float(a @ b) / den if den > 0.0 else -1.0
+
     def align(self, image: NDArray[np.uint8], h_init: NDArray[np.float64]) -> EccResult:
         """Refine ``h_init`` (template px -> image px) on a grayscale uint8 image (H, W)."""
         h_init = np.asarray(h_init, dtype=float)

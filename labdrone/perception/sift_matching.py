@@ -27,7 +27,8 @@ class SiftMatch:
     Attributes
     ----------
     found : bool
-        At least ``min_inliers`` RANSAC inliers.
+        At least ``min_inliers`` RANSAC inliers, spread over the template (``min_spread``), and a
+        homography that maps the template to a convex, non-mirrored quadrilateral.
     homography : ndarray (3, 3) or None
         Full-resolution template pixels to image pixels (None when no model could be fitted).
     inliers : int
@@ -63,6 +64,8 @@ class SiftMatcher:
         RANSAC reprojection threshold (px).
     max_image_features : int
         Cap on the image keypoints (strongest kept; 0 = no cap).
+    min_spread : float
+        Smallest area of the inliers' convex hull, as a fraction of the template's area.
     """
 
     def __init__(
@@ -74,6 +77,7 @@ class SiftMatcher:
         min_inliers: int = 8,
         ransac_px: float = 3.0,
         max_image_features: int = 1500,
+        min_spread: float = 0.1,
     ) -> None:
         if not 0.0 < ratio < 1.0 or min_inliers < 4:
             raise ValueError(f"SiftMatcher: need 0 < ratio < 1 and min_inliers >= 4; got {ratio}, {min_inliers}")
@@ -81,6 +85,7 @@ class SiftMatcher:
         self.ratio = float(ratio)
         self.min_inliers = int(min_inliers)
         self.ransac_px = float(ransac_px)
+        self.min_spread = float(min_spread)
         width = int(min(template_width_px, template.width_px))
         small = template.resized(width) if width != template.width_px else template
         self._s_tpl = pixel_scaling(small.width_px / template.width_px, small.height_px / template.height_px)
@@ -117,4 +122,27 @@ class SiftMatcher:
         rms = float(np.sqrt(np.mean(np.sum((proj - dst[inl]) ** 2, axis=1)))) if n_in else float("inf")
         h = h_small @ self._s_tpl
         h /= h[2, 2]
-        return SiftMatch(n_in >= self.min_inliers, h, n_in, len(good), rms)
+        found = n_in >= self.min_inliers and self._well_spread(src[inl]) and _convex_image(h, self.template)
+        return SiftMatch(found, h, n_in, len(good), rms)
+
+    def _well_spread(self, tpl_pts: NDArray[np.float32]) -> bool:
+        """Inliers covering a tenth of the template at least: eight matches bunched on one
+        repeated feature (a screw, a corner) are not evidence of the whole object."""
+        if len(tpl_pts) < 3:
+            return False
+        hull = cv2.convexHull(tpl_pts.reshape(-1, 1, 2))
+        area = float(cv2.contourArea(hull))
+        tw = self.template.width_px * self._s_tpl[0, 0]
+        th = self.template.height_px * self._s_tpl[1, 1]
+        return area >= self.min_spread * tw * th
+
+
+def _convex_image(h: NDArray[np.float64], template: Template) -> bool:
+    """The template's corners map in front of the camera to a convex quadrilateral, same orientation."""
+    c = np.column_stack([template.corners_px, np.ones(4)]) @ h.T
+    if np.any(c[:, 2] <= 0.0):
+        return False
+    q = c[:, :2] / c[:, 2:3]
+    e = np.roll(q, -1, axis=0) - q
+    cross = e[:, 0] * np.roll(e, -1, axis=0)[:, 1] - e[:, 1] * np.roll(e, -1, axis=0)[:, 0]
+    return bool(np.all(cross > 0.0))

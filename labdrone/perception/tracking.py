@@ -77,7 +77,8 @@ class TrackResult:
         alpha test); ecc: the ECC correlation; sift: the number of RANSAC inliers (thesis N test).
         0 when lost.
     correlation : float
-        ECC correlation of the final homography (every found frame is ECC-refined), 0 when lost.
+        Verification correlation of the final (ECC-refined) homography: template vs. the image
+        warped back (`EccAligner.correlation`), 0 when lost.
     homography : ndarray (3, 3) or None
         Template pixels to ideal image pixels (module docstring); None when lost.
     pose : ObjectPose or None
@@ -136,9 +137,11 @@ class TrackerParams:
         Loss when consecutive poses differ by more (thesis D = 30 cm, beta = 15 deg; the angle is
         the full rotation angle, which bounds each of the roll, pitch, yaw differences).
     min_track_correlation : float
-        Lowest ECC correlation accepted while tracking.
+        Lowest verification correlation (`EccAligner.correlation`: template vs. the image warped
+        back, unsmoothed) accepted while tracking; low enough for a partly occluded object.
     min_detect_correlation : float
-        Lowest ECC correlation accepted to confirm a new detection (guards false detections).
+        The same, to confirm a new detection: high, because a false detection is worse than a
+        late one (8 free ECC parameters fit clutter up to about 0.84 on our cluttered frames).
     template_threshold : float
         Template matching alpha (thesis 0.8).
     sift_ratio : float
@@ -158,8 +161,8 @@ class TrackerParams:
     near_distance_m: float = 1.2
     jump_distance_m: float = 0.30
     jump_angle_deg: float = 15.0
-    min_track_correlation: float = 0.6
-    min_detect_correlation: float = 0.75
+    min_track_correlation: float = 0.5
+    min_detect_correlation: float = 0.85
     template_threshold: float = 0.8
     sift_ratio: float = 0.8
     sift_min_inliers: int = 8
@@ -247,24 +250,26 @@ class PlanarTracker:
         return gray
 
     def _verify(self, gray: NDArray[np.uint8], h_init: NDArray[np.float64], min_corr: float
-                ) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, str]:
-        """ECC-refine, check plausibility and compute the pose: (h, pose, rho, reason)."""
+                ) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, float, str]:
+        """ECC-refine, check correlation and plausibility, compute the pose:
+        (h, pose, ECC rho, verification correlation, reason)."""
         res = self.ecc.align(gray, h_init)
         if not res.converged:
-            return None, None, 0.0, res.reason
-        if res.correlation < min_corr:
-            return None, None, res.correlation, f"ECC correlation {res.correlation:.2f} < {min_corr:.2f}"
+            return None, None, 0.0, 0.0, res.reason
+        corr = self.ecc.correlation(gray, res.homography)
+        if corr < min_corr:
+            return None, None, res.correlation, corr, f"correlation {corr:.2f} < {min_corr:.2f}"
         why = check_homography_geometry(res.homography, self.template, self.model, self.params.limits)
         if why:
-            return None, None, res.correlation, why
+            return None, None, res.correlation, corr, why
         pose = pose_from_homography(res.homography, self.template, self.model,
                                     corner_sigma_px=self.params.corner_sigma_px)
         why = check_pose_geometry(pose, self.params.limits)
         if why:
-            return None, None, res.correlation, why
-        return res.homography, pose, res.correlation, ""
+            return None, None, res.correlation, corr, why
+        return res.homography, pose, res.correlation, corr, ""
 
-    def _result(self, status: TrackStatus, method: TrackMethod, score: float, rho: float,
+    def _result(self, status: TrackStatus, method: TrackMethod, score: float, corr: float,
                 h: NDArray[np.float64] | None, pose: ObjectPose | None, t0: float, reason: str) -> TrackResult:
         if h is not None and pose is not None:
             self._h, self._pose, self._last_distance = h, pose, pose.distance
@@ -275,19 +280,19 @@ class PlanarTracker:
             self._h = None
             self._pose = None
             corners = None
-        return TrackResult(status, method, float(score), float(rho), h, pose, corners, self._timer() - t0, reason)
+        return TrackResult(status, method, float(score), float(corr), h, pose, corners, self._timer() - t0, reason)
 
     def _try_template(self, gray, predicted_distance):
-        """(h, pose, score, rho, reason) of the best verified template candidate."""
+        """(h, pose, score, correlation, reason) of the best verified template candidate."""
         cands = self.detector.detect_candidates(gray, predicted_distance=predicted_distance)
         best_score = cands[0].score if cands else -1.0
         reasons = []
         for det in cands[: self.params.max_candidates]:
             if not det.detected:
                 break
-            h, pose, rho, why = self._verify(gray, det.homography, self.params.min_detect_correlation)
+            h, pose, _, corr, why = self._verify(gray, det.homography, self.params.min_detect_correlation)
             if h is not None:
-                return h, pose, det.score, rho, ""
+                return h, pose, det.score, corr, ""
             reasons.append(why)
         if best_score < self.params.template_threshold:
             return None, None, 0.0, 0.0, (
@@ -299,10 +304,10 @@ class PlanarTracker:
         m = self.sift.match(gray)
         if not m.found:
             return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers < {self.params.sift_min_inliers}"
-        h, pose, rho, why = self._verify(gray, m.homography, self.params.min_detect_correlation)
+        h, pose, _, corr, why = self._verify(gray, m.homography, self.params.min_detect_correlation)
         if h is None:
             return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers but {why}"
-        return h, pose, float(m.inliers), rho, ""
+        return h, pose, float(m.inliers), corr, ""
 
     # ------------------------------------------------------------------ the loop
     def process(
@@ -335,14 +340,14 @@ class PlanarTracker:
             ref_pose = self._pose
             if predicted_homography is not None:
                 ref_pose = pose_from_homography(h_start, self.template, self.model, refine=False)
-            h, pose, rho, why = self._verify(gray, h_start, p.min_track_correlation)
+            h, pose, rho, corr, why = self._verify(gray, h_start, p.min_track_correlation)
             if h is not None and ref_pose is not None:
                 dt, da = pose_difference(pose.camera_to_object, ref_pose.camera_to_object)
                 if dt > p.jump_distance_m or da > math.radians(p.jump_angle_deg):
                     why = f"pose jumped {100 * dt:.0f} cm / {math.degrees(da):.0f} deg"
                     h = None
             if h is not None:
-                return self._result(TrackStatus.TRACKED, TrackMethod.ECC, rho, rho, h, pose, t0, "")
+                return self._result(TrackStatus.TRACKED, TrackMethod.ECC, rho, corr, h, pose, t0, "")
             lost_reason = f"ecc: {why}"
         # Detection / recovery.
         hint = predicted_distance if predicted_distance is not None else self._last_distance
@@ -358,10 +363,10 @@ class PlanarTracker:
         reasons = [lost_reason] if lost_reason else []
         for method in order:
             if method is TrackMethod.SIFT:
-                h, pose, score, rho, why = self._try_sift(gray)
+                h, pose, score, corr, why = self._try_sift(gray)
             else:
-                h, pose, score, rho, why = self._try_template(gray, predicted_distance)
+                h, pose, score, corr, why = self._try_template(gray, predicted_distance)
             if h is not None:
-                return self._result(TrackStatus.DETECTED, method, score, rho, h, pose, t0, "; ".join(reasons))
+                return self._result(TrackStatus.DETECTED, method, score, corr, h, pose, t0, "; ".join(reasons))
             reasons.append(why)
         return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0, "; ".join(reasons))
