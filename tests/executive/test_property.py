@@ -1,0 +1,115 @@
+"""Property: mutated and random XML given to the loader and validator yields a tree or a TreeError."""
+
+import os
+
+from hypothesis import HealthCheck, given, settings
+from hypothesis import strategies as st
+
+from labdrone.executive.builder import build_tree
+from labdrone.executive.errors import TreeError
+from labdrone.executive.registry import NodeRegistry, Services
+from labdrone.behaviours.navdata import NavdataCache
+from labdrone.drone.stub import StubDrone
+from labdrone.executive.clock import SimClock
+from labdrone.executive.xmldoc import load_document, parse_xml
+
+DATA = os.path.join(os.path.dirname(__file__), "data")
+DEMO = os.path.join(os.path.dirname(__file__), "..", "..", "labdrone", "trees", "demo.xml")
+SEEDS = [open(p, encoding="utf-8").read() for p in (
+    DEMO, os.path.join(DATA, "nav2_replanning.xml"), os.path.join(DATA, "btcpp_crossdoor.xml"))]
+TAGS = ["Sequence", "Fallback", "ReactiveSequence", "Parallel", "IfThenElse", "WhileDoElse", "Inverter",
+        "Repeat", "RetryUntilSuccessful", "Timeout", "Delay", "RunOnce", "SubTree", "Script", "SetBlackboard",
+        "Sleep", "TakeOff", "Hover", "BatteryAbove", "Unknown", "Action", "BehaviorTree", "include"]
+ATTRS = ["ID", "name", "num_cycles", "msec", "code", "threshold", "_skipIf", "_while", "_autoremap",
+         "success_count", "value", "output_key", "duration", "path"]
+VALUES = ["-1", "0", "3", "2.5", "{x}", "{@y}", "{=}", "true", "x := 1", "a &amp;&amp; b", "", "{", "1e999",
+          "T", "Sub", "nonexistent.xml", "a + ", "&lt;"]
+
+
+def check(text: str, tmp_path) -> None:
+    path = tmp_path / "t.xml"
+    path.write_text(text, encoding="utf-8", errors="replace")
+    try:
+        doc = load_document(path)
+        for tree_id in sorted(doc.trees):
+            for stub in (False, True):
+                try:
+                    build_tree(doc, registry=REGISTRY, services=SERVICES_FACTORY(), tree_id=tree_id, stub_unknown=stub)
+                except TreeError:
+                    pass
+    except TreeError:
+        pass
+
+
+def _services():
+    return Services(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
+
+
+REGISTRY = NodeRegistry.default()
+SERVICES_FACTORY = _services
+
+
+@st.composite
+def random_element(draw, depth=0):
+    tag = draw(st.sampled_from(TAGS))
+    attrs = draw(st.dictionaries(st.sampled_from(ATTRS), st.sampled_from(VALUES), max_size=3))
+    attr_text = "".join(f' {k}="{v}"' for k, v in attrs.items())
+    n = draw(st.integers(0, 3 if depth < 3 else 0))
+    kids = "".join(draw(random_element(depth + 1)) for _ in range(n))
+    return f"<{tag}{attr_text}>{kids}</{tag}>"
+
+
+@st.composite
+def random_document(draw):
+    trees = draw(st.lists(st.tuples(st.sampled_from(["T", "Sub", "A"]), random_element()), min_size=1, max_size=3))
+    main = draw(st.sampled_from(["", ' main_tree_to_execute="T"', ' main_tree_to_execute="Q"']))
+    body = "".join(f'<BehaviorTree ID="{tid}">{el}</BehaviorTree>' for tid, el in trees)
+    return f'<root BTCPP_format="4"{main}>{body}</root>'
+
+
+@st.composite
+def mutated_seed(draw):
+    text = draw(st.sampled_from(SEEDS))
+    for _ in range(draw(st.integers(1, 4))):
+        op = draw(st.sampled_from(["delete", "insert", "replace", "swap_word"]))
+        i = draw(st.integers(0, len(text) - 1))
+        j = min(len(text), i + draw(st.integers(1, 40)))
+        if op == "delete":
+            text = text[:i] + text[j:]
+        elif op == "insert":
+            text = text[:i] + draw(st.sampled_from(["<", ">", "/", '"', "{", "}", "&", "<Sequence>", "</Sequence>",
+                                                   ' msec="-5"', ' _while="(("', "\x00", "é"])) + text[i:]
+        elif op == "replace":
+            text = text[:i] + draw(st.text(max_size=10)) + text[j:]
+        else:
+            text = text.replace(draw(st.sampled_from(["Sequence", "ID", "msec", "Timeout", "SubTree"])),
+                                draw(st.sampled_from(TAGS + ATTRS)), 1)
+    return text
+
+
+FAST = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
+                                                                         HealthCheck.too_slow])
+
+
+@FAST
+@given(random_document())
+def test_random_documents_give_tree_or_tree_error(tmp_path, text):
+    """Random well-formed documents of our vocabulary never raise anything but TreeError."""
+    check(text, tmp_path)
+
+
+@FAST
+@given(mutated_seed())
+def test_mutated_files_give_tree_or_tree_error(tmp_path, text):
+    """Byte-level mutations of real tree files never raise anything but TreeError."""
+    check(text, tmp_path)
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.binary(max_size=200))
+def test_arbitrary_bytes_give_element_or_tree_error(data):
+    """The XML reader turns any bytes into an element tree or a TreeError."""
+    try:
+        parse_xml(data, file="fuzz.xml")
+    except TreeError:
+        pass

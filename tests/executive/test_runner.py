@@ -1,0 +1,75 @@
+"""The runner: fixed-rate ticks on the clock, hooks, stop conditions, failsafe landing, record."""
+
+import pytest
+from py_trees.common import Status
+
+from labdrone.executive.record import FlightRecord
+from labdrone.executive.runner import Runner
+
+
+def test_ticks_at_fixed_rate_with_hooks_and_stepped_drone(build, services):
+    """Ticks fall at k/rate_hz; hooks see that time; the stub is stepped to it before the tick."""
+    tree = build('<Sleep msec="1000"/>')
+    seen_before, seen_after, drone_times = [], [], []
+    hook = lambda t: (seen_before.append(t), drone_times.append(services.drone.now))  # noqa: E731
+    result = Runner(tree.root, services=services, rate_hz=10, before_tick=[hook],
+                    after_tick=[seen_after.append]).run()
+    assert result.reason == "success" and result.ticks == 11
+    assert seen_before == pytest.approx([k / 10 for k in range(11)], abs=1e-12)
+    assert seen_after == seen_before and drone_times == seen_before
+
+
+def test_max_time_halts_tree_and_lands(build, services):
+    """At max_time the running tree is halted (terminate runs) and the drone told to land."""
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>')
+    record = FlightRecord(tree.root)
+    result = Runner(tree.root, services=services, max_time=4.0, record=record).run()
+    assert result.reason == "max_time" and result.landed_by_failsafe
+    assert tree.root.status == Status.INVALID
+    assert result.t_end == pytest.approx(4.0, abs=1 / 30 + 1e-9)
+    assert [e.kind for e in services.drone.events if e.kind in ("takeoff", "land")] == ["takeoff", "land"]
+    assert record.lines[-2]["event"] == "failsafe" and record.lines[-1]["reason"] == "max_time"
+
+
+def test_request_stop_and_hook_exception_end_in_landing(build, services):
+    """A stop request (signal) or an exception in a hook ends the run with the failsafe landing."""
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>')
+    runner = Runner(tree.root, services=services)
+    runner.before_tick.append(lambda t: runner.request_stop("SIGINT") if t >= 3.0 else None)
+    result = runner.run()
+    assert result.reason == "stopped: SIGINT" and result.landed_by_failsafe
+    tree = build('<Hover duration="60"/>')
+
+    def boom(t):
+        if t > 0.5:
+            raise RuntimeError("estimator diverged")
+    result = Runner(tree.root, services=services, before_tick=[boom]).run()
+    assert result.reason == "exception: RuntimeError: estimator diverged" and result.landed_by_failsafe
+
+
+def test_landed_drone_is_not_told_to_land_again(build, services):
+    """When navdata shows the drone landed at the end, the shutdown sends no extra land."""
+    tree = build('<Sequence><TakeOff/><Land/></Sequence>')
+    result = Runner(tree.root, services=services).run()
+    assert result.reason == "success" and not result.landed_by_failsafe
+    assert len(services.drone.calls("land")) == 1
+
+
+def test_record_lists_each_change_once(build, services):
+    """The record has one line per status change with paths unique among same-named siblings."""
+    tree = build('<Sequence><Sleep msec="100"/><Sleep msec="100"/></Sequence>')
+    record = FlightRecord(tree.root)
+    Runner(tree.root, services=services, rate_hz=20, record=record).run()
+    changes = [(x["path"], x["old"], x["new"]) for x in record.lines if "path" in x]
+    assert ("/Sequence/Sleep[0]", "INVALID", "RUNNING") in changes
+    assert ("/Sequence/Sleep[1]", "RUNNING", "SUCCESS") in changes
+    assert len(changes) == len(set(changes)) == record.changes
+
+
+def test_runner_rejects_bad_options(build, services):
+    """Rate and max_time are validated with messages naming them."""
+    tree = build("<AlwaysSuccess/>")
+    with pytest.raises(ValueError, match="rate_hz"):
+        Runner(tree.root, services=services, rate_hz=0)
+    with pytest.raises(ValueError, match="max_time"):
+        Runner(tree.root, services=services, max_time=-1)
