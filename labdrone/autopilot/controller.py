@@ -7,8 +7,11 @@ behaviours set the target and poll ``reached(t)`` / ``hold_time(t)`` / ``status`
 Per tick:
 
 1. No target, no state, a stale state (older than ``max_state_age_s``, tum: 110 ms), one from the
-   future beyond ``max_state_lead_s`` (a clock mismatch) or a non-finite one: the hover command
-   (the firmware holds position on its own optical flow), integrators frozen, hold dropped.
+   future beyond ``max_state_lead_s`` (a clock mismatch), a non-finite one, or one whose position
+   standard deviation exceeds ``max_position_std_m``: the hover command (the firmware holds
+   position on its own optical flow), integrators frozen, hold dropped. The last one answers
+   tum's "drift until crash when tracking is poor": flying hard towards a target from a position
+   the filter no longer knows is worse than the firmware's own hover.
 2. Errors: ``e = target - estimate`` in the world, rotated into the level body frame by the
    estimated yaw, ``e_body = Rz(yaw)^T e_world``; the estimated world velocity likewise. The yaw
    error is wrapped to [-pi, pi), so the drone turns the short way and a target past ±180 deg
@@ -106,6 +109,9 @@ class Autopilot:
     max_state_lead_s : float
         A state more than this ahead of ``t`` is rejected (the estimator predicts by the command
         delay, 0.05-0.2 s; far more means mixed clocks).
+    max_position_std_m : float
+        Largest position standard deviation (m, square root of the largest eigenvalue of the
+        position block of ``P``) the autopilot flies on.
     retarget_distance, retarget_angle : float
         A `set_target` closer than these (m, rad) to the current target refines it (a landmark
         re-estimated each frame) and keeps the integrators and the hold; a farther one is a new
@@ -120,6 +126,7 @@ class Autopilot:
         params: PredictionParams = PredictionParams(),
         max_state_age_s: float = 0.11,
         max_state_lead_s: float = 0.5,
+        max_position_std_m: float = 1.0,
         retarget_distance: float = 0.05,
         retarget_angle: float = math.radians(2.0),
     ) -> None:
@@ -128,6 +135,7 @@ class Autopilot:
         self.params = params
         self.max_state_age_s = float(max_state_age_s)
         self.max_state_lead_s = float(max_state_lead_s)
+        self.max_position_std_m = float(max_position_std_m)
         self.retarget_distance = float(retarget_distance)
         self.retarget_angle = float(retarget_angle)
         self._pid = {
@@ -236,6 +244,12 @@ class Autopilot:
             return f"state {age:.3f} s old > {self.max_state_age_s:.3f} s"
         if -age > self.max_state_lead_s:
             return f"state {-age:.3f} s ahead of the clock > {self.max_state_lead_s:.3f} s"
+        p_pos = np.asarray(state.P, dtype=float)[0:3, 0:3]
+        if not np.all(np.isfinite(p_pos)):
+            return "position covariance is not finite"
+        std = math.sqrt(max(0.0, float(np.linalg.eigvalsh(0.5 * (p_pos + p_pos.T))[-1])))
+        if std > self.max_position_std_m:
+            return f"position std {std:.2f} m > {self.max_position_std_m:.2f} m"
         return None
 
     def update(

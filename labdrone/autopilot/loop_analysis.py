@@ -35,7 +35,10 @@ from labdrone.autopilot.gains import AXES, AutopilotGains, AxisGains, check_axis
 from labdrone.estimation.params import PredictionParams
 
 __all__ = [
+    "DEFAULT_DELAY_S",
+    "DEFAULT_RATE_HZ",
     "AxisPlant",
+    "effective_delay",
     "LoopAnalysis",
     "axis_plant",
     "loop_polynomials",

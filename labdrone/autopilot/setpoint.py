@@ -57,9 +57,9 @@ def check_transform(name: str, transform: NDArray[np.float64]) -> Mat4:
     if not np.all(np.isfinite(t)):
         raise ValueError(f"{name} must be finite; got {t!r}")
     r = t[:3, :3]
-    if not np.allclose(r.T @ r, np.eye(3), atol=1e-6) or np.linalg.det(r) < 0.0:
+    if float(np.abs(r.T @ r - np.eye(3)).max()) > 1e-6 or np.linalg.det(r) < 0.0:
         raise ValueError(f"{name}'s rotation part must be orthonormal with det +1; got {r!r}")
-    if not np.allclose(t[3], [0.0, 0.0, 0.0, 1.0]):
+    if float(np.abs(t[3] - (0.0, 0.0, 0.0, 1.0)).max()) > 1e-9:
         raise ValueError(f"{name}'s last row must be (0, 0, 0, 1); got {t[3]!r}")
     return t
 

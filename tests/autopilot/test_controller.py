@@ -157,7 +157,7 @@ def test_scale_accuracy_factor_is_floored():
 
 
 def test_hover_without_target_or_fresh_state():
-    """Hover when there is no target, no state, a stale, far-future or non-finite state."""
+    """Hover when there is no target, no state, a stale, far-future, non-finite or too uncertain state."""
     ap = Autopilot()
     assert ap.update(state(), 0.0).hover and ap.status.mode == "idle"
     ap.set_target(Setpoint(1.0, 0.0, 1.0, 0.0))
@@ -167,6 +167,8 @@ def test_hover_without_target_or_fresh_state():
     bad = state()
     bad.x[3] = math.nan
     assert ap.update(bad, 0.0).hover and ap.status.mode == "stale"
+    uncertain = StateEstimate(t=0.0, x=state().x, P=np.diag([2.0**2, 0.1, 0.1] + [0.01] * 7), source="world")
+    assert ap.update(uncertain, 0.0).hover and "position std 2.00 m" in ap.status.reason
     # a state predicted to now + 100 ms delay is fresh
     assert not ap.update(state(t=1.1), 1.0).hover
     assert ap.status.mode == "active"
