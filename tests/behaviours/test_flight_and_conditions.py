@@ -1,0 +1,140 @@
+"""Flight behaviours and conditions against the stub drone, ticked step by step."""
+
+import dataclasses
+
+import pytest
+from py_trees.common import Status
+
+from labdrone.behaviours import (BatteryAbove, Blackboard, Hover, IsFlying, Land, Literal, NavdataAlive, NavdataCache,
+                                 PortError, PortSpec, PortValues, Ref, TakeOff, check_port_value)
+from labdrone.drone.stub import StubDrone
+from labdrone.drone.types import ControlState, StateBit
+
+
+class Clock:
+    def __init__(self):
+        self.t = 0.0
+
+    def now(self):
+        return self.t
+
+
+def ports(cls, **values):
+    specs = {p.name: p for p in cls.PORTS}
+    bindings = {p.name: Literal(check_port_value(p, p.default)) for p in cls.PORTS if p.has_default}
+    bindings.update({k: Literal(check_port_value(specs[k], v)) for k, v in values.items()})
+    return PortValues(specs, bindings, Blackboard())
+
+
+def fly(behaviour, drone, nav, clock, *, seconds, dt=1 / 30):
+    """Tick ``behaviour`` like the runner does until it finishes or ``seconds`` pass."""
+    t_end = clock.t + seconds
+    while clock.t <= t_end + 1e-9:
+        drone.step_to(clock.t)
+        nav.drain(drone, clock.t)
+        behaviour.tick_once()
+        if behaviour.status != Status.RUNNING:
+            return behaviour.status
+        clock.t += dt
+    return behaviour.status
+
+
+@pytest.fixture
+def rig():
+    drone, nav, clock = StubDrone(takeoff_duration=2.0, land_duration=1.5), NavdataCache(), Clock()
+    drone.step_to(0.0)
+    nav.drain(drone, 0.0)
+    return drone, nav, clock
+
+
+def test_takeoff_succeeds_when_hovering(rig):
+    """TakeOff asks once and succeeds when navdata reports HOVERING (2 s in the stub), not before."""
+    drone, nav, clock = rig
+    b = TakeOff("takeoff", ports=ports(TakeOff), drone=drone, clock=clock, navdata=nav)
+    assert fly(b, drone, nav, clock, seconds=5) == Status.SUCCESS
+    assert len(drone.calls("takeoff")) == 1
+    assert clock.t == pytest.approx(2.0, abs=1 / 15 + 1e-9)  # within one navdata period of the 2 s climb
+
+
+def test_takeoff_times_out_and_fails_on_emergency(rig):
+    """TakeOff fails after its timeout if the drone never hovers, and at once on an emergency."""
+    drone, nav, clock = rig
+    drone.emergency()
+    b = TakeOff("takeoff", ports=ports(TakeOff, timeout="1.0"), drone=drone, clock=clock, navdata=nav)
+    assert fly(b, drone, nav, clock, seconds=3) == Status.FAILURE
+    assert "emergency" in b.feedback_message
+
+    stuck = StubDrone(navdata_script=lambda s, n: dataclasses.replace(n, control_state=ControlState.LANDED))
+    nav2, clock2 = NavdataCache(), Clock()
+    b = TakeOff("takeoff", ports=ports(TakeOff, timeout="1.0"), drone=stuck, clock=clock2, navdata=nav2)
+    assert fly(b, stuck, nav2, clock2, seconds=3) == Status.FAILURE
+    assert clock2.t == pytest.approx(1.0, abs=1 / 30 + 1e-9) and "no hovering state" in b.feedback_message
+
+
+def test_hover_then_land(rig):
+    """Hover holds the hover command for its duration; Land succeeds once LANDED is reported."""
+    drone, nav, clock = rig
+    fly(TakeOff("t", ports=ports(TakeOff), drone=drone, clock=clock, navdata=nav), drone, nav, clock, seconds=5)
+    t0 = clock.t
+    hover = Hover("h", ports=ports(Hover, duration="1.5"), drone=drone, clock=clock, navdata=nav)
+    assert fly(hover, drone, nav, clock, seconds=3) == Status.SUCCESS
+    assert clock.t - t0 == pytest.approx(1.5, abs=1 / 30 + 1e-9)
+    sends = drone.calls("send")
+    assert sends and all(e.command.hover for e in sends)
+    land = Land("l", ports=ports(Land), drone=drone, clock=clock, navdata=nav)
+    t1 = clock.t
+    assert fly(land, drone, nav, clock, seconds=5) == Status.SUCCESS
+    assert clock.t - t1 == pytest.approx(1.5, abs=1 / 15 + 1e-9)
+    assert nav.latest.control_state == ControlState.LANDED
+
+
+def test_hover_fails_on_the_ground(rig):
+    """Hover refuses to run when navdata says the drone is landed."""
+    drone, nav, clock = rig
+    hover = Hover("h", ports=ports(Hover), drone=drone, clock=clock, navdata=nav)
+    assert fly(hover, drone, nav, clock, seconds=1) == Status.FAILURE and not drone.calls("send")
+
+
+def test_conditions(rig):
+    """BatteryAbove, NavdataAlive and IsFlying read the drained navdata; no navdata means FAILURE."""
+    drone, nav, clock = rig
+    empty = NavdataCache()
+    assert BatteryAbove("b", ports=ports(BatteryAbove), navdata=empty).update() == Status.FAILURE
+    assert BatteryAbove("b", ports=ports(BatteryAbove, threshold="0.5"), navdata=nav).update() == Status.SUCCESS
+    assert BatteryAbove("b", ports=ports(BatteryAbove, threshold="1.0"), navdata=nav).update() == Status.FAILURE
+    with pytest.raises(ValueError, match="fraction"):
+        BatteryAbove("b", ports=ports(BatteryAbove, threshold="1.5"), navdata=nav).update()
+    alive = NavdataAlive("a", ports=ports(NavdataAlive, max_age="0.2"), navdata=nav, clock=clock)
+    assert alive.update() == Status.SUCCESS
+    clock.t = 0.3  # no drain since t = 0
+    assert alive.update() == Status.FAILURE
+    assert IsFlying("f", ports=ports(IsFlying), navdata=nav).update() == Status.FAILURE
+
+
+def test_stub_drone_navdata_rate_battery_and_low_battery_bit():
+    """The stub emits navdata at its rate, drains the battery in flight and sets LOW_BATTERY below 20 %."""
+    drone = StubDrone(navdata_rate_hz=15, battery=0.25, battery_drain_per_s=0.01)
+    drone.step_to(0.0)
+    drone.takeoff()
+    drone.step_to(10.0)
+    samples = drone.poll_navdata()
+    assert len(samples) == 151 and [s.seq for s in samples] == list(range(151))
+    assert samples[-1].battery == pytest.approx(0.25 - 0.01 * 10, abs=1e-9)
+    assert samples[-1].state & StateBit.LOW_BATTERY and not samples[0].state & StateBit.LOW_BATTERY
+    assert drone.poll_navdata() == []
+    with pytest.raises(ValueError, match="must not decrease"):
+        drone.step_to(5.0)
+
+
+def test_port_values_convert_blackboard_strings():
+    """A port bound to an entry converts strings like an XML literal, and names what is wrong."""
+    spec = PortSpec("duration", "duration")
+    bb = Blackboard()
+    values = PortValues({"duration": spec}, {"duration": Ref("d")}, bb)
+    with pytest.raises(PortError, match="has not been written"):
+        values.get("duration")
+    bb.set("d", "250ms")
+    assert values.get("duration") == pytest.approx(0.25)
+    bb.set("d", "soon")
+    with pytest.raises(PortError, match="expects a duration"):
+        values.get("duration")
