@@ -7,7 +7,7 @@ without its unwrapped-yaw fault. Import ``labdrone.autopilot.loop_analysis`` (py
 
 from labdrone.autopilot.closed_loop import ClosedLoopRun, simulate_closed_loop, step_figures
 from labdrone.autopilot.controller import LOST_SOURCES, Autopilot, AutopilotStatus
-from labdrone.autopilot.gains import AXES, AutopilotGains, AxisGains
+from labdrone.autopilot.gains import AXES, PARAMETER_TABLE, AutopilotGains, AxisGains
 from labdrone.autopilot.pid import PidAxis, PidTerms
 from labdrone.autopilot.reached import ReachCriteria, ReachMonitor
 from labdrone.autopilot.setpoint import (
@@ -19,6 +19,7 @@ from labdrone.autopilot.setpoint import (
 
 __all__ = [
     "AXES",
+    "PARAMETER_TABLE",
     "Autopilot",
     "AutopilotGains",
     "AutopilotStatus",

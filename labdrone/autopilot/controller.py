@@ -150,6 +150,14 @@ class Autopilot:
         self._last_active_t: float | None = None
         self._status = self._idle_status(math.nan, "no target set")
 
+    def set_gains(self, gains: AutopilotGains) -> None:
+        """Retune in flight (e.g. a ground-station PARAM_SET); integrators are kept, re-clamped."""
+        if not isinstance(gains, AutopilotGains):
+            raise TypeError(f"Autopilot.set_gains expects AutopilotGains; got {type(gains).__name__}")
+        self.gains = gains
+        for axis, pid in self._pid.items():
+            pid.set_gains(gains.axis(axis), unwind_rate=gains.unwind_rate)
+
     # ------------------------------------------------------------------ target
     @property
     def target(self) -> Setpoint | None:

@@ -15,8 +15,9 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
+from typing import Mapping
 
-__all__ = ["AxisGains", "AutopilotGains", "AXES", "check_axis"]
+__all__ = ["AxisGains", "AutopilotGains", "AXES", "PARAMETER_TABLE", "check_axis"]
 
 AXES: tuple[str, ...] = ("x", "y", "z", "yaw")
 
@@ -102,6 +103,29 @@ def _yaw() -> AxisGains:
     return AxisGains(kp=1.8, ki=0.0, kd=0.05, integral_limit=0.0, output_min=-0.5, output_max=0.5)
 
 
+# Ground-station tunables (MAVLink param_id <= 16 chars): name -> (axis or None, field, min, max,
+# unit, description). Plain data, so the telemetry side builds its ParamSpecs from it without this
+# package importing telemetry.
+_AXIS_FIELDS = (
+    ("KP", "kp", 0.0, 10.0, ("1/m", "1/rad"), "proportional gain"),
+    ("KI", "ki", 0.0, 2.0, ("1/(m s)", "1/(rad s)"), "integral gain"),
+    ("KD", "kd", 0.0, 5.0, ("s/m", "s/rad"), "derivative gain on the estimated rate"),
+    ("ILIM", "integral_limit", 0.0, 1.0, ("", ""), "largest integral contribution"),
+    ("MIN", "output_min", -1.0, 0.0, ("", ""), "lowest command"),
+    ("MAX", "output_max", 0.0, 1.0, ("", ""), "highest command"),
+)
+PARAMETER_TABLE: dict[str, tuple[str | None, str, float, float, str, str]] = {
+    f"PID_{axis.upper()}_{suffix}": (axis, name, lo, hi, units[axis == "yaw"], f"{axis} loop {text}")
+    for axis in AXES
+    for suffix, name, lo, hi, units, text in _AXIS_FIELDS
+}
+PARAMETER_TABLE.update({
+    "AP_LOST_FACTOR": (None, "lost_factor", 0.1, 1.0, "", "gain factor while localisation is lost"),
+    "AP_MIN_SCALE_F": (None, "min_scale_factor", 0.1, 1.0, "", "floor of the scale-accuracy factor"),
+    "AP_UNWIND": (None, "unwind_rate", 1.0, 10.0, "", "integral unwind speed-up on sign change"),
+})
+
+
 @dataclass(frozen=True)
 class AutopilotGains:
     """The four loops' gains and the in-flight gain factors.
@@ -151,6 +175,27 @@ class AutopilotGains:
             raise ValueError(f"unknown AxisGains field(s) {sorted(unknown)}; expected some of {sorted(known)}")
         return replace(self, **{check_axis(name): replace(self.axis(name), **changes)})
 
+    def to_params(self) -> dict[str, float]:
+        """The gains as ground-station parameters (names and units in `PARAMETER_TABLE`)."""
+        return {
+            name: float(getattr(self.axis(axis) if axis else self, attr))
+            for name, (axis, attr, *_rest) in PARAMETER_TABLE.items()
+        }
+
+    def with_params(self, values: Mapping[str, float]) -> "AutopilotGains":
+        """A copy with some parameters (by `PARAMETER_TABLE` name) changed; bounds checked."""
+        unknown = sorted(set(values) - set(PARAMETER_TABLE))
+        if unknown:
+            raise ValueError(f"unknown autopilot parameter(s) {unknown}; expected names from PARAMETER_TABLE")
+        gains = self
+        for name, value in values.items():
+            axis, attr, lo, hi, _unit, _text = PARAMETER_TABLE[name]
+            v = float(value)
+            if not (math.isfinite(v) and lo <= v <= hi):
+                raise ValueError(f"autopilot parameter {name} must be in [{lo}, {hi}]; got {value!r}")
+            gains = gains.with_axis(axis, **{attr: v}) if axis else replace(gains, **{attr: v})
+        return gains
+
     @classmethod
     def tum_reference(cls) -> "AutopilotGains":
         """tum_ardrone's defaults in our units (yaw 0.05/deg -> 2.865/rad; caps as its code)."""
@@ -162,3 +207,4 @@ class AutopilotGains:
             yaw=AxisGains(kp=math.degrees(0.05), ki=0.0, kd=0.0, integral_limit=0.0,
                           output_min=-1.0, output_max=1.0),
         )
+

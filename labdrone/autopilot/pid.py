@@ -84,6 +84,17 @@ class PidAxis:
         """The integrated error ``I`` (m s or rad s)."""
         return self._integral
 
+    def set_gains(self, gains: AxisGains, *, unwind_rate: float | None = None) -> None:
+        """New gains; the integrated error is kept, clamped to the new integral limit."""
+        self.gains = gains
+        if unwind_rate is not None:
+            self.unwind_rate = float(unwind_rate)
+        if gains.ki > 0.0:
+            cap = gains.integral_limit / gains.ki
+            self._integral = min(cap, max(-cap, self._integral))
+        else:
+            self._integral = 0.0
+
     def reset(self) -> None:
         """Forget the integral and the crossing state (a new target)."""
         self._integral = 0.0
