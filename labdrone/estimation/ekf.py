@@ -1,0 +1,173 @@
+"""The 10-state EKF (thesis §3.4.1) on filterpy's ``ExtendedKalmanFilter``.
+
+`DroneEkf` is a filterpy ``ExtendedKalmanFilter`` (``x``, ``P``, ``F``, ``Q``, ``y``, ``S``, ``K``
+keep filterpy's names and meaning) whose state transition is the AR.Drone command model
+(`model.predict_state`) and whose ``F``/``Q`` come from the analytic Jacobian
+(`model.transition_jacobian`) and the continuous process noise (`model.process_noise`).
+`DroneEkf.propagate` computes the same ``x = f(x, u)``, ``P = F P F' + Q`` as filterpy's
+``predict`` but without its per-call copies of the prior (``x_prior``/``P_prior``): at 200 Hz
+navdata, re-filtered after every delayed visual pose, that object overhead is a third of the step
+(measured in benchmarks/bench_estimation.py). filterpy's ``predict``/``update`` still work on this
+object (tests check both give the same numbers as `propagate`/`correct`).
+
+Corrections go through `DroneEkf.correct` rather than filterpy's ``update``: the same equations
+(Joseph form), plus what filterpy's update lacks and this filter needs on every measurement:
+Mahalanobis gating before the state is touched, wrapped angle residuals, and no ``deepcopy`` of
+the measurement (filterpy deep-copies ``z`` on every update, which costs more than the
+arithmetic at 200 Hz). ``x`` is a 1-D array (10,) here; filterpy's methods accept it.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from filterpy.kalman import ExtendedKalmanFilter
+from numpy.typing import NDArray
+from scipy.stats import chi2
+
+from .model import STATE_DIM, YAW, Command4, ProcessNoise, ProcessNoiseBasis, predict_with_jacobian
+from .params import PredictionParams
+
+__all__ = ["CorrectionResult", "DroneEkf", "gate_threshold"]
+
+_TWO_PI = 2.0 * math.pi
+
+
+def gate_threshold(dof: int, probability: float) -> float:
+    """Squared Mahalanobis distance below which a ``dof``-dimensional innovation is accepted."""
+    return float(chi2.ppf(probability, dof))
+
+
+@dataclass(frozen=True)
+class CorrectionResult:
+    """Outcome of one `DroneEkf.correct` call.
+
+    Attributes
+    ----------
+    accepted : bool
+        False when the innovation was gated (the state was not changed).
+    mahalanobis2 : float
+        Squared Mahalanobis distance ``y' S^-1 y`` of the innovation.
+    dof : int
+        Dimension of the measurement.
+    """
+
+    accepted: bool
+    mahalanobis2: float
+    dof: int
+
+
+class DroneEkf(ExtendedKalmanFilter):
+    """10-state EKF: (x, y, z, vx, vy, vz, roll, pitch, yaw, yaw_rate), thesis eq. 3.1, SI and rad.
+
+    Parameters
+    ----------
+    params : PredictionParams
+        Command-model constants (thesis eq. 3.2-3.6).
+    noise : ProcessNoise
+        Process-noise spectral densities.
+    gate_probability : float
+        Probability mass of the chi-square gate (keyword-only); an innovation outside it is
+        rejected as an outlier.
+    """
+
+    def __init__(self, *, params: PredictionParams | None = None, noise: ProcessNoise | None = None,
+                 gate_probability: float = 0.9999) -> None:
+        super().__init__(dim_x=STATE_DIM, dim_z=6)
+        if not 0.0 < gate_probability < 1.0:
+            raise ValueError(f"DroneEkf: gate_probability must be in (0, 1); got {gate_probability!r}")
+        self.params = params or PredictionParams()
+        self.noise = noise or ProcessNoise()
+        self.x = np.zeros(STATE_DIM)
+        self.P = np.eye(STATE_DIM)
+        self._gates = tuple(gate_threshold(d, gate_probability) for d in range(1, STATE_DIM + 1))
+        self._q_basis = ProcessNoiseBasis(self.noise)
+        self._step_dt = 0.01
+
+    def propagate(self, u: Command4 | None, dt: float) -> None:
+        """Predict ``dt`` seconds ahead under command ``u`` (4 normalised floats, or None).
+
+        ``F`` is the analytic Jacobian at the prior state, ``Q`` the discrete process noise.
+        """
+        if dt <= 0.0:
+            return
+        self.x, F = predict_with_jacobian(self.x, u, dt, self.params)
+        self.F = F
+        self._step_dt = dt
+        self.Q = Q = self._q_basis(dt)
+        # P = F P F' + Q  (filterpy's predict, without the prior copies)
+        self.P = F.dot(self.P).dot(F.T) + Q
+
+    def predict(self, u=None) -> None:
+        """filterpy's ``predict(u)``: one `propagate` step of the last step length (filterpy's own
+        would apply the linear ``x = F x + B u``, which is not this model)."""
+        self.propagate(u, self._step_dt)
+
+    def correct(self, z: NDArray[np.float64], hx: NDArray[np.float64], H: NDArray[np.float64],
+                R: NDArray[np.float64], *, angle_rows: tuple[int, ...] = (),
+                gate: bool = True) -> CorrectionResult:
+        """Gated EKF correction with measurement ``z`` (m,), prediction ``hx`` (m,), Jacobian ``H``
+        (m, 10) and noise ``R`` (m, m).
+
+        Rows listed in ``angle_rows`` have their residual wrapped into [-pi, pi). With
+        ``gate=False`` the innovation is applied whatever its size (a source re-locking).
+        """
+        y = np.asarray(z, dtype=float) - hx
+        for i in angle_rows:
+            y[i] = math.remainder(y[i], _TWO_PI)
+        P = self.P
+        PHT = P @ H.T
+        S = H @ PHT + R
+        # One solve gives both S^-1 y (for the gate) and S^-1 H P = K' (S and P are symmetric).
+        sol = np.linalg.solve(S, np.column_stack((y, PHT.T)))
+        d2 = float(y @ sol[:, 0])
+        dof = y.shape[0]
+        if gate and not d2 <= self._gates[dof - 1]:  # "not <=" also rejects a NaN distance
+            return CorrectionResult(False, d2, dof)
+        K = sol[:, 1:].T
+        self.y, self.S, self.K = y, S, K
+        self.x = self.x + K @ y
+        self.x[YAW] = math.remainder(self.x[YAW], _TWO_PI)
+        I_KH = self._I - K @ H
+        # P = (I-KH)P(I-KH)' + KRK'  (Joseph form: stays symmetric PD for a non-optimal K)
+        P = I_KH @ P @ I_KH.T + K @ R @ K.T
+        self.P = 0.5 * (P + P.T)
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        return CorrectionResult(True, d2, dof)
+
+    def correct_selected(self, z: NDArray[np.float64], index: NDArray[np.intp], R: NDArray[np.float64],
+                         *, angle_rows: tuple[int, ...] = (), gate: bool = True) -> CorrectionResult:
+        """`correct` for a measurement of state components directly: ``h(x) = x[index]``.
+
+        Every observation model of this filter is of this form once expressed in the world frame
+        (navdata velocities rotated with the filter yaw, poses as position and Euler angles), and
+        ``H`` being a row selection turns ``P H'`` into column picking: the same Joseph-form
+        equations at about half the cost of the general path.
+        """
+        x, P = self.x, self.P
+        y = np.asarray(z, dtype=float) - x[index]
+        for i in angle_rows:
+            y[i] = math.remainder(y[i], _TWO_PI)
+        PHT = P[:, index]
+        S = PHT[index] + R
+        # S is small (m <= 6) and SPD: its explicit inverse is cheaper here than a solve and
+        # as accurate (numpy.linalg.solve costs ~10 us of call overhead per use).
+        S_inv = np.linalg.inv(S)
+        d2 = float(y.dot(S_inv).dot(y))
+        dof = y.shape[0]
+        if gate and not d2 <= self._gates[dof - 1]:
+            return CorrectionResult(False, d2, dof)
+        K = PHT.dot(S_inv)  # K = P H' S^-1
+        self.y, self.S, self.K = y, S, K
+        x = x + K.dot(y)
+        x[YAW] = math.remainder(x[YAW], _TWO_PI)
+        self.x = x
+        # (I-KH)P with H a selection: P - K (HP) = P - K PH'
+        A = P - K.dot(PHT.T)
+        # P = (I-KH)P(I-KH)' + KRK'  (Joseph form), (I-KH)' applied as A - (A H') K'
+        P = A - A[:, index].dot(K.T) + K.dot(R).dot(K.T)
+        self.P = 0.5 * (P + P.T)
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        return CorrectionResult(True, d2, dof)

@@ -1,0 +1,416 @@
+"""The estimator service the executive drives each tick: EKF + delay compensation (thesis §3.4.2).
+
+Every sensor sample carries its capture time; commands take effect ``control_delay_s`` after they
+are sent. The estimator keeps, for the last ``horizon_s`` seconds, every measurement it applied
+(navdata packets, world visual poses, object poses) in capture-time order, each with a checkpoint
+of the filter after it. A measurement that arrives late (a visual pose is ~75 ms old, navdata
+~40 ms) is inserted at its capture time: the filter is restored from the checkpoint before it and
+the later measurements are re-filtered (the thesis' "reapplying the Kalman prediction and
+observation step", tum's equivalent of running the main filter behind real time). Between
+measurements the filter predicts with the commands that were in effect, in steps of at most
+``max_step_s`` (tum: 10 ms). `predict` then gives the state at "now + command delay" for the
+autopilot by pure prediction from the newest measurement, without touching the filter.
+
+Defined behaviour at the limits:
+- buffers are bounded: measurements older than ``horizon_s`` before the newest are forgotten (their
+  checkpoint becomes the base); a measurement older than the base is dropped and counted
+  (``late_dropped``);
+- if `predict` is asked for a time more than ``max_lag_s`` beyond the filter (navdata stopped, or
+  the caller fell behind), the filter itself is pushed forward by prediction to that time minus
+  the command delay, and everything before is dropped (tum pushes its filter forward past 500 ms);
+  counted in ``pushed_forward``.
+
+Localisation sources (thesis §3.7.3): "world" (the visual map, after alignment and once the map
+scale is good, or at once with a known metric scale), "object" (instrument/pad by homography),
+"face" (PnP) or any label the caller gives. `corrections` records which source corrected the filter
+when; `active_source` is the source of the newest accepted pose if it is younger than
+``tracking_timeout_s``. A source whose poses are gated ``relock_after`` times in a row is accepted
+ungated on the next one (it re-locks the filter, e.g. after a wrong floor-step decision or when the
+executive switches sources whose frames disagree by a landmark error).
+"""
+
+from __future__ import annotations
+
+import bisect
+import math
+from collections import deque
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..drone.types import Command, NavdataSample, VisualPose
+from .ekf import DroneEkf
+from .frames import (BOTTOM_CAMERA_TO_BODY_ROTATION, FRONT_CAMERA_TO_BODY_ROTATION, Mat4,
+                     camera_to_body, pose_to_transform)
+from .map_alignment import MapAlignment
+from .model import PITCH, ROLL, STATE_DIM, VZ, YAW, Z, ProcessNoise, command_vector
+from .navdata_model import AltitudeObserver, NavdataObserver
+from .noise import MeasurementNoise
+from .object_pose import object_pose_observation
+from .params import PredictionParams
+from .scale import MapScaleEstimator
+from .state import StateEstimate
+
+__all__ = ["Correction", "EstimatorConfig", "Estimator"]
+
+_POSE_INDEX = np.array([0, 1, 2, ROLL, PITCH, YAW], dtype=np.intp)
+_POSE_ANGLE_ROWS = (3, 4, 5)
+_NAV, _POSE = 0, 1
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    """Timing and robustness options of `Estimator` (s unless stated)."""
+
+    control_delay_s: float = 0.1  # tum default; command sent -> command acting on the drone
+    max_step_s: float = 0.01  # longest prediction step between measurements (tum: 10 ms)
+    lookahead_step_s: float = 0.025  # longest step of the blind look-ahead in `Estimator.predict`
+    horizon_s: float = 0.5  # how late a measurement may arrive and still be applied
+    max_lag_s: float = 0.5  # filter pushed forward when `predict` asks further ahead than this
+    tracking_timeout_s: float = 0.5  # a pose source "tracks" while it corrected within this
+    relock_after: int = 5  # consecutive gated poses of one source -> next one accepted ungated
+    gate_probability: float = 0.9999
+    max_commands: int = 512
+
+
+@dataclass(frozen=True)
+class Correction:
+    """One pose correction: when (capture time, s), which source, and whether it was applied."""
+
+    t: float
+    source: str
+    accepted: bool
+    mahalanobis2: float
+
+
+def _initial_covariance() -> NDArray[np.float64]:
+    # Position and yaw define the world frame at start (pad centre, initial heading): known well.
+    return np.diag([0.01**2, 0.01**2, 0.05**2, 0.1**2, 0.1**2, 0.1**2,
+                    0.05**2, 0.05**2, 0.01**2, 0.05**2])
+
+
+class Estimator:
+    """EKF with delay compensation, map alignment and map-scale estimation.
+
+    Parameters (keyword-only)
+    ----------
+    params : PredictionParams
+        Command-model constants.
+    process_noise : ProcessNoise
+    noise : MeasurementNoise
+        Per-source measurement noise (navdata and world visual pose; object poses bring theirs).
+    front_camera_to_body, bottom_camera_to_body : ndarray (4, 4)
+        Camera extrinsics. Defaults: front camera 0.2 m ahead of the body centre with
+        FRONT_CAMERA_TO_BODY_ROTATION, bottom camera under the centre with
+        BOTTOM_CAMERA_TO_BODY_ROTATION.
+    world_camera : str
+        Camera of the world visual source ("front" or "bottom").
+    map_scale : MapScaleEstimator
+        The scale estimator (options); ``known_map_scale`` fixes the scale instead (a metric
+        source such as a marker board: 1.0).
+    altitude : AltitudeObserver
+        Floor-step / kick logic (options).
+    frames_to_align : int
+        Consecutive tracked frames that build the map alignment (tum: 3; more average its noise).
+    config : EstimatorConfig
+    """
+
+    def __init__(self, *, params: PredictionParams | None = None,
+                 process_noise: ProcessNoise | None = None, noise: MeasurementNoise | None = None,
+                 front_camera_to_body: Mat4 | None = None, bottom_camera_to_body: Mat4 | None = None,
+                 world_camera: str = "front", map_scale: MapScaleEstimator | None = None,
+                 known_map_scale: float | None = None, altitude: AltitudeObserver | None = None,
+                 frames_to_align: int = 3, config: EstimatorConfig | None = None) -> None:
+        self.config = config or EstimatorConfig()
+        self.noise = noise or MeasurementNoise()
+        self.ekf = DroneEkf(params=params, noise=process_noise,
+                            gate_probability=self.config.gate_probability)
+        self.camera_to_body = {
+            "front": np.asarray(front_camera_to_body, dtype=float) if front_camera_to_body is not None
+            else camera_to_body(FRONT_CAMERA_TO_BODY_ROTATION, np.array([0.2, 0.0, 0.0])),
+            "bottom": np.asarray(bottom_camera_to_body, dtype=float) if bottom_camera_to_body is not None
+            else camera_to_body(BOTTOM_CAMERA_TO_BODY_ROTATION, np.zeros(3)),
+        }
+        for name, t in self.camera_to_body.items():
+            if t.shape != (4, 4):
+                raise ValueError(f"Estimator: {name}_camera_to_body must be (4, 4); got {t.shape}")
+        if world_camera not in self.camera_to_body:
+            raise ValueError(f"Estimator: world_camera must be 'front' or 'bottom'; got {world_camera!r}")
+        if known_map_scale is not None and not known_map_scale > 0.0:
+            raise ValueError(f"Estimator: known_map_scale must be > 0; got {known_map_scale!r}")
+        self.world_camera = world_camera
+        self.known_map_scale = known_map_scale
+        self.map_scale = map_scale or MapScaleEstimator()
+        self.alignment = MapAlignment(self.camera_to_body[world_camera], frames_to_align=frames_to_align)
+        self.navdata_observer = NavdataObserver(self.noise, altitude=altitude)
+        self._visual_R = np.diag([self.noise.visual_xy**2, self.noise.visual_xy**2,
+                                  self.noise.visual_z**2] + [self.noise.visual_angle**2] * 3)
+        self.reset()
+
+    # ------------------------------------------------------------------ state and bookkeeping
+    def reset(self, *, position: NDArray[np.float64] | None = None, yaw: float = 0.0,
+              t: float = 0.0, reset_map: bool = True) -> None:
+        """Restart the filter at ``position`` (3,) m world and ``yaw`` rad, time ``t`` (s).
+
+        Without ``position`` the drone is at the world origin's x, y and its z is taken from the
+        first altitude reading (the floor at the start is the world's z = 0). ``reset_map`` also
+        forgets the visual map alignment and the scale samples.
+        """
+        x = np.zeros(STATE_DIM)
+        if position is not None:
+            x[0:3] = np.asarray(position, dtype=float)
+        x[YAW] = yaw
+        self.ekf.x, self.ekf.P = x, _initial_covariance()
+        self._z_from_altitude = position is None
+        self.t_filter = t
+        self.navdata_observer.reset()
+        self._aux = (-math.inf, "none", "", 0)  # last pose t, its source, gated-streak source, count
+        self._events: list[list] = []  # [t, kind, payload, checkpoint, outcome]
+        self._times: list[float] = []
+        self._base = self._checkpoint()
+        self._commands_t: list[float] = []
+        self._commands_u: list = []
+        self.corrections: deque[Correction] = deque(maxlen=2000)
+        self.accepted: dict[str, int] = {}
+        self.gated: dict[str, int] = {}
+        self.late_dropped = 0
+        self.pushed_forward = 0
+        self.relocks = 0
+        self._t_newest_nav = -math.inf
+        if reset_map:
+            self.alignment.reset()
+            self.map_scale.reset()
+
+    def _checkpoint(self) -> tuple:
+        # DroneEkf never mutates x or P in place (every step assigns new arrays): no copies needed.
+        return (self.t_filter, self.ekf.x, self.ekf.P, self.navdata_observer.snapshot(), self._aux)
+
+    def _restore(self, cp: tuple) -> None:
+        self.t_filter, self.ekf.x, self.ekf.P, obs, self._aux = cp
+        self.navdata_observer.restore(obs)
+
+    @property
+    def active_source(self) -> str:
+        """Source of the newest accepted pose if it is younger than ``tracking_timeout_s``."""
+        t_pose, source = self._aux[0], self._aux[1]
+        return source if self.t_filter - t_pose <= self.config.tracking_timeout_s else "none"
+
+    @property
+    def floor_steps(self) -> int:
+        return self.navdata_observer.altitude.floor_steps
+
+    @property
+    def kicks(self) -> int:
+        return self.navdata_observer.altitude.kicks
+
+    def state(self) -> StateEstimate:
+        """The filter's latest estimate (at the capture time of the newest measurement)."""
+        return StateEstimate(self.t_filter, self.ekf.x.copy(), self.ekf.P.copy(), self.active_source)
+
+    def predict(self, t: float) -> StateEstimate:
+        """The state at ``t`` (s; the autopilot asks for now + ``control_delay_s``) by prediction
+        with the commands sent, from the newest measurement. The filter is not changed, unless it
+        is more than ``max_lag_s`` behind ``t`` (then it is pushed forward, see the module doc)."""
+        if t - self.t_filter > self.config.max_lag_s:
+            self._push_forward(t - self.config.control_delay_s)
+        cp = self._checkpoint()
+        source = self.active_source
+        self._advance(t, self.config.lookahead_step_s)
+        est = StateEstimate(t, self.ekf.x, self.ekf.P, source)
+        self._restore(cp)
+        return est
+
+    def _push_forward(self, t: float) -> None:
+        if t <= self.t_filter:
+            return
+        self._advance(t)
+        self._events.clear()
+        self._times.clear()
+        self._base = self._checkpoint()
+        self.pushed_forward += 1
+
+    # ------------------------------------------------------------------ inputs
+    def add_command(self, t_sent: float, command: Command) -> None:
+        """A command sent at ``t_sent`` (s); it acts ``control_delay_s`` later."""
+        t_eff = t_sent + self.config.control_delay_s
+        u = command_vector(command)
+        i = bisect.bisect_right(self._commands_t, t_eff)
+        self._commands_t.insert(i, t_eff)
+        self._commands_u.insert(i, u)
+        excess = len(self._commands_t) - self.config.max_commands
+        if excess > 0:
+            del self._commands_t[:excess], self._commands_u[:excess]
+        if t_eff < self.t_filter and self._events:
+            # A command acting in the already-filtered past (only with a control delay shorter
+            # than the navdata delay): re-filter from the measurement before it.
+            self._refilter_from(bisect.bisect_right(self._times, t_eff))
+
+    def add_navdata(self, sample: NavdataSample) -> None:
+        """One navdata packet (capture time ``sample.t_capture``)."""
+        if self._z_from_altitude and sample.altitude > 0.0:
+            x = self.ekf.x.copy()
+            x[Z] = sample.altitude
+            self.ekf.x = x
+            self._z_from_altitude = False
+            self._base = self._checkpoint()
+        t = sample.t_capture
+        if t > self._t_newest_nav:
+            self._t_newest_nav = t
+            self.map_scale.add_altitude(t, sample.altitude)
+        self._insert([t, _NAV, sample, None, None])
+
+    def add_visual_pose(self, pose: VisualPose) -> None:
+        """A pose of the world visual source (map frame, up to scale).
+
+        It builds the map alignment (first frames), feeds the scale estimator, and once the map is
+        aligned and the scale good (or known) corrects the filter at its capture time.
+        """
+        t = pose.t_capture
+        x_then = self._state_near(t)
+        body_to_world = pose_to_transform(x_then[0:3], x_then[ROLL], x_then[PITCH], x_then[YAW])
+        scale = self.known_map_scale if self.known_map_scale is not None else self.map_scale.scale
+        self.alignment.track(pose, body_to_world, scale)
+        if not pose.tracking or not self.alignment.aligned:
+            if not pose.tracking:
+                self.map_scale.add_visual(t, math.nan, False)
+            return
+        if self.known_map_scale is None:
+            if self.map_scale.add_visual(t, self.alignment.height_map(pose.position_map), True):
+                self.alignment.set_scale(self.map_scale.scale, pose.position_map)
+            if not self.map_scale.good:
+                return
+        if not self.alignment.usable:
+            return
+        p, roll, pitch, yaw = self.alignment.body_pose_world(pose)
+        z = np.array([p[0], p[1], p[2], roll, pitch, yaw])
+        self._insert([t, _POSE, (z, self._visual_R, "world"), None, None])
+
+    def add_object_pose(self, t_capture: float, camera_to_object: Mat4, object_to_world: Mat4,
+                        covariance: NDArray[np.float64], *, camera: str = "front",
+                        source: str = "object") -> None:
+        """A camera pose relative to a landmark (see `object_pose.object_pose_observation`).
+
+        Parameters
+        ----------
+        t_capture : float
+            Capture time of the image (s).
+        camera_to_object : ndarray (4, 4)
+            Camera pose in the landmark frame (homography or PnP).
+        object_to_world : ndarray (4, 4)
+            The landmark's stored world pose.
+        covariance : ndarray (6, 6)
+            Covariance of the relative pose, (dt m, dtheta rad) in the landmark frame.
+        camera : str
+            "front" or "bottom".
+        source : str
+            Label in `corrections` and `active_source` ("object", "pad", "face", ...).
+        """
+        if camera not in self.camera_to_body:
+            raise ValueError(f"Estimator.add_object_pose: camera must be 'front' or 'bottom'; got {camera!r}")
+        z, R = object_pose_observation(camera_to_object, object_to_world, covariance,
+                                       self.camera_to_body[camera])
+        self._insert([t_capture, _POSE, (z, R, source), None, None])
+
+    # ------------------------------------------------------------------ delayed fusion
+    def _state_near(self, t: float) -> NDArray[np.float64]:
+        i = bisect.bisect_right(self._times, t)
+        if i == 0:
+            return self._base[1]
+        return self._events[i - 1][3][1]
+
+    def _insert(self, event: list) -> None:
+        t = event[0]
+        if t >= self.t_filter:
+            self._events.append(event)
+            self._times.append(t)
+            self._apply(event)
+        else:
+            i = bisect.bisect_right(self._times, t)
+            if i == 0 and t < self._base[0]:
+                self.late_dropped += 1
+                return
+            self._events.insert(i, event)
+            self._times.insert(i, t)
+            self._refilter_from(i)
+        self._trim()
+
+    def _refilter_from(self, i: int) -> None:
+        """Restore the checkpoint before event ``i`` and re-apply events ``i..``."""
+        self._restore(self._events[i - 1][3] if i > 0 else self._base)
+        for event in self._events[i:]:
+            self._apply(event)
+
+    def _trim(self) -> None:
+        limit = self.t_filter - self.config.horizon_s
+        n = bisect.bisect_left(self._times, limit)
+        if n > 0:
+            self._base = self._events[n - 1][3]
+            del self._events[:n], self._times[:n]
+            keep_from = bisect.bisect_right(self._commands_t, self._base[0]) - 1
+            if keep_from > 0:
+                del self._commands_t[:keep_from], self._commands_u[:keep_from]
+
+    def _advance(self, t: float, max_step: float | None = None) -> None:
+        """Predict from ``t_filter`` to ``t`` with the commands in effect (steps <= max_step_s)."""
+        max_age = self.ekf.params.max_command_age_s
+        max_step = max_step or self.config.max_step_s
+        times, commands = self._commands_t, self._commands_u
+        t_now = self.t_filter
+        while t_now < t - 1e-9:
+            i = bisect.bisect_right(times, t_now) - 1
+            seg_end = t
+            if i + 1 < len(times):
+                seg_end = min(seg_end, times[i + 1])
+            if i >= 0 and t_now - times[i] <= max_age:
+                u = commands[i]
+                seg_end = min(seg_end, times[i] + max_age)
+            else:
+                u = None
+            seg_end = max(seg_end, t_now + 1e-6)
+            n = max(1, math.ceil((seg_end - t_now) / max_step - 1e-9))
+            dt = (seg_end - t_now) / n
+            for _ in range(n):
+                self.ekf.propagate(u, dt)
+            t_now = seg_end
+        self.t_filter = max(self.t_filter, t)
+
+    def _count(self, event: list, outcome: str, source: str) -> None:
+        old = event[4]
+        if old == outcome:
+            return
+        if old is not None:
+            table = self.accepted if old == "accepted" else self.gated
+            table[source] -= 1
+        table = self.accepted if outcome == "accepted" else self.gated
+        table[source] = table.get(source, 0) + 1
+        event[4] = outcome
+
+    def _apply(self, event: list) -> None:
+        t, kind, payload = event[0], event[1], event[2]
+        self._advance(t)
+        ekf = self.ekf
+        if kind == _NAV:
+            tracking = t - self._aux[0] <= self.config.tracking_timeout_s
+            m = self.navdata_observer.measure(payload, ekf.x, math.sqrt(ekf.P[VZ, VZ]),
+                                              tracking=tracking)
+            result = ekf.correct_selected(m.z, m.index, m.R, angle_rows=m.angle_rows)
+            self._count(event, "accepted" if result.accepted else "gated", "navdata")
+        else:
+            z, R, source = payload
+            t_pose, last_source, streak_source, streak = self._aux
+            relock = streak_source == source and streak >= self.config.relock_after
+            result = ekf.correct_selected(z, _POSE_INDEX, R, angle_rows=_POSE_ANGLE_ROWS,
+                                          gate=not relock)
+            if result.accepted:
+                if relock and event[4] is None:
+                    self.relocks += 1
+                self._aux = (t, source, "", 0)
+                self.navdata_observer.check_pose(float(z[2]), float(R[2, 2]), float(z[5]),
+                                                 float(R[5, 5]), float(ekf.x[Z]), float(ekf.x[YAW]))
+            else:
+                self._aux = (t_pose, last_source, source, streak + 1 if streak_source == source else 1)
+            if event[4] is None:
+                self.corrections.append(Correction(t, source, result.accepted, result.mahalanobis2))
+            self._count(event, "accepted" if result.accepted else "gated", source)
+        event[3] = self._checkpoint()

@@ -1,0 +1,299 @@
+"""Navdata observation models (thesis eq. 3.7, tum ``observeIMU_XYZ``/``observeIMU_RPY``).
+
+One navdata packet becomes one stacked measurement of state components (all rows are a selection
+of the state once expressed in the world frame):
+
+- body velocities (vx, vy) rotated to the world with the filter yaw (eq. 3.7; the thesis prints
+  ``vx cos - vy sin`` twice, the second row is ``vx sin + vy cos``). The noise is isotropic, so the
+  rotation leaves ``R`` unchanged;
+- roll and pitch directly;
+- yaw as increments, because the navdata yaw drifts and has an arbitrary origin: the observed yaw
+  is ``yaw_filter(anchor) + (yaw_nav - yaw_nav(anchor))``; an innovation over 10 deg re-anchors
+  instead of observing (tum);
+- altitude as increments against an anchor, ``z = z_anchor + (alt - alt_anchor)``, with the
+  floor-step / vertical-kick discrimination of `AltitudeObserver`.
+
+Departure from tum: while PTAM tracks, tum moves both anchors to the filter's own estimate on every
+packet. That observes the filter's past estimate as if it were exact, 200 times a second, and makes
+the yaw and z covariances collapse (overconfident, then the visual poses get gated). Here an
+anchor moves only at a floor step, at a >10 deg yaw innovation, or when a pose source disagrees
+with it by more than 3 sigma (`NavdataObserver.check_pose`): the navdata then follows the pose.
+
+The observers are small state machines whose state is a tuple (`snapshot`/`restore`) so the
+estimator can re-filter from a checkpoint.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numpy.typing import NDArray
+
+from ..drone.types import NavdataSample
+from .model import PITCH, ROLL, VX, VY, VZ, YAW, Z
+from .noise import MeasurementNoise
+
+__all__ = ["GRAVITY", "AltitudeDecision", "AltitudeObserver", "NavMeasurement", "NavdataObserver"]
+
+GRAVITY = 9.81  # m/s^2, the rest reading of NavdataSample.az
+_TWO_PI = 2.0 * math.pi
+
+
+class NavMeasurement(NamedTuple):
+    """A stacked navdata measurement: ``z`` (m,) of the state components ``index`` (m,) with noise
+    ``R`` (m, m); ``angle_rows`` are the rows whose residual is wrapped."""
+
+    z: NDArray[np.float64]
+    index: NDArray[np.intp]
+    R: NDArray[np.float64]
+    angle_rows: tuple[int, ...]
+
+
+class AltitudeDecision:
+    """What `AltitudeObserver.observe` decided for one altitude reading (string constants)."""
+
+    NONE = "none"  # no new reading, or an invalid one
+    NORMAL = "normal"  # consistent with the predicted vertical velocity
+    KICK = "kick"  # a jump explained by the accelerometer: real vertical motion, observed
+    FLOOR_STEP = "floor_step"  # a jump nothing explains: the floor changed, re-anchored
+
+
+class AltitudeObserver:
+    """Ultrasound altitude as increments, telling a floor step from a real vertical displacement.
+
+    tum treats any altitude jump over ~0.11-0.15 m between packets as a floor step and re-anchors;
+    that is why the thesis could not recover from vertical kicks (§3.8.1). Here a jump is judged
+    against what could explain it as real motion of the drone:
+
+    - the predicted vertical velocity (the filter's ``vz``, i.e. the command model and the
+      previous observations), within ``step_threshold`` plus 3 sigma of ``vz`` over the interval;
+    - the accelerometer: the world-vertical specific force minus g, integrated with a leak
+      (time constant ``accel_leak_s``, which forgets the bias) gives the recent velocity change the
+      filter has not seen yet. A kick accelerates the drone; a table sliding under it does not.
+
+    A jump explained by either is observed (a kick is counted). A jump nothing explains is held
+    for one reading: if the next reading is back where the drone was predicted to be, the jump was
+    an outlier of one reading and is ignored; if it stays, it is a floor step and the anchor moves
+    under the new floor (from the second reading, so one noisy reading does not become a bias). When a pose source corrects ``z`` (the visual z) and disagrees with the
+    ultrasound height by more than 3 sigma, the estimator calls `reanchor` so the ultrasound
+    continues from the corrected height: a wrong decision is undone by the next pose.
+
+    Parameters
+    ----------
+    step_threshold : float
+        Unexplained altitude change (m) between two readings above which a floor step is declared
+        (tum: 0.11 m without a pose source).
+    accel_leak_s : float
+        Leak time constant of the accelerometer velocity (s).
+    kick_min_speed : float
+        Smallest accelerometer velocity change (m/s) that can explain a jump.
+    repeat_packets : int
+        An unchanged altitude is still observed every this many packets (tum: 8).
+    """
+
+    def __init__(self, *, step_threshold: float = 0.11, accel_leak_s: float = 0.5,
+                 kick_min_speed: float = 0.3, repeat_packets: int = 8,
+                 max_range: float = 6.0) -> None:
+        self.step_threshold = step_threshold
+        self.accel_leak_s = accel_leak_s
+        self.kick_min_speed = kick_min_speed
+        self.repeat_packets = repeat_packets
+        self.max_range = max_range
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the anchor and the accelerometer history."""
+        self.alt_ref = math.nan  # ultrasound reading at the anchor (m)
+        self.z_ref = math.nan  # filter z at the anchor (m, world)
+        self.alt_prev = math.nan
+        self.t_prev = math.nan
+        self.seq_prev = -1
+        self.v_acc = 0.0  # leaky-integrated vertical velocity change from the accelerometer (m/s)
+        self.t_acc = math.nan
+        self.floor_steps = 0
+        self.kicks = 0
+        self.outliers = 0
+        self.in_kick = False
+        self.pending = math.nan  # the last consistent reading before an unexplained jump (m)
+
+    def snapshot(self) -> tuple:
+        return (self.alt_ref, self.z_ref, self.alt_prev, self.t_prev, self.seq_prev, self.v_acc,
+                self.t_acc, self.floor_steps, self.kicks, self.outliers, self.in_kick, self.pending)
+
+    def restore(self, state: tuple) -> None:
+        (self.alt_ref, self.z_ref, self.alt_prev, self.t_prev, self.seq_prev, self.v_acc,
+         self.t_acc, self.floor_steps, self.kicks, self.outliers, self.in_kick, self.pending) = state
+
+    def reanchor(self, z_filter: float) -> None:
+        """Continue the increments from ``z_filter`` (m): called after a pose corrected z."""
+        if not math.isnan(self.alt_prev):
+            self.alt_ref = self.alt_prev
+            self.z_ref = z_filter
+
+    def height(self) -> float:
+        """The height (m, world) the ultrasound implies at its newest reading, or nan."""
+        return self.z_ref + (self.alt_prev - self.alt_ref)
+
+    def _integrate_accel(self, sample: NavdataSample) -> None:
+        t = sample.t_capture
+        if not math.isnan(self.t_acc):
+            dt = min(max(t - self.t_acc, 0.0), 0.1)
+            cr, sr = math.cos(sample.roll), math.sin(sample.roll)
+            cp, sp = math.cos(sample.pitch), math.sin(sample.pitch)
+            # World-vertical component of the body specific force: row 3 of body_to_world.
+            a_up = -sp * sample.ax + cp * sr * sample.ay + cp * cr * sample.az - GRAVITY
+            self.v_acc = (self.v_acc + a_up * dt) * max(0.0, 1.0 - dt / self.accel_leak_s)
+        self.t_acc = t
+
+    def observe(self, sample: NavdataSample, z_pred: float, vz_pred: float,
+                vz_std: float) -> tuple[str, float]:
+        """Decide on the altitude of ``sample`` given the predicted ``z`` (m), ``vz`` (m/s) and the
+        standard deviation of ``vz``; returns (decision, observed z in m or nan)."""
+        self._integrate_accel(sample)
+        alt = sample.altitude
+        if not 0.0 < alt <= self.max_range:
+            return AltitudeDecision.NONE, math.nan
+        if math.isnan(self.alt_prev):
+            self.alt_ref, self.z_ref = alt, z_pred
+            self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
+            return AltitudeDecision.NONE, math.nan
+        if alt == self.alt_prev and sample.seq - self.seq_prev < self.repeat_packets:
+            return AltitudeDecision.NONE, math.nan
+        dt = max(sample.t_capture - self.t_prev, 1e-3)
+        limit = self.step_threshold + 3.0 * vz_std * dt
+        if not math.isnan(self.pending):
+            # Second reading after an unexplained jump (t_prev is still the last good reading's).
+            before, self.pending = self.pending, math.nan
+            self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
+            if abs(alt - before - vz_pred * dt) <= limit:
+                self.outliers += 1
+                return AltitudeDecision.NORMAL, self.z_ref + (alt - self.alt_ref)
+            self.floor_steps += 1
+            self.alt_ref, self.z_ref = alt, z_pred
+            return AltitudeDecision.FLOOR_STEP, math.nan
+        jump = alt - self.alt_prev
+        if abs(jump - vz_pred * dt) <= limit:
+            self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
+            self.in_kick = False
+            return AltitudeDecision.NORMAL, self.z_ref + (alt - self.alt_ref)
+        v_acc = self.v_acc
+        if abs(v_acc) >= self.kick_min_speed and (
+            abs(jump - (vz_pred + v_acc) * dt) <= limit or abs(jump - v_acc * dt) <= limit
+        ):
+            self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
+            if not self.in_kick:
+                self.kicks += 1
+            self.in_kick = True
+            return AltitudeDecision.KICK, self.z_ref + (alt - self.alt_ref)
+        # Unexplained: hold it, the next reading tells an outlier from a floor step.
+        self.in_kick = False
+        self.pending = self.alt_prev
+        self.alt_prev, self.seq_prev = alt, sample.seq  # t_prev stays the last good reading's
+        return AltitudeDecision.NONE, math.nan
+
+
+class NavdataObserver:
+    """Turns a navdata packet into a stacked EKF measurement (see the module docstring).
+
+    Parameters
+    ----------
+    noise : MeasurementNoise
+        Standard deviations.
+    altitude : AltitudeObserver, optional
+        The floor-step logic (its options).
+    yaw_reanchor : float
+        Yaw innovation (rad) above which the yaw anchor is reset instead of observed (tum: 10 deg).
+    """
+
+    def __init__(self, noise: MeasurementNoise, *, altitude: AltitudeObserver | None = None,
+                 yaw_reanchor: float = math.radians(10.0)) -> None:
+        self.noise = noise
+        self.altitude = altitude or AltitudeObserver()
+        self.yaw_reanchor = yaw_reanchor
+        self.yaw_nav_ref = math.nan
+        self.yaw_filter_ref = math.nan
+        self._yaw_nav_last = math.nan
+        self.reanchors_by_pose = 0
+        self.last_altitude_decision = AltitudeDecision.NONE
+        self._layouts: dict[tuple[bool, bool, bool], tuple[NDArray[np.intp], NDArray[np.float64],
+                                                          tuple[int, ...]]] = {}
+
+    def reset(self) -> None:
+        self.altitude.reset()
+        self.yaw_nav_ref = self.yaw_filter_ref = self._yaw_nav_last = math.nan
+
+    def snapshot(self) -> tuple:
+        return (self.altitude.snapshot(), self.yaw_nav_ref, self.yaw_filter_ref, self._yaw_nav_last)
+
+    def restore(self, state: tuple) -> None:
+        alt_state, self.yaw_nav_ref, self.yaw_filter_ref, self._yaw_nav_last = state
+        self.altitude.restore(alt_state)
+
+    def check_pose(self, z_pose: float, z_var: float, yaw_pose: float, yaw_var: float,
+                   z_filter: float, yaw_filter: float) -> None:
+        """After a pose correction: move the altitude / yaw anchors to the corrected filter
+        (``z_filter`` m, ``yaw_filter`` rad) where the pose (``z_pose`` m, ``yaw_pose`` rad, with
+        variances) disagrees with what the navdata implies by more than 3 sigma."""
+        n = self.noise
+        h = self.altitude.height()
+        if not math.isnan(h) and abs(h - z_pose) > 3.0 * math.sqrt(z_var + n.altitude**2):
+            self.altitude.reanchor(z_filter)
+            self.reanchors_by_pose += 1
+        if not math.isnan(self.yaw_nav_ref):
+            yaw_nav = self.yaw_filter_ref + math.remainder(self._yaw_nav_last - self.yaw_nav_ref, _TWO_PI)
+            if abs(math.remainder(yaw_nav - yaw_pose, _TWO_PI)) > 3.0 * math.sqrt(yaw_var + n.nav_yaw**2):
+                self.yaw_nav_ref, self.yaw_filter_ref = self._yaw_nav_last, yaw_filter
+                self.reanchors_by_pose += 1
+
+    def _layout(self, tracking: bool, has_yaw: bool, has_z: bool):
+        key = (tracking, has_yaw, has_z)
+        layout = self._layouts.get(key)
+        if layout is None:
+            n = self.noise
+            v_var = n.nav_velocity**2 * (n.nav_velocity_tracking_factor if tracking else 1.0)
+            index = [VX, VY, ROLL, PITCH]
+            var = [v_var, v_var, n.nav_tilt**2, n.nav_tilt**2]
+            angle_rows: tuple[int, ...] = ()
+            if has_yaw:
+                angle_rows = (len(index),)
+                index.append(YAW)
+                var.append(n.nav_yaw**2)
+            if has_z:
+                index.append(Z)
+                var.append(n.altitude**2)
+            layout = (np.array(index, dtype=np.intp), np.diag(var), angle_rows)
+            self._layouts[key] = layout
+        return layout
+
+    def measure(self, sample: NavdataSample, x: NDArray[np.float64], vz_std: float, *,
+                tracking: bool) -> NavMeasurement:
+        """The measurement of ``sample`` against the predicted state ``x`` (10,) at its capture time.
+
+        ``vz_std`` is the predicted standard deviation of ``vz`` (m/s); ``tracking`` is True while
+        a pose source is correcting the filter (the velocity variance is then multiplied by
+        ``noise.nav_velocity_tracking_factor``, as tum does).
+        """
+        yaw = float(x[YAW])
+        c, s = math.cos(yaw), math.sin(yaw)
+        # Body horizontal velocity to the world with the filter yaw (eq. 3.7).
+        values = [c * sample.vx - s * sample.vy, s * sample.vx + c * sample.vy,
+                  sample.roll, sample.pitch]
+        # Yaw as an increment from the anchor.
+        if math.isnan(self.yaw_nav_ref):
+            self.yaw_nav_ref, self.yaw_filter_ref = sample.yaw, yaw
+        yaw_obs = self.yaw_filter_ref + math.remainder(sample.yaw - self.yaw_nav_ref, _TWO_PI)
+        has_yaw = abs(math.remainder(yaw_obs - yaw, _TWO_PI)) < self.yaw_reanchor
+        if has_yaw:
+            values.append(yaw_obs)
+        else:
+            self.yaw_nav_ref, self.yaw_filter_ref = sample.yaw, yaw
+        self._yaw_nav_last = sample.yaw
+        decision, z_obs = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std)
+        self.last_altitude_decision = decision
+        has_z = not math.isnan(z_obs)
+        if has_z:
+            values.append(z_obs)
+        index, R, angle_rows = self._layout(tracking, has_yaw, has_z)
+        return NavMeasurement(np.array(values), index, R, angle_rows)
