@@ -51,22 +51,23 @@ def _clip_near(points_cam: NDArray[np.float64], near: float) -> NDArray[np.float
 
 def _clip_rect(poly: NDArray[np.float64], x0: float, y0: float, x1: float, y1: float) -> NDArray[np.float64]:
     """Sutherland-Hodgman clip of a convex 2D polygon (N, 2) to the rectangle [x0, x1] x [y0, y1]."""
+    pts = [(float(a), float(b)) for a, b in poly]
     for axis, bound, keep_above in ((0, x0, True), (0, x1, False), (1, y0, True), (1, y1, False)):
-        if len(poly) == 0:
+        if not pts:
             break
         out = []
-        n = len(poly)
-        for i in range(n):
-            a, b = poly[i], poly[(i + 1) % n]
-            a_in = a[axis] >= bound if keep_above else a[axis] <= bound
-            b_in = b[axis] >= bound if keep_above else b[axis] <= bound
-            if a_in:
-                out.append(a)
-            if a_in != b_in:
-                s = (bound - a[axis]) / (b[axis] - a[axis])
-                out.append(a + s * (b - a))
-        poly = np.array(out) if out else np.zeros((0, 2))
-    return poly
+        prev = pts[-1]
+        prev_in = prev[axis] >= bound if keep_above else prev[axis] <= bound
+        for cur in pts:
+            cur_in = cur[axis] >= bound if keep_above else cur[axis] <= bound
+            if cur_in != prev_in:
+                s = (bound - prev[axis]) / (cur[axis] - prev[axis])
+                out.append((prev[0] + s * (cur[0] - prev[0]), prev[1] + s * (cur[1] - prev[1])))
+            if cur_in:
+                out.append(cur)
+            prev, prev_in = cur, cur_in
+        pts = out
+    return np.array(pts) if pts else np.zeros((0, 2))
 
 
 class Renderer:
@@ -83,11 +84,37 @@ class Renderer:
     def __init__(self, lab: LabConfig, *, scene: Scene | None = None) -> None:
         self.lab = lab
         self.scene = scene if scene is not None else Scene(lab)
+        self._planes = self.scene.planes
         self._pyramids: dict[str, list[NDArray[np.uint8]]] = {}
-        for p in self.scene.planes:
+        for p in self._planes:
             if p.screen_px is None:
                 self._pyramids[p.name] = self._pyramid(p.texture)
         self._distort_maps: dict[str, tuple[NDArray[np.float32], NDArray[np.float32]]] = {}
+        # geometry of every plane, cached; moving planes are refreshed per time asked
+        n = len(self._planes)
+        self._corners = np.zeros((n, 4, 3))
+        self._centres = np.zeros((n, 3))
+        self._normals = np.zeros((n, 3))
+        self._pix2world = np.zeros((n, 4, 3))
+        self._moving = [i for i, p in enumerate(self._planes) if p.moving]
+        self._geometry_t: float | None = None
+        for i in range(n):
+            self._set_geometry(i, 0.0)
+        self._room_first = sorted(range(n), key=lambda i: not self._planes[i].room)
+
+    def _set_geometry(self, i: int, t: float) -> None:
+        plane = self._planes[i]
+        pose = plane.pose(t)
+        self._corners[i] = plane.corners_world(t)
+        self._centres[i] = pose[:3, 3]
+        self._normals[i] = -pose[:3, 2]  # the visible side
+        self._pix2world[i] = plane.pixel_to_world(t)
+
+    def _geometry_at(self, t: float) -> None:
+        if self._moving and t != self._geometry_t:
+            for i in self._moving:
+                self._set_geometry(i, t)
+            self._geometry_t = t
 
     @staticmethod
     def _pyramid(texture: NDArray[np.uint8]) -> list[NDArray[np.uint8]]:
@@ -119,28 +146,48 @@ class Renderer:
         return self.scene.plane(plane_name).texture_at(t)
 
     def render(self, camera_name: str, camera_to_world: NDArray[np.float64], *, t: float = 0.0,
-               distort: bool | None = None) -> NDArray[np.uint8]:
+               distort: bool | None = None, scale: float = 1.0) -> NDArray[np.uint8]:
         """Image (H, W) uint8 seen by ``camera_name`` at pose ``camera_to_world`` (4, 4) at time
         ``t`` (s). ``distort`` (default: the camera's ``render_distortion``) applies its plumb-bob
-        distortion after the pinhole rendering."""
+        distortion after the pinhole rendering. ``scale`` < 1 renders a pinhole thumbnail of
+        round(scale * W) x round(scale * H) pixels (no distortion), e.g. for sensor models."""
         cam = self.camera(camera_name)
         world_to_camera = invert_transform(np.asarray(camera_to_world, dtype=float))
-        image = np.zeros((cam.height, cam.width), np.uint8)
-        cam_pos = np.asarray(camera_to_world, dtype=float)[:3, 3]
-        room, objects = [], []
-        for plane in self.scene.planes:
-            pose = plane.pose(t)
-            normal = -pose[:3, 2]  # the visible side
-            if float(np.dot(cam_pos - pose[:3, 3], normal)) <= 1e-6:
-                continue  # seen from behind
-            if plane.room:
-                room.append(plane)
-            else:
-                objects.append((float(np.linalg.norm(cam_pos - pose[:3, 3])), plane))
-        objects.sort(key=lambda dp: -dp[0])
         k = cam.K
-        for plane in room + [p for _, p in objects]:
-            self._draw(image, plane, k, world_to_camera, t)
+        width, height = cam.width, cam.height
+        if scale != 1.0:
+            # pixel centres: u' = s (u + 0.5) - 0.5
+            k = np.diag([scale, scale, 1.0]) @ k + np.array([[0, 0, 0.5 * scale - 0.5], [0, 0, 0.5 * scale - 0.5], [0, 0, 0]])
+            width, height = max(1, round(scale * width)), max(1, round(scale * height))
+            distort = False
+        image = np.zeros((height, width), np.uint8)
+        self._geometry_at(t)
+        cam_pos = np.asarray(camera_to_world, dtype=float)[:3, 3]
+        # vectorised culling: back faces, planes wholly behind the near plane or off one image side
+        facing = np.einsum("ij,ij->i", cam_pos - self._centres, self._normals) > 1e-6
+        pc = self._corners @ world_to_camera[:3, :3].T + world_to_camera[:3, 3]  # (N, 4, 3)
+        z = pc[..., 2]
+        in_front = z >= _NEAR_M
+        zs = np.where(in_front, z, 1.0)
+        u = k[0, 0] * pc[..., 0] / zs + k[0, 2]
+        v = k[1, 1] * pc[..., 1] / zs + k[1, 2]
+        all_front = in_front.all(axis=1)
+        off = all_front & ((u < 0).all(1) | (u > width).all(1) | (v < 0).all(1) | (v > height).all(1))
+        keep = facing & in_front.any(axis=1) & ~off
+        room = [i for i in self._room_first if keep[i] and self._planes[i].room]
+        objects = [i for i in range(len(self._planes)) if keep[i] and not self._planes[i].room]
+        dist = np.linalg.norm(self._centres - cam_pos, axis=1)
+        objects.sort(key=lambda i: -dist[i])
+        for i in room + objects:
+            if all_front[i]:
+                poly = np.stack([u[i], v[i]], axis=1)
+            else:
+                clipped = _clip_near(pc[i], _NEAR_M)
+                if len(clipped) < 3:
+                    continue
+                uvw = clipped @ k.T
+                poly = uvw[:, :2] / uvw[:, 2:3]
+            self._draw(image, i, poly, k, world_to_camera, t)
         if distort if distort is not None else cam.render_distortion:
             mx, my = self._distortion_maps(cam)
             image = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -179,25 +226,26 @@ class Renderer:
         uvw = clipped @ k.T
         return uvw[:, :2] / uvw[:, 2:3]
 
-    def _draw(self, image: NDArray[np.uint8], plane: Plane, k: NDArray[np.float64],
+    def _draw(self, image: NDArray[np.uint8], i: int, poly: NDArray[np.float64], k: NDArray[np.float64],
               world_to_camera: NDArray[np.float64], t: float) -> None:
+        """Warp plane ``i`` into ``image`` inside its (near-clipped) image polygon ``poly``."""
         h_img, w_img = image.shape
-        poly = self._image_polygon(plane, k, world_to_camera, t)
-        if poly is None:
-            return
-        # the polygon can be huge when a corner is near the camera: clip it to the image (plus a
-        # margin) exactly, edge by edge, before rasterising
-        poly = _clip_rect(poly, -2.0, -2.0, w_img + 1.0, h_img + 1.0)
-        if len(poly) < 3:
-            return
-        x0 = max(int(math.floor(poly[:, 0].min())), 0)
-        y0 = max(int(math.floor(poly[:, 1].min())), 0)
-        x1 = min(int(math.ceil(poly[:, 0].max())) + 1, w_img)
-        y1 = min(int(math.ceil(poly[:, 1].max())) + 1, h_img)
+        plane = self._planes[i]
+        lo, hi = poly.min(axis=0), poly.max(axis=0)
+        if lo[0] < -2.0 or lo[1] < -2.0 or hi[0] > w_img + 1.0 or hi[1] > h_img + 1.0:
+            # huge when a corner is near the camera: clip to the image (plus a margin) exactly
+            poly = _clip_rect(poly, -2.0, -2.0, w_img + 1.0, h_img + 1.0)
+            if len(poly) < 3:
+                return
+            lo, hi = poly.min(axis=0), poly.max(axis=0)
+        x0 = max(int(math.floor(lo[0])), 0)
+        y0 = max(int(math.floor(lo[1])), 0)
+        x1 = min(int(math.ceil(hi[0])) + 1, w_img)
+        y1 = min(int(math.ceil(hi[1])) + 1, h_img)
         if x1 <= x0 or y1 <= y0:
             return
-        h = self._homography(plane, k, world_to_camera, t)
-        level, src = self._texture_level(plane, h, poly, t)
+        h = k @ world_to_camera[:3, :] @ self._pix2world[i]  # H = K [R | t] M
+        level, src = self._texture_level(plane, h, 0.5 * (lo + hi), t)
         if level > 0:
             # cv2.pyrDown keeps the even pixels: level-L pixel (uL, vL) is level-0 (2^L uL, 2^L vL)
             s = float(2 ** level)
@@ -211,20 +259,24 @@ class Renderer:
         cv2.fillConvexPoly(mask, pts, 255, cv2.LINE_8, 4)
         cv2.copyTo(warped, mask, image[y0:y1, x0:x1])
 
-    def _texture_level(self, plane: Plane, h: NDArray[np.float64], poly: NDArray[np.float64],
+    def _texture_level(self, plane: Plane, h: NDArray[np.float64], centre: NDArray[np.float64],
                        t: float) -> tuple[int, NDArray[np.uint8]]:
-        """Pyramid level whose texel is about one image pixel at the polygon's centre."""
-        try:
-            c = poly.mean(axis=0)
-            hinv = np.linalg.inv(h)
-            p = hinv @ np.array([c[0], c[1], 1.0])
-            px = hinv @ np.array([c[0] + 1.0, c[1], 1.0])
-            py = hinv @ np.array([c[0], c[1] + 1.0, 1.0])
-            du = px[:2] / px[2] - p[:2] / p[2]
-            dv = py[:2] / py[2] - p[:2] / p[2]
-            texels_per_pixel = math.sqrt(abs(du[0] * dv[1] - du[1] * dv[0]))
-        except np.linalg.LinAlgError:
-            texels_per_pixel = 1.0
+        """Pyramid level whose texel is about one image pixel at the image point ``centre``."""
+        # adj(H) is H^-1 up to scale, which is all a projective map needs
+        (a, b, c), (d, e, f), (g, i, j) = h.tolist()
+        adj = ((e * j - f * i, c * i - b * j, b * f - c * e),
+               (f * g - d * j, a * j - c * g, c * d - a * f),
+               (d * i - e * g, b * g - a * i, a * e - b * d))
+
+        def back(x: float, y: float) -> tuple[float, float]:
+            w = adj[2][0] * x + adj[2][1] * y + adj[2][2]
+            if abs(w) < 1e-12:
+                w = 1e-12
+            return ((adj[0][0] * x + adj[0][1] * y + adj[0][2]) / w, (adj[1][0] * x + adj[1][1] * y + adj[1][2]) / w)
+
+        cx, cy = float(centre[0]), float(centre[1])
+        p0, px, py = back(cx, cy), back(cx + 1.0, cy), back(cx, cy + 1.0)
+        texels_per_pixel = math.sqrt(abs((px[0] - p0[0]) * (py[1] - p0[1]) - (px[1] - p0[1]) * (py[0] - p0[0])))
         level = int(math.floor(math.log2(texels_per_pixel))) if texels_per_pixel > 1.0 else 0
         if plane.screen_px is not None:  # live texture: build the levels it needs now
             src = plane.texture_at(t)

@@ -53,6 +53,8 @@ class Plane:
         Part of the room shell (walls, floor, ceiling): drawn first, never occludes the others.
     screen_px : tuple or None
         (u0, v0, u1, v1) where a live oscilloscope trace is drawn.
+    moving : bool
+        Whether ``pose`` depends on ``t`` (renderers cache the geometry of the others).
     """
 
     name: str
@@ -62,6 +64,7 @@ class Plane:
     pose: Callable[[float], NDArray[np.float64]]
     room: bool = False
     screen_px: tuple[int, int, int, int] | None = None
+    moving: bool = False
 
     def texture_at(self, t: float) -> Image:
         """The texture at time ``t`` (s), with the live trace if this plane has a screen."""
@@ -156,13 +159,18 @@ class Scene:
                             _static(teacher.plane_to_world())))
         for inst in lab.instruments:
             planes.append(Plane(inst.name, _load_gray(inst.template), inst.width_m, inst.height_m,
-                                inst.plane_to_world, screen_px=inst.screen_px if inst.kind == "oscilloscope" else None))
+                                inst.plane_to_world, screen_px=inst.screen_px if inst.kind == "oscilloscope" else None,
+                                moving=bool(inst.path)))
         self.planes: tuple[Plane, ...] = tuple(planes)
         self._by_name = {p.name: p for p in planes}
         self._floor_contrast, self._contrast_cell_m = self._contrast_map(floor, x1 - x0, y1 - y0)
         self._top_contrast = {b.name: float(self._by_name[f"{b.name}_top"].texture[8:-8, 8:-8].std())
                               for b in lab.benches}
         self._pad_contrast = float(self._by_name["pad"].texture.std())
+        # benches as (centre x, y, cos yaw, sin yaw, half length, half width, height): hot path
+        self._boxes = tuple((b.center_m[0], b.center_m[1], math.cos(math.radians(b.yaw_deg)),
+                             math.sin(math.radians(b.yaw_deg)), b.size_m[0] / 2, b.size_m[1] / 2, b.height_m)
+                            for b in lab.benches)
 
     @staticmethod
     def _bench_planes(b, rng: np.random.Generator) -> list[Plane]:
@@ -210,15 +218,21 @@ class Scene:
 
     def ground_height(self, x: float, y: float) -> float:
         """Height (m) of the surface below (x, y): a bench top or the floor (0)."""
-        return self.lab.floor_height_at(x, y)
+        h = 0.0
+        for cx, cy, c, s, hx, hy, top in self._boxes:
+            dx, dy = x - cx, y - cy
+            if abs(c * dx + s * dy) <= hx and abs(-s * dx + c * dy) <= hy and top > h:
+                h = top
+        return h
 
     def ground_contrast(self, x: float, y: float) -> float:
         """Texture contrast (grey-level std over ~0.1 m) of what lies below (x, y): the floor,
         the pad (textured) or a bench top (plain laminate)."""
-        top = None
-        for b in self.lab.benches:
-            if b.contains_xy(x, y) and (top is None or b.height_m > top.height_m):
-                top = b
+        top, h = None, 0.0
+        for b, (cx, cy, c, s, hx, hy, height) in zip(self.lab.benches, self._boxes):
+            dx, dy = x - cx, y - cy
+            if abs(c * dx + s * dy) <= hx and abs(-s * dx + c * dy) <= hy and height > h:
+                top, h = b, height
         if top is not None:
             return self._top_contrast[top.name]
         pad = self.lab.pad
@@ -247,20 +261,12 @@ class Scene:
             return "wall_left"
         if z + 0.05 > self.lab.room.height_m:
             return "ceiling"
-        for b in self.lab.benches:
-            if z < b.height_m + 0.02 and b.contains_xy(x, y):
-                return b.name
-            # the hull's rim reaching over a bench edge at bench height
-            if z < b.height_m and self._near_box(b, x, y, radius):
-                return b.name
+        for b, (cx, cy, c, s, hx, hy, top) in zip(self.lab.benches, self._boxes):
+            # below the top, the hull's rim reaching the box (a body resting on the top is landed)
+            if z < top - 0.01:
+                dx, dy = x - cx, y - cy
+                qx = max(abs(c * dx + s * dy) - hx, 0.0)
+                qy = max(abs(-s * dx + c * dy) - hy, 0.0)
+                if qx * qx + qy * qy < radius * radius:
+                    return b.name
         return None
-
-    @staticmethod
-    def _near_box(b, x: float, y: float, radius: float) -> bool:
-        yaw = math.radians(b.yaw_deg)
-        dx, dy = x - b.center_m[0], y - b.center_m[1]
-        lx = math.cos(yaw) * dx + math.sin(yaw) * dy
-        ly = -math.sin(yaw) * dx + math.cos(yaw) * dy
-        qx = max(abs(lx) - b.size_m[0] / 2.0, 0.0)
-        qy = max(abs(ly) - b.size_m[1] / 2.0, 0.0)
-        return qx * qx + qy * qy < radius * radius

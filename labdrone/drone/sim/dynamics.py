@@ -1,0 +1,208 @@
+"""The true plant: an AR.Drone 2.0 body under its own on-board attitude, yaw-rate and climb loops.
+
+The estimator's prediction model (tum_ardrone, thesis eq. 3.2-3.6) treats the on-board loops as
+first-order lags and the horizontal motion as a linear drag law. The simulator's truth is a
+different, richer model, so that the estimator is tested against something it does not contain:
+
+- roll/pitch follow their set-points with lag ``tilt_time_constant_s`` (exact discretisation);
+- the yaw rate follows with lag ``yaw_rate_time_constant_s``;
+- the climb loop sets the vertical acceleration ``a_z* = (vz* - vz) / climb_time_constant_s``
+  and a collective thrust ``T = (g + a_z*) (c / cos(tilt) + 1 - c)`` where ``c`` is
+  ``tilt_thrust_compensation``: with c < 1 the drone sinks a little while tilted (unmodelled);
+- the commanded climb rate loses ``climb_loss_per_m_s`` of itself per m/s of airspeed
+  (climb/horizontal coupling, unmodelled);
+- the specific force is ``T * R e_z`` (the thrust axis, ``R = body_to_world``), so horizontal
+  acceleration is ``T`` times the thrust axis' horizontal part, not tum's ``c2 * f``;
+- aerodynamic drag is linear plus quadratic in the airspeed (ground velocity minus wind);
+- kicks change the velocity or yaw rate instantly; walls, ceiling and benches are collisions.
+
+State is SI in the world frame (z up); angles in rad (``labdrone.estimation.frames``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, replace
+
+import numpy as np
+from numpy.typing import NDArray
+
+from labdrone.estimation.frames import euler_to_matrix, wrap_angle
+
+from .config import DynamicsConfig
+
+__all__ = ["GRAVITY", "PlantState", "PlantInput", "StepResult", "Plant"]
+
+GRAVITY = 9.81  # m/s^2
+
+
+@dataclass(frozen=True)
+class PlantInput:
+    """Set-points the firmware hands its inner loops (already scaled to SI).
+
+    ``motors`` False means the rotors are stopped (landed, or emergency: the body falls).
+    ``on_ground`` True holds the body on the surface below it (landed, motors idle).
+    """
+
+    roll: float = 0.0  # rad
+    pitch: float = 0.0  # rad
+    vz: float = 0.0  # m/s, world up
+    yaw_rate: float = 0.0  # rad/s
+    motors: bool = False
+    on_ground: bool = True
+
+
+@dataclass(frozen=True, eq=False)
+class PlantState:
+    """The true state of the body at time ``t`` (s).
+
+    Attributes
+    ----------
+    position, velocity : ndarray (3,)
+        World frame, m and m/s.
+    roll, pitch, yaw, yaw_rate : float
+        rad, rad/s (yaw rate is d(yaw)/dt).
+    roll_rate, pitch_rate : float
+        d(roll)/dt, d(pitch)/dt over the last step (rad/s).
+    accel : ndarray (3,)
+        World acceleration over the last step (m/s^2), for the accelerometer model.
+    """
+
+    t: float
+    position: NDArray[np.float64]
+    velocity: NDArray[np.float64]
+    roll: float
+    pitch: float
+    yaw: float
+    yaw_rate: float
+    accel: NDArray[np.float64]
+    roll_rate: float = 0.0
+    pitch_rate: float = 0.0
+
+    @property
+    def body_to_world(self) -> NDArray[np.float64]:
+        """Rotation (3, 3) of the body axes in the world."""
+        return euler_to_matrix(self.roll, self.pitch, self.yaw)
+
+    @property
+    def body_to_world_transform(self) -> NDArray[np.float64]:
+        """``body_to_world`` (4, 4)."""
+        t = np.eye(4)
+        t[:3, :3] = self.body_to_world
+        t[:3, 3] = self.position
+        return t
+
+
+@dataclass(frozen=True)
+class StepResult:
+    """What happened during a step: ``collision`` names what was hit (None if nothing),
+    ``touchdown_speed`` is the vertical speed (m/s, > 0) if the body reached the ground."""
+
+    collision: str | None = None
+    touchdown_speed: float | None = None
+
+
+class Plant:
+    """Integrates the body; see the module docstring for the model.
+
+    Parameters
+    ----------
+    config : DynamicsConfig
+        True plant parameters.
+    ground_height : callable
+        ``(x, y) -> height (m)`` of the surface below a point (floor 0, bench tops).
+    obstacle : callable
+        ``(p_world (3,), radius) -> name or None``: what a sphere at ``p_world`` touches.
+    position, yaw : initial pose on the ground (m, rad).
+    """
+
+    def __init__(self, config: DynamicsConfig, *, ground_height, obstacle, position: NDArray[np.float64],
+                 yaw: float = 0.0, t: float = 0.0) -> None:
+        self.config = config
+        self._ground_height = ground_height
+        self._obstacle = obstacle
+        p = np.asarray(position, dtype=float).copy()
+        p[2] = max(p[2], ground_height(p[0], p[1]))
+        self.state = PlantState(t=t, position=p, velocity=np.zeros(3), roll=0.0, pitch=0.0, yaw=yaw,
+                                yaw_rate=0.0, accel=np.zeros(3))
+
+    def kick(self, axis: str, delta: float) -> None:
+        """Apply an impulse now: ``delta`` m/s along world ``axis`` x/y/z, or deg/s of yaw rate."""
+        s = self.state
+        if axis == "yaw":
+            self.state = replace(s, yaw_rate=s.yaw_rate + math.radians(delta))
+            return
+        v = s.velocity.copy()
+        v["xyz".index(axis)] += delta
+        self.state = replace(s, velocity=v)
+
+    def step(self, dt: float, u: PlantInput, wind: NDArray[np.float64]) -> StepResult:
+        """Advance by ``dt`` (s) under set-points ``u`` and horizontal wind (2,) (m/s, world)."""
+        cfg = self.config
+        s = self.state
+        p, v = s.position, s.velocity
+        ground = self._ground_height(p[0], p[1])
+
+        if u.on_ground and p[2] <= ground + 1e-3:
+            # resting on the surface: no motion, attitude levels out
+            self.state = PlantState(t=s.t + dt, position=np.array([p[0], p[1], ground]), velocity=np.zeros(3),
+                                    roll=0.0, pitch=0.0, yaw=s.yaw, yaw_rate=0.0, accel=np.zeros(3))
+            return StepResult()
+
+        a_tilt = math.exp(-dt / cfg.tilt_time_constant_s)
+        a_yaw = math.exp(-dt / cfg.yaw_rate_time_constant_s)
+        if u.motors:
+            roll = u.roll + (s.roll - u.roll) * a_tilt
+            pitch = u.pitch + (s.pitch - u.pitch) * a_tilt
+            yaw_rate = u.yaw_rate + (s.yaw_rate - u.yaw_rate) * a_yaw
+        else:  # tumbling without control: keep the attitude, spin down
+            roll, pitch, yaw_rate = s.roll, s.pitch, s.yaw_rate * a_yaw
+        yaw = float(wrap_angle(s.yaw + 0.5 * (s.yaw_rate + yaw_rate) * dt))
+
+        air = v - np.array([wind[0], wind[1], 0.0])
+        air_h = math.hypot(air[0], air[1])
+        if u.motors:
+            vz_target = u.vz
+            if vz_target > 0.0:  # climb/horizontal coupling: fast flight climbs worse
+                vz_target *= max(0.0, 1.0 - cfg.climb_loss_per_m_s * air_h)
+            if p[2] - ground >= cfg.altitude_max_m and vz_target > 0.0:
+                vz_target = 0.0
+            az_wanted = (vz_target - v[2]) / cfg.climb_time_constant_s
+            c = math.cos(roll) * math.cos(pitch)
+            comp = cfg.tilt_thrust_compensation
+            thrust = max(0.0, (GRAVITY + az_wanted) * (comp / max(c, 0.2) + (1.0 - comp)))
+            axis = euler_to_matrix(roll, pitch, yaw)[:, 2]  # thrust direction in the world
+            acc = thrust * axis - np.array([0.0, 0.0, GRAVITY])
+        else:
+            acc = np.array([0.0, 0.0, -GRAVITY])
+        drag = cfg.drag_linear_per_s + cfg.drag_quadratic_per_m * air_h
+        acc[0] -= drag * air[0]
+        acc[1] -= drag * air[1]
+        if not u.motors:
+            acc[2] -= (cfg.drag_linear_per_s + cfg.drag_quadratic_per_m * abs(air[2])) * air[2]
+
+        v_new = v + acc * dt
+        p_new = p + 0.5 * (v + v_new) * dt
+        collision = self._obstacle(p_new, cfg.drone_radius_m)
+        if collision is not None:
+            # a rotor guard touched (a bench side before its top is a side): stay put, bounce back
+            p_new = p.copy()
+            v_new = -0.2 * v_new
+            v_new[2] = min(v_new[2], 0.0)
+        touchdown = None
+        ground_new = self._ground_height(p_new[0], p_new[1])
+        if p_new[2] <= ground_new:
+            touchdown = max(0.0, -float(v_new[2]))
+            p_new[2] = ground_new
+            v_new = np.zeros(3)
+            roll = pitch = yaw_rate = 0.0
+        result = StepResult(collision=collision, touchdown_speed=touchdown)
+        self.state = PlantState(t=s.t + dt, position=p_new, velocity=v_new, roll=roll, pitch=pitch, yaw=yaw,
+                                yaw_rate=yaw_rate, accel=(v_new - v) / dt, roll_rate=(roll - s.roll) / dt,
+                                pitch_rate=(pitch - s.pitch) / dt)
+        return result
+
+    def ground_clearance(self) -> float:
+        """Height (m) of the body above the surface below it."""
+        p = self.state.position
+        return float(p[2] - self._ground_height(p[0], p[1]))
