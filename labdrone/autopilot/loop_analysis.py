@@ -25,20 +25,21 @@ the delay: the figures are the conservative (uncompensated) case.
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 
 import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.autopilot.gains import AXES, AutopilotGains, AxisGains, check_axis
-from labdrone.estimation.params import PredictionParams
+from labdrone.estimation.params import FirmwareLimits, PredictionParams
 
 __all__ = [
     "DEFAULT_DELAY_S",
     "DEFAULT_RATE_HZ",
     "AxisPlant",
     "effective_delay",
+    "firmware_scaled_params",
     "LoopAnalysis",
     "axis_plant",
     "loop_polynomials",
@@ -98,6 +99,25 @@ def axis_plant(axis: str, params: PredictionParams = PredictionParams()) -> Axis
         return AxisPlant(axis, params.c8, (params.c7,))
     # dpsidot/dt = c5 (c6 u - psidot)
     return AxisPlant(axis, params.yaw_rate_per_command, (params.c5,))
+
+
+def firmware_scaled_params(
+    params: PredictionParams = PredictionParams(), limits: FirmwareLimits = FirmwareLimits()
+) -> PredictionParams:
+    """The model with its command gains taken from the firmware's PCMD scaling instead of the fit.
+
+    tum's fitted c4 = 24 deg of tilt per unit command is twice ``control:euler_angle_max`` = 0.21
+    rad (12 deg) that ardrone_autonomy sets; c6 = 90 deg/s and c8 = 0.6 m/s are close to
+    ``control_yaw`` = 1.75 rad/s and ``control_vz_max`` = 0.7 m/s. Which one a given drone follows
+    depends on its configuration, so the gains are checked against both (the lags c1, c3, c5, c7
+    are kept).
+    """
+    return replace(
+        params,
+        c4=math.degrees(limits.euler_angle_max),
+        c6=math.degrees(limits.control_yaw),
+        c8=limits.control_vz_max,
+    )
 
 
 def _pade(delay_s: float, order: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -20,7 +20,8 @@ import numpy as np
 from labdrone.autopilot.closed_loop import simulate_closed_loop, step_figures
 from labdrone.autopilot.controller import Autopilot
 from labdrone.autopilot.gains import AXES, AutopilotGains
-from labdrone.autopilot.loop_analysis import LoopAnalysis, analyse_gains
+from labdrone.autopilot.loop_analysis import LoopAnalysis, analyse_gains, firmware_scaled_params
+from labdrone.estimation.params import PredictionParams
 from labdrone.autopilot.setpoint import Setpoint
 
 __all__ = ["add_arguments", "run", "main", "parse_gain_override", "REQUIRED_PM_DEG", "REQUIRED_GM_DB"]
@@ -55,6 +56,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="start from the shipped gains or tum_ardrone's converted defaults")
     parser.add_argument("--set", dest="overrides", action="append", default=[], type=parse_gain_override,
                         metavar="AXIS.FIELD=VALUE", help="override one gain, e.g. --set z.kp=0.8 (repeatable)")
+    parser.add_argument("--plant", choices=("model", "firmware"), default="model",
+                        help="command gains of the plant: tum's fitted model (c4, c6, c8) or the "
+                             "firmware's PCMD scaling (euler_angle_max, control_yaw, control_vz_max)")
     parser.add_argument("--factor", type=float, default=1.0,
                         help="in-flight gain factor to analyse (0.75 = localisation lost)")
     parser.add_argument("--max-delay-ms", type=float, default=200.0,
@@ -74,15 +78,17 @@ def _gains(args: argparse.Namespace) -> AutopilotGains:
     return gains
 
 
-def _simulate_step(axis: str, gains: AutopilotGains, delay_s: float, rate_hz: float) -> dict[str, float]:
-    ap = Autopilot(gains=gains)
+def _simulate_step(
+    axis: str, gains: AutopilotGains, delay_s: float, rate_hz: float, params: PredictionParams
+) -> dict[str, float]:
+    ap = Autopilot(gains=gains, params=params)
     x0 = np.zeros(10)
     x0[2] = 1.0
     index = {"x": 0, "y": 1, "z": 2, "yaw": 8}[axis]
     goal = x0.copy()
     goal[index] += _SIM_STEPS[axis]
     ap.set_target(Setpoint(goal[0], goal[1], goal[2], goal[8]))
-    run_ = simulate_closed_loop(ap, x0, duration_s=30.0, delay_s=delay_s, rate_hz=rate_hz)
+    run_ = simulate_closed_loop(ap, x0, duration_s=30.0, delay_s=delay_s, rate_hz=rate_hz, params=params)
     figures = step_figures(run_.t, run_.x[:, index], start=x0[index], goal=goal[index])
     figures["step"] = _SIM_STEPS[axis]
     figures["reached_s"] = run_.first_reached_s
@@ -117,14 +123,15 @@ def run(args: argparse.Namespace) -> int:
         rate = args.rate_hz if args.rate_hz > 0 else None
         delay_s = args.delay_ms / 1e3
         max_delay_s = args.max_delay_ms / 1e3
+        params = PredictionParams() if args.plant == "model" else firmware_scaled_params()
         results = analyse_gains(gains, delay_s=delay_s, rate_hz=rate, pade_order=args.pade_order,
-                                factor=args.factor)
+                                factor=args.factor, params=params)
         worst = analyse_gains(gains, delay_s=max_delay_s, rate_hz=rate, pade_order=args.pade_order,
-                              factor=args.factor)
+                              factor=args.factor, params=params)
     except ValueError as exc:
         print(f"labdrone tune: {exc}", file=sys.stderr)
         return 2
-    sims = {axis: _simulate_step(axis, gains, delay_s, args.rate_hz if args.rate_hz > 0 else 30.0)
+    sims = {axis: _simulate_step(axis, gains, delay_s, args.rate_hz if args.rate_hz > 0 else 30.0, params)
             for axis in AXES} if args.simulate else {}
     problems = _check(results, worst, max_delay_s)
     if args.json:
@@ -133,6 +140,7 @@ def run(args: argparse.Namespace) -> int:
             "rate_hz": args.rate_hz,
             "pade_order": args.pade_order,
             "gains": args.gains,
+            "plant": args.plant,
             "factor": args.factor,
             "axes": {
                 axis: {
@@ -149,7 +157,7 @@ def run(args: argparse.Namespace) -> int:
         }
         print(json.dumps(out, allow_nan=False))
     else:
-        print(f"LabDrone loop analysis: {args.gains} gains, command delay {args.delay_ms:g} ms"
+        print(f"LabDrone loop analysis: {args.gains} gains on the {args.plant} plant, command delay {args.delay_ms:g} ms"
               + (f" + half a {args.rate_hz:g} Hz period" if rate else "")
               + f", Padé order {args.pade_order}, gain factor {args.factor:g}")
         header = (f"{'axis':<5}{'kp':>7}{'ki':>7}{'kd':>7}{'PM deg':>9}{'GM dB':>8}{'wc rad/s':>10}"

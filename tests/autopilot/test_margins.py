@@ -15,6 +15,7 @@ from labdrone.autopilot.loop_analysis import (
     analyse_gains,
     axis_plant,
     exact_margins,
+    firmware_scaled_params,
     loop_transfer,
     reference_transfer,
 )
@@ -45,6 +46,17 @@ def test_margins_hold_with_reduced_gains(factor):
     """Lost (x0.75) and lost with the scale-accuracy floor (x0.375) keep 45 deg / 6 dB."""
     for axis, r in analyse_gains(factor=factor).items():
         assert r.stable and r.phase_margin_deg >= 45.0 and r.gain_margin_db >= 6.0, axis
+
+
+@pytest.mark.parametrize("axis", AXES)
+def test_margins_hold_on_the_firmware_scaled_plant(axis):
+    """With the firmware's PCMD scaling (tilt gain halved, yaw x1.1, vz x1.17) instead of tum's fit,
+    every axis keeps 45 deg / 6 dB at 100 ms and is stable at 200 ms."""
+    params = firmware_scaled_params()
+    assert params.c4 == pytest.approx(math.degrees(0.21)) and params.c1 == PredictionParams().c1
+    r = analyse_axis(axis, delay_s=0.1, params=params)
+    assert r.stable and r.phase_margin_deg >= 45.0 and r.gain_margin_db >= 6.0
+    assert analyse_axis(axis, delay_s=0.2, params=params).stable
 
 
 def test_tum_reference_gains_fall_short_on_x():

@@ -45,10 +45,12 @@ def test_overrides_and_bad_input(capsys):
 
 
 def test_runs_standalone_with_simulation():
-    """``python -m labdrone.autopilot.tune_command --simulate --delay-ms 150`` runs and prints figures."""
+    """``python -m labdrone.autopilot.tune_command --simulate --delay-ms 150 --plant firmware`` runs."""
     proc = subprocess.run(
-        [sys.executable, "-m", "labdrone.autopilot.tune_command", "--simulate", "--delay-ms", "150"],
+        [sys.executable, "-m", "labdrone.autopilot.tune_command", "--simulate", "--delay-ms", "150",
+         "--plant", "firmware", "--check"],
         capture_output=True, text=True, timeout=120, check=False,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "command delay 150 ms" in proc.stdout and "closed-loop simulation" in proc.stdout
+    assert "firmware plant, command delay 150 ms" in proc.stdout and "closed-loop simulation" in proc.stdout
+    assert "requirements met" in proc.stdout
