@@ -28,6 +28,7 @@ from labdrone.estimation.frames import (
     concat,
     invert_transform,
     make_transform,
+    rot_x,
     rot_z,
     rotation_angle,
     wrap_angle,
@@ -126,7 +127,12 @@ class LandmarkSetpoint:
 
 
 def fronto_parallel_camera_to_object(
-    distance: float, *, right: float = 0.0, down: float = 0.0, roll_about_axis: float = 0.0
+    distance: float,
+    *,
+    right: float = 0.0,
+    down: float = 0.0,
+    roll_about_axis: float = 0.0,
+    z_towards_viewer: bool = False,
 ) -> Mat4:
     """Desired ``camera_to_object`` looking squarely at a plane landmark from ``distance`` m.
 
@@ -141,12 +147,21 @@ def fronto_parallel_camera_to_object(
         Rotation of the camera about its optical axis (rad, right-handed about the axis); for the
         bottom camera over the pad this picks the heading: the axis points down, so a positive
         angle turns the drone clockwise seen from above (yaw decreases).
+    z_towards_viewer : bool
+        For a landmark frame with x right, y *up* and z pointing out towards the viewer (common
+        for head-pose models) instead of the planar-target convention of this module: the same
+        view, expressed in that frame (rotated by pi about x).
     """
     d = _finite("distance", distance)
     if d <= 0.0:
         raise ValueError(f"distance must be > 0 m (the camera in front of the plane); got {distance!r}")
-    return make_transform(rot_z(_finite("roll_about_axis", roll_about_axis)),
+    view = make_transform(rot_z(_finite("roll_about_axis", roll_about_axis)),
                           np.array([_finite("right", right), _finite("down", down), -d]))
+    if z_towards_viewer:
+        # planar-convention frame -> (x right, y up, z out) frame: rotate by pi about x
+        flip = make_transform(rot_x(math.pi), np.zeros(3))
+        view = concat(view, flip)
+    return view
 
 
 def landmark_setpoint(

@@ -87,6 +87,17 @@ def test_bottom_camera_above_the_landing_pad():
     assert (turned.setpoint.x, turned.setpoint.y) == pytest.approx((0.5, -0.2), abs=TOL)
 
 
+def test_face_frame_with_z_towards_the_viewer():
+    """A head frame (x right, y up, z out of the face) at (3, 0, 1.6) looking along -x: 1.2 m in front
+    puts the front camera at (1.8, 0, 1.6) and the body 0.2 m behind it, yaw 0."""
+    face = panel_to_world(((0, -1, 0), (0, 0, 1), (-1, 0, 0)), (3.0, 0.0, 1.6))
+    view = fronto_parallel_camera_to_object(1.2, down=0.1, z_towards_viewer=True)
+    result = landmark_setpoint(face, view, FRONT)
+    assert result.camera_to_world[:3, 3] == pytest.approx([1.8, 0.0, 1.5], abs=TOL)
+    assert (result.setpoint.x, result.setpoint.y, result.setpoint.z) == pytest.approx((1.6, 0.0, 1.5), abs=TOL)
+    assert result.setpoint.yaw == pytest.approx(0.0, abs=TOL) and result.dropped_tilt < 1e-7
+
+
 def test_tilted_panel_drops_only_the_tilt():
     """A panel tilted back 10 deg: camera centre kept exactly, level body, 10 deg of tilt reported."""
     tilt = math.radians(10.0)
