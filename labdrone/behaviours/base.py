@@ -17,13 +17,17 @@ Its constructor is ``__init__(self, name, *, ports, <service>=...)``. The rest i
 
 from __future__ import annotations
 
+from collections.abc import Iterator
 from typing import ClassVar, Protocol
 
 import py_trees
+from py_trees.common import Status
 
-from .ports import PortSpec, PortValues
+from .ports import PortError, PortSpec, PortValues
 
 __all__ = ["SupportsNow", "Leaf"]
+
+_STATUSES = frozenset(Status)
 
 
 class SupportsNow(Protocol):
@@ -54,5 +58,24 @@ class Leaf(py_trees.behaviour.Behaviour):
         super().__init__(name)
         self.ports = ports
 
-    def update(self) -> py_trees.common.Status:  # pragma: no cover - every leaf overrides it
+    def tick(self) -> Iterator[py_trees.behaviour.Behaviour]:
+        """py_trees' ``Behaviour.tick``, except that a port that cannot be read (an entry never
+        written, a value of the wrong type) makes the node FAILURE with the reason as feedback:
+        in flight a tree bug is a status the tree can handle, not an exception out of the tick."""
+        try:
+            if self.status != Status.RUNNING:
+                self.initialise()
+            new_status = self.update()
+        except PortError as exc:
+            self.feedback_message = f"port error: {exc}"
+            new_status = Status.FAILURE
+        if new_status not in _STATUSES:
+            self.feedback_message = f"update() returned {new_status!r}, not a Status"
+            new_status = Status.FAILURE
+        if new_status != Status.RUNNING:
+            self.stop(new_status)
+        self.status = new_status
+        yield self
+
+    def update(self) -> Status:  # pragma: no cover - every leaf overrides it
         raise NotImplementedError(f"{type(self).__name__}.update")

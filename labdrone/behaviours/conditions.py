@@ -12,15 +12,15 @@ from labdrone.drone.types import ControlState
 
 from .base import Leaf, SupportsNow
 from .navdata import NavdataCache
-from .ports import PortSpec, PortValues
+from .ports import PortError, PortSpec, PortValues
 
 __all__ = ["BatteryAbove", "NavdataAlive", "IsFlying", "check_fraction"]
 
 
 def check_fraction(name: str, value: float) -> float:
-    """Validate a fraction in [0, 1]; raises ValueError naming the port and the value."""
+    """Validate a fraction in [0, 1]; raises PortError naming the port and the value."""
     if not 0.0 <= value <= 1.0:
-        raise ValueError(f"port '{name}' expects a fraction in [0, 1]; got {value!r}")
+        raise PortError(f"port '{name}' expects a fraction in [0, 1]; got {value!r}")
     return value
 
 

@@ -13,6 +13,8 @@ cannot use):
 - `Delay` (``delay_msec``): RUNNING for that long, then the child's own status;
 - `RunOnce` (``then_skip``): runs the child to completion once; afterwards returns the
   "skipped" status (see `conditions.skip_status`) or repeats the child's final status.
+- `Precondition` (``if``, ``else``): ticks the child while the script is true when it starts;
+  not re-checked while the child runs (as BT.CPP 4);
 - `SubTree`: marks a SubTree instance in the py_trees tree (its child has its own blackboard).
 """
 
@@ -28,7 +30,9 @@ from labdrone.behaviours.base import SupportsNow
 from labdrone.behaviours.blackboard import Blackboard
 from labdrone.behaviours.ports import PortValues
 
-__all__ = ["Repeat", "Retry", "Timeout", "Delay", "RunOnce", "SubTree"]
+from .script import ScriptError, compile_script
+
+__all__ = ["Repeat", "Retry", "Timeout", "Delay", "RunOnce", "Precondition", "SubTree"]
 
 
 class Repeat(py_trees.decorators.Decorator):
@@ -174,6 +178,42 @@ class RunOnce(py_trees.decorators.Decorator):
         if status in (Status.SUCCESS, Status.FAILURE):
             self.final_status = status
         return status
+
+
+class Precondition(py_trees.decorators.Decorator):
+    """BT.CPP ``Precondition``: when the node starts, tick the child if the script ``if`` is true,
+    else return ``else`` (FAILURE by default) without ticking it; a running child is not re-checked."""
+
+    _ELSE = {"SUCCESS": Status.SUCCESS, "FAILURE": Status.FAILURE, "RUNNING": Status.RUNNING}
+
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues, skip: Status):
+        super().__init__(name=name, child=child)
+        self.condition = compile_script(ports.get("if"))
+        otherwise = ports.get("else")
+        self.otherwise = skip if otherwise == "SKIPPED" else self._ELSE[otherwise]
+        self.blackboard = ports.blackboard
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.decorated.status != Status.RUNNING:
+            try:
+                allowed = self.condition.test(self.blackboard)
+            except ScriptError as exc:
+                self.feedback_message = f"condition script failed: {exc}"
+                self.stop(Status.FAILURE)
+                yield self
+                return
+            if not allowed:
+                self.feedback_message = f"'{self.condition.source}' is false"
+                if self.otherwise == Status.RUNNING:
+                    self.status = Status.RUNNING
+                else:
+                    self.stop(self.otherwise)
+                yield self
+                return
+        yield from super().tick()
+
+    def update(self) -> Status:
+        return self.decorated.status
 
 
 class SubTree(py_trees.decorators.Decorator):

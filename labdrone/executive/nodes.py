@@ -72,6 +72,10 @@ def _ported(cls: Any, *, clock: bool = False) -> Any:
     return build
 
 
+def _precondition(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
+    return decorators.Precondition(name, children[0], ports=ports, skip=skip)
+
+
 def _run_once(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
     return decorators.RunOnce(name, children[0], ports=ports, skip=skip)
 
@@ -126,4 +130,9 @@ BUILTIN_DECLS: tuple[NodeDecl, ...] = (
                _run_once,
                ports=(PortSpec("then_skip", "bool", default="true",
                                description="after the first run: skip (true) or repeat the status (false)"),)),
+    _decorator("Precondition", "Ticks the child only if the script `if` is true when it starts, else returns `else`",
+               _precondition,
+               ports=(PortSpec("if", "str", description="condition script, e.g. \"battery > 0.3\""),
+                      PortSpec("else", "enum", default="FAILURE", choices=("SUCCESS", "FAILURE", "RUNNING", "SKIPPED"),
+                               description="status returned when the condition is false"))),
 )

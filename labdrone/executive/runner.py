@@ -125,20 +125,22 @@ class Runner:
     def run(self) -> RunResult:
         """Tick until a stop condition; always ends with the failsafe shutdown."""
         t0 = self.clock.now()
-        ticks = 0
+        ticks = 0  # ticks run
+        slot = 0  # index of the next scheduled tick time t0 + slot * period
         overruns = 0
         reason = ""
         t = t0
         if self.record is not None:
             self.record.event(t0, "start", rate_hz=1.0 / self.period, max_time=self.max_time)
         while True:
-            t_next = t0 + ticks * self.period
+            t_next = t0 + slot * self.period
             self.clock.sleep_until(t_next)
             now = self.clock.now()
-            if now - t_next > self.period:  # late by more than a tick: skip ahead, do not burst
+            if now - t_next > self.period:  # late by more than a tick: skip the missed slots, do not burst
                 overruns += 1
-                ticks = int((now - t0) / self.period)
-                t_next = t0 + ticks * self.period
+                slot = int((now - t0) / self.period)
+                t_next = t0 + slot * self.period
+            slot += 1
             if self._stop_reason is not None:
                 reason = f"stopped: {self._stop_reason}"
                 break

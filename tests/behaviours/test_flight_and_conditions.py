@@ -102,8 +102,11 @@ def test_conditions(rig):
     assert BatteryAbove("b", ports=ports(BatteryAbove), navdata=empty).update() == Status.FAILURE
     assert BatteryAbove("b", ports=ports(BatteryAbove, threshold="0.5"), navdata=nav).update() == Status.SUCCESS
     assert BatteryAbove("b", ports=ports(BatteryAbove, threshold="1.0"), navdata=nav).update() == Status.FAILURE
-    with pytest.raises(ValueError, match="fraction"):
-        BatteryAbove("b", ports=ports(BatteryAbove, threshold="1.5"), navdata=nav).update()
+    out_of_range = BatteryAbove("b", ports=ports(BatteryAbove, threshold="1.5"), navdata=nav)
+    with pytest.raises(PortError, match="fraction"):
+        out_of_range.update()
+    out_of_range.tick_once()  # ticked, a port error is a FAILURE with the reason, not an exception
+    assert out_of_range.status == Status.FAILURE and "fraction in [0, 1]" in out_of_range.feedback_message
     alive = NavdataAlive("a", ports=ports(NavdataAlive, max_age="0.2"), navdata=nav, clock=clock)
     assert alive.update() == Status.SUCCESS
     clock.t = 0.3  # no drain since t = 0

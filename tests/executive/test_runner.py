@@ -1,9 +1,13 @@
 """The runner: fixed-rate ticks on the clock, hooks, stop conditions, failsafe landing, record."""
 
+import os
+import signal
+
 import pytest
 from py_trees.common import Status
 
 from labdrone.executive.record import FlightRecord
+from labdrone.executive.run_command import _run_with_signals
 from labdrone.executive.runner import Runner
 
 
@@ -73,3 +77,16 @@ def test_runner_rejects_bad_options(build, services):
         Runner(tree.root, services=services, rate_hz=0)
     with pytest.raises(ValueError, match="max_time"):
         Runner(tree.root, services=services, max_time=-1)
+
+
+def test_sigint_during_run_halts_and_lands(build, services):
+    """A real SIGINT delivered mid-flight stops the CLI's runner, halts the tree and lands."""
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>')
+    runner = Runner(tree.root, services=services)
+    runner.before_tick.append(lambda t: os.kill(os.getpid(), signal.SIGINT) if abs(t - 3.0) < 1e-6 else None)
+    previous = signal.getsignal(signal.SIGINT)
+    result = _run_with_signals(runner)
+    assert result.reason == "stopped: SIGINT" and result.landed_by_failsafe
+    assert result.t_end == pytest.approx(3.0, abs=1 / 30 + 1e-9)
+    assert tree.root.status == Status.INVALID
+    assert signal.getsignal(signal.SIGINT) is previous  # the handler is restored

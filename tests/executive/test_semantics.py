@@ -1,7 +1,10 @@
 """Control nodes, decorators, SubTree scopes and conditions tick as BehaviorTree.CPP v4 does
 (or as docs/bt_mapping.md says they differ)."""
 
+import pytest
 from py_trees.common import Status
+
+from labdrone.executive.errors import TreeError
 
 S, F, R, I = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.INVALID
 
@@ -192,3 +195,20 @@ def test_set_blackboard_and_script_condition(build, helpers):
       </Sequence>''')
     assert helpers.tick(t) == S
     assert t.blackboard.get("copy") == "0.35" and not t.blackboard.contains("level")
+
+
+def test_precondition_checks_only_when_starting(build, helpers):
+    """Precondition ticks its child while `if` holds at the start, returns `else` otherwise, and does
+    not re-check while the child runs; a bad script is a load error."""
+    t = build('''<Sequence><Script code="ok := true"/>
+        <Precondition if="ok" else="FAILURE"><Scripted name="x" plan="RRS"/></Precondition></Sequence>''')
+    assert helpers.tick(t) == R
+    t.blackboard.set("ok", False)
+    assert helpers.tick(t) == R and helpers.tick(t) == S  # running child not re-checked
+    t = build('<Precondition if="1 > 2" else="SUCCESS"><Scripted name="x" plan="F"/></Precondition>')
+    assert helpers.tick(t) == S and helpers.find(t, "x").ticks == 0
+    t = build('<Fallback><Precondition if="false" else="SKIPPED"><AlwaysSuccess/></Precondition>'
+              '<AlwaysFailure/></Fallback>')
+    assert helpers.tick(t) == F
+    with pytest.raises(TreeError, match="column"):
+        build('<Precondition if="a |"><AlwaysSuccess/></Precondition>')
