@@ -143,6 +143,7 @@ class MapScaleEstimator:
         self._t_alt = math.nan
         self._t_vis = math.nan
         self._alt_prev = math.nan
+        self._t_dirty = -math.inf
         self.scale = self.initial_scale
         self.accuracy = math.inf
         self.kept = 0
@@ -152,16 +153,19 @@ class MapScaleEstimator:
         """True when the scale is known well enough to fly by it (the tree's "scale good")."""
         return self.kept >= self.min_samples and self.accuracy <= self.good_accuracy
 
-    def _spoil(self, reason: str) -> None:
+    def _spoil(self, reason: str, t: float) -> None:
+        # No average window may span a discontinuity: neither an end point nor a new start.
+        self._t_dirty = max(self._t_dirty, t)
         if self._start is not None and self._spoiled is None:
             self._spoiled = reason
+            self.rejected[reason] += 1
 
     def add_altitude(self, t: float, altitude: float) -> None:
         """One ultrasound reading ``altitude`` (m) captured at ``t`` (s)."""
         if not math.isnan(self._t_alt) and t - self._t_alt > self.max_gap_s:
-            self._spoil("gap")
+            self._spoil("gap", t)
         if not math.isnan(self._alt_prev) and abs(altitude - self._alt_prev) > self.altitude_jump:
-            self._spoil("jump")
+            self._spoil("jump", t)
         self._t_alt, self._alt_prev = t, altitude
         self._alt.append((t, altitude))
         self._trim(self._alt, t)
@@ -172,20 +176,18 @@ class MapScaleEstimator:
         Returns True when this call completed a sample and updated the scale.
         """
         if not tracking:
-            self._spoil("tracking")
+            self._spoil("tracking", t)
             self._t_vis = math.nan
             return False
         if not math.isnan(self._t_vis) and t - self._t_vis > max(self.max_gap_s, 0.2):
-            self._spoil("gap")
+            self._spoil("gap", t)
         self._t_vis = t
         self._vis.append((t, height_map))
         self._trim(self._vis, t)
         ends = self._averages(t)
-        if ends is None:
+        if ends is None or t - self.window_s <= self._t_dirty:
             return False
         if self._start is None or self._spoiled is not None:
-            if self._spoiled is not None:
-                self.rejected[self._spoiled] += 1
             self._start, self._spoiled = (t, *ends), None
             return False
         t0, hv0, hm0 = self._start

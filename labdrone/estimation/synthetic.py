@@ -104,6 +104,10 @@ class FlightScript:
     map_tilt: float = 0.0  # rad, map frame rotation about the world x axis
     map_offset: tuple[float, float, float] = (0.3, -1.2, 0.4)  # map units
     pilot_gains: tuple[float, float, float, float] = (0.35, 0.35, 0.8, 0.7)  # kp xy, kd xy, kp z, kp yaw
+    # A landmark (instrument) at (x, y, z m, yaw rad) in the world; object poses are generated at
+    # the visual rate when set, with noise (position m, rotation rad) in the landmark frame.
+    landmark: tuple[float, float, float, float] | None = None
+    object_noise: tuple[float, float] = (0.03, math.radians(2.0))
 
 
 @dataclass(frozen=True, eq=False)
@@ -117,6 +121,8 @@ class SyntheticFlight:
     navdata: tuple[NavdataSample, ...] = field(repr=False)
     visual: tuple[tuple[float, VisualPose], ...] = field(repr=False)  # (t_received, pose)
     commands: tuple[tuple[float, Command], ...] = field(repr=False)  # (t_sent, command)
+    # (t_received, t_capture, camera_to_object (4, 4), object_to_world (4, 4), covariance (6, 6))
+    objects: tuple[tuple[float, float, NDArray, NDArray, NDArray], ...] = field(repr=False, default=())
 
     def truth_at(self, t: float) -> NDArray[np.float64]:
         """True state (10,) at the truth sample nearest ``t``."""
@@ -184,6 +190,13 @@ def generate_flight(script: FlightScript | None = None, *, seed: int = 0,
     commands: list[tuple[float, Command]] = []
     navdata: list[NavdataSample] = []
     visual: list[tuple[float, VisualPose]] = []
+    objects: list[tuple[float, float, NDArray, NDArray, NDArray]] = []
+    if script.landmark is not None:
+        lx, ly, lz, lyaw = script.landmark
+        o2w = make_transform(rot_z(lyaw), np.array([lx, ly, lz]))
+        w2o = invert_transform(o2w)
+        s_t, s_r = script.object_noise
+        obj_cov = np.diag([s_t**2] * 3 + [s_r**2] * 3)
     times = np.arange(n) * dt
     truth = np.zeros((n, STATE_DIM))
     next_cmd, next_vis = 0.0, 0.0
@@ -247,10 +260,27 @@ def generate_flight(script: FlightScript | None = None, *, seed: int = 0,
             visual.append((t + script.video_delay_s, VisualPose(
                 t_capture=t, position_map=p_map, camera_to_map=r_c2m, tracking=tracking,
                 quality=1.0 if tracking else 0.0, source="synthetic")))
+            if script.landmark is not None and tracking:
+                c2o = w2o @ make_transform(r_b2w, total[0:3]) @ c2b
+                d_t = rng.normal(0.0, s_t, 3)
+                d_r = rng.normal(0.0, s_r, 3)
+                c2o_noisy = make_transform(_exp_so3(d_r) @ c2o[:3, :3], c2o[:3, 3] + d_t)
+                objects.append((t + script.video_delay_s, t, c2o_noisy, o2w, obj_cov))
         # Truth step with the command in effect and process noise.
         x = predict_state(x, active_u, dt, params) + q_chol @ rng.standard_normal(STATE_DIM)
         x[YAW] = float(wrap_angle(x[YAW]))
-    return SyntheticFlight(script, noise, times, truth, tuple(navdata), tuple(visual), tuple(commands))
+    return SyntheticFlight(script, noise, times, truth, tuple(navdata), tuple(visual), tuple(commands),
+                           tuple(objects))
+
+
+def _exp_so3(w: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Rotation matrix of a rotation vector (rad), Rodrigues."""
+    theta = float(np.linalg.norm(w))
+    if theta < 1e-12:
+        return np.eye(3)
+    k = w / theta
+    kx = np.array([[0.0, -k[2], k[1]], [k[2], 0.0, -k[0]], [-k[1], k[0], 0.0]])
+    return np.eye(3) + math.sin(theta) * kx + (1.0 - math.cos(theta)) * kx @ kx
 
 
 @dataclass(frozen=True, eq=False)
@@ -266,14 +296,18 @@ class ReplayResult:
 
 
 def replay(flight: SyntheticFlight, estimator, *, tick_rate_hz: float = 30.0,
-           compensate_delays: bool = True, lookahead_s: float | None = None) -> ReplayResult:
+           compensate_delays: bool = True, lookahead_s: float | None = None,
+           source: str = "world") -> ReplayResult:
     """Feed ``estimator`` the streams of ``flight`` in arrival order, ticking at ``tick_rate_hz``.
 
     With ``compensate_delays=False`` every sample is stamped with its arrival time and commands are
     fed as acting at once (the estimator should then be built with a zero control delay): the same
     filter without delay compensation. At each tick the estimate at ``tick + lookahead_s`` (default
-    the script's control delay, when compensating; 0 otherwise) is recorded.
+    the script's control delay, when compensating; 0 otherwise) is recorded. ``source`` picks the
+    pose stream: "world" (visual map poses), "object" (landmark-relative poses) or "none".
     """
+    if source not in ("world", "object", "none"):
+        raise ValueError(f"replay: source must be 'world', 'object' or 'none'; got {source!r}")
     s = flight.script
     if lookahead_s is None:
         lookahead_s = s.control_delay_s if compensate_delays else 0.0
@@ -281,10 +315,13 @@ def replay(flight: SyntheticFlight, estimator, *, tick_rate_hz: float = 30.0,
     for nav in flight.navdata:
         arrivals.append((nav.t_received, 0, nav if compensate_delays
                          else replace(nav, t_capture=nav.t_received)))
-    for t_rx, pose in flight.visual:
+    for t_rx, pose in (flight.visual if source == "world" else ()):
         arrivals.append((t_rx, 1, pose if compensate_delays else VisualPose(
             t_capture=t_rx, position_map=pose.position_map, camera_to_map=pose.camera_to_map,
             tracking=pose.tracking, quality=pose.quality, source=pose.source)))
+    for obj in (flight.objects if source == "object" else ()):
+        t_rx, t_cap = obj[0], obj[1]
+        arrivals.append((t_rx, 3, (t_cap if compensate_delays else t_rx, *obj[2:])))
     for t_sent, cmd in flight.commands:
         arrivals.append((t_sent, 2, cmd))
     arrivals.sort(key=lambda a: (a[0], a[1]))
@@ -302,6 +339,8 @@ def replay(flight: SyntheticFlight, estimator, *, tick_rate_hz: float = 30.0,
                 estimator.add_navdata(item)
             elif kind == 1:
                 estimator.add_visual_pose(item)
+            elif kind == 3:
+                estimator.add_object_pose(*item)
             else:
                 estimator.add_command(t_rx, item)
             j += 1
