@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
 __all__ = ["Clock", "SimClock", "WallClock"]
@@ -51,18 +52,29 @@ class SimClock:
 
 
 class WallClock:
-    """Monotonic wall time (``time.monotonic``) measured from the clock's creation."""
+    """Monotonic wall time measured from the clock's creation.
+
+    Parameters
+    ----------
+    source : callable, default ``time.monotonic``
+        Monotonic seconds.
+    sleep : callable, default ``time.sleep``
+        Blocks for the given seconds. Tests hand in fakes for both instead of sleeping.
+    """
 
     simulated = False
 
-    def __init__(self) -> None:
-        self._t0 = time.monotonic()
+    def __init__(self, *, source: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        self._source = source
+        self._sleep = sleep
+        self._t0 = source()
 
     def now(self) -> float:
-        return time.monotonic() - self._t0
+        return self._source() - self._t0
 
     def sleep_until(self, t: float) -> None:
         """Sleep until ``now() >= t`` (returns at once if already past)."""
         delay = t - self.now()
         if delay > 0:
-            time.sleep(delay)
+            self._sleep(delay)

@@ -29,17 +29,17 @@ __all__ = ["SequenceWithMemory", "ParallelCounts", "ParallelAll", "IfThenElse", 
 
 
 def resolve_threshold(value: int, n_children: int, *, what: str) -> int:
-    """BT.CPP's threshold rule: ``value >= 0`` as is, negative counts from the end (-1 = all).
+    """BT.CPP's threshold rule: ``value >= 0`` as is, negative counts from the end (-1 = all),
+    clamped at 0.
 
     Raises
     ------
     ValueError
-        If the resulting threshold is outside 0..n_children.
+        If the threshold exceeds the number of children (it could never be met).
     """
-    threshold = value if value >= 0 else n_children + value + 1
-    if not 0 <= threshold <= n_children:
-        raise ValueError(f"{what}={value} needs between 0 and {n_children} children to be met "
-                         f"(this node has {n_children})")
+    threshold = value if value >= 0 else max(n_children + value + 1, 0)
+    if threshold > n_children:
+        raise ValueError(f"{what}={value} can never be met by {n_children} children")
     return threshold
 
 
@@ -86,26 +86,27 @@ class SequenceWithMemory(py_trees.composites.Composite):
 
 
 class _Counted(py_trees.composites.Composite):
-    """Common part of the two parallels: tick the children that have not finished yet."""
+    """Common part of the two parallels: children that finished are remembered, not re-ticked."""
 
     def __init__(self, name: str, children: typing.Sequence[Behaviour] | None, ports: PortValues):
         super().__init__(name, children)
         self.ports = ports
         self.finished: dict[int, Status] = {}
+        self.failure_threshold = 1
 
-    def _tick_unfinished(self) -> typing.Iterator[Behaviour]:
-        if self.status != Status.RUNNING:
-            for child in self.children:
-                if child.status != Status.INVALID:
-                    child.stop(Status.INVALID)
-            self.finished = {}
-            self.initialise()
-        for i, child in enumerate(self.children):
-            if i in self.finished:
-                continue
-            yield from child.tick()
-            if child.status in (Status.SUCCESS, Status.FAILURE):
-                self.finished[i] = child.status
+    def _start(self) -> None:
+        for child in self.children:
+            if child.status != Status.INVALID:
+                child.stop(Status.INVALID)
+        self.finished = {}
+        self.initialise()
+
+    def _tick_child(self, i: int) -> typing.Iterator[Behaviour]:
+        child = self.children[i]
+        self.current_child = child
+        yield from child.tick()
+        if child.status in (Status.SUCCESS, Status.FAILURE):
+            self.finished[i] = child.status
 
     def _finish(self, status: Status) -> None:
         _halt_running(self.children)
@@ -116,18 +117,29 @@ class _Counted(py_trees.composites.Composite):
         successes = sum(1 for s in self.finished.values() if s == Status.SUCCESS)
         return successes, len(self.finished) - successes
 
+    def stop(self, new_status: Status = Status.INVALID) -> None:
+        if new_status == Status.INVALID:
+            self.finished = {}
+        super().stop(new_status)
+
 
 class ParallelCounts(_Counted):
     """BT.CPP ``Parallel``: SUCCESS once ``success_count`` children succeeded, FAILURE once
     ``failure_count`` failed or success became impossible; finished children are not re-ticked.
 
-    Ports ``success_count`` (default -1: all) and ``failure_count`` (default 1) are read when
-    the node starts.
+    As in BT.CPP the counts are checked after each child, so a decided parallel does not tick
+    the children after the deciding one. Ports ``success_count`` (default -1: all) and
+    ``failure_count`` (default 1) are read when the node starts.
     """
+
+    def __init__(self, name: str, children: typing.Sequence[Behaviour] | None, ports: PortValues):
+        super().__init__(name, children, ports)
+        self.success_threshold = len(self.children)
 
     def tick(self) -> typing.Iterator[Behaviour]:
         n = len(self.children)
         if self.status != Status.RUNNING:
+            self._start()
             try:
                 self.success_threshold = resolve_threshold(self.ports.get("success_count"), n,
                                                            what="success_count")
@@ -138,17 +150,23 @@ class ParallelCounts(_Counted):
                 self._finish(Status.FAILURE)
                 yield self
                 return
-        yield from self._tick_unfinished()
+        for i in range(n):
+            if i not in self.finished:
+                yield from self._tick_child(i)
+            successes, failures = self._counts()
+            if successes >= self.success_threshold:
+                self.feedback_message = f"{successes} of {n} succeeded"
+                self._finish(Status.SUCCESS)
+                yield self
+                return
+            if failures >= self.failure_threshold or n - failures < self.success_threshold:
+                self.feedback_message = f"{failures} of {n} failed"
+                self._finish(Status.FAILURE)
+                yield self
+                return
         successes, failures = self._counts()
-        if successes >= self.success_threshold:
-            self.feedback_message = f"{successes} of {n} succeeded"
-            self._finish(Status.SUCCESS)
-        elif failures >= self.failure_threshold or n - failures < self.success_threshold:
-            self.feedback_message = f"{failures} of {n} failed"
-            self._finish(Status.FAILURE)
-        else:
-            self.feedback_message = f"{successes} succeeded, {failures} failed, {n - len(self.finished)} running"
-            self.status = Status.RUNNING
+        self.feedback_message = f"{successes} succeeded, {failures} failed, {n - len(self.finished)} running"
+        self.status = Status.RUNNING
         yield self
 
 
@@ -159,6 +177,7 @@ class ParallelAll(_Counted):
     def tick(self) -> typing.Iterator[Behaviour]:
         n = len(self.children)
         if self.status != Status.RUNNING:
+            self._start()
             try:
                 self.failure_threshold = resolve_threshold(self.ports.get("max_failures"), n,
                                                            what="max_failures")
@@ -167,7 +186,9 @@ class ParallelAll(_Counted):
                 self._finish(Status.FAILURE)
                 yield self
                 return
-        yield from self._tick_unfinished()
+        for i in range(n):
+            if i not in self.finished:
+                yield from self._tick_child(i)
         if len(self.finished) < n:
             self.status = Status.RUNNING
             yield self

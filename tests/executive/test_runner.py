@@ -6,7 +6,10 @@ import signal
 import pytest
 from py_trees.common import Status
 
+from labdrone.behaviours.navdata import NavdataCache
+from labdrone.executive.clock import WallClock
 from labdrone.executive.record import FlightRecord
+from labdrone.executive.registry import Services
 from labdrone.executive.run_command import _run_with_signals
 from labdrone.executive.runner import Runner
 
@@ -90,3 +93,36 @@ def test_sigint_during_run_halts_and_lands(build, services):
     assert result.t_end == pytest.approx(3.0, abs=1 / 30 + 1e-9)
     assert tree.root.status == Status.INVALID
     assert signal.getsignal(signal.SIGINT) is previous  # the handler is restored
+
+
+class FakeWall:
+    """A monotonic source and sleep for WallClock: every ``late_every``-th sleep oversleeps by ``lateness`` s."""
+
+    def __init__(self, *, late_every: int, lateness: float):
+        self.t = 100.0
+        self.sleeps = 0
+        self.late_every = late_every
+        self.lateness = lateness
+
+    def source(self):
+        return self.t
+
+    def sleep(self, dt):
+        self.sleeps += 1
+        self.t += dt + (self.lateness if self.sleeps % self.late_every == 0 else 0.0)
+
+
+def test_wall_clock_runner_skips_missed_slots(build):
+    """On the wall clock a tick more than one period late skips the missed slots instead of bursting."""
+    fake = FakeWall(late_every=10, lateness=0.25)
+    clock = WallClock(source=fake.source, sleep=fake.sleep)
+    assert clock.now() == 0.0
+    services = Services(clock=clock, navdata=NavdataCache())
+    tree = build('<Sleep msec="2000"/>', services_=services)
+    times = []
+    result = Runner(tree.root, services=services, rate_hz=10, after_tick=[times.append]).run()
+    assert result.reason == "success" and result.overruns >= 1
+    gaps = [b - a for a, b in zip(times, times[1:])]
+    assert all(g == pytest.approx(0.1) or g > 0.2 for g in gaps)  # on the 0.1 s grid, or a skip
+    assert all(abs(t / 0.1 - round(t / 0.1)) < 1e-6 for t in times)  # every tick on a slot
+    assert result.ticks == len(times) < 21  # slots skipped, not burst through

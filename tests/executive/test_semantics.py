@@ -60,7 +60,12 @@ def test_parallel_counts(build, helpers):
     t = build('<Parallel success_count="-1"><Scripted name="a" plan="S"/><Scripted name="b" plan="RF"/></Parallel>')
     assert helpers.tick(t) == R and helpers.tick(t) == F
     t = build('<Parallel success_count="3"><AlwaysSuccess/><AlwaysSuccess/></Parallel>')
-    assert helpers.tick(t) == F and "needs between 0 and 2" in t.root.feedback_message
+    assert helpers.tick(t) == F and "can never be met by 2 children" in t.root.feedback_message
+    # decided after the first child: BT.CPP does not tick the rest
+    t = build('<Parallel success_count="1"><AlwaysSuccess/><Scripted name="late" plan="R"/></Parallel>')
+    assert helpers.tick(t) == S and helpers.find(t, "late").ticks == 0
+    t = build('<Parallel success_count="-5" failure_count="1"><Scripted name="x" plan="R"/></Parallel>')
+    assert helpers.tick(t) == S  # -5 with one child clamps to 0 required successes (BT.CPP max(.., 0))
 
 
 def test_parallel_all_waits_for_every_child(build, helpers):
