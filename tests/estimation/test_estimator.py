@@ -1,0 +1,205 @@
+"""Estimator on synthetic streams with known truth: accuracy, consistency, delays, outliers, z kicks."""
+
+import math
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from labdrone.drone.types import Command, ControlState, NavdataSample, StateBit
+from labdrone.estimation.estimator import Estimator, EstimatorConfig
+from labdrone.estimation.model import ProcessNoise
+from labdrone.estimation.navdata_model import AltitudeObserver
+from labdrone.estimation.synthetic import FlightScript, Kick, Table, generate_flight, replay
+
+# The truth's process noise, given to the filter too: NEES needs the filter's noise to be the truth's.
+Q_TRUTH = ProcessNoise(accel_xy=0.1, accel_z=0.1, tilt=0.01, yaw_accel=0.1)
+HOVER = ((0.0, (0.0, 0.0, 1.0, 0.0)),)
+
+
+def _estimator(flight, **kwargs):
+    est = Estimator(noise=flight.sensor_noise.measurement_noise(), process_noise=Q_TRUTH, **kwargs)
+    est.reset(position=np.array(flight.script.start[:3]), yaw=flight.script.start[3])
+    return est
+
+
+def _errors(flight, times, states):
+    truth = np.array([flight.truth_at(t) for t in times])
+    e = states - truth
+    e[:, 8] = (e[:, 8] + math.pi) % (2 * math.pi) - math.pi
+    return e
+
+
+def _rmse(e, cols):
+    return float(np.sqrt(np.mean(np.sum(e[:, cols] ** 2, axis=1))))
+
+
+@pytest.fixture(scope="module")
+def object_runs():
+    """Three 20 s flights localised by landmark-relative poses (exactly known landmark)."""
+    runs = []
+    for seed in range(3):
+        fl = generate_flight(FlightScript(duration=20.0, landmark=(3.0, 0.0, 1.0, 0.0)), seed=seed,
+                             process_noise_truth=Q_TRUTH)
+        est = _estimator(fl)
+        runs.append((fl, est, replay(fl, est, source="object")))
+    return runs
+
+
+def test_position_rmse_with_object_poses(object_runs):
+    """Position RMSE of the autopilot's state (now + 100 ms) is under 5 cm with 3 cm object poses."""
+    for fl, est, res in object_runs:
+        e = _errors(fl, res.t + fl.script.control_delay_s, res.predicted)
+        assert _rmse(e, [0, 1, 2]) < 0.05
+        assert est.active_source == "object"
+        assert est.accepted["object"] > 550 and est.late_dropped == 0
+
+
+def test_nees_is_inside_its_chi_square_bounds(object_runs):
+    """Mean NEES of (position, velocity) over 3 runs at 1 Hz is inside the two-sided 99% bounds."""
+    nees = []
+    for fl, _, res in object_runs:
+        e = _errors(fl, res.t + fl.script.control_delay_s, res.predicted)
+        for i in range(30, len(res.t), 30):  # 1 Hz, after the first second
+            ei = e[i, :6]
+            nees.append(ei @ np.linalg.solve(res.predicted_P[i][:6, :6], ei))
+    n = len(nees)
+    lo, hi = chi2.ppf(0.005, 6 * n) / n, chi2.ppf(0.995, 6 * n) / n
+    assert lo < np.mean(nees) < hi, (lo, np.mean(nees), hi)
+
+
+def test_world_source_with_known_scale():
+    """World visual poses (map rotated, offset, scaled by 2.5) give a position RMSE under 10 cm.
+
+    The alignment averages 30 frames of 0.2 m noise: its own offset error is ~0.2/sqrt(30) m per
+    axis (6 cm in 3D) and stays for the flight; a transform-chain bug would cost decimetres.
+    """
+    fl = generate_flight(FlightScript(duration=20.0), seed=4, process_noise_truth=Q_TRUTH)
+    est = _estimator(fl, known_map_scale=fl.script.map_scale, frames_to_align=30)
+    res = replay(fl, est)
+    e = _errors(fl, res.t + 0.1, res.predicted)
+    assert _rmse(e[60:], [0, 1, 2]) < 0.10
+    assert est.active_source == "world" and est.gated.get("world", 0) < 5
+
+
+def test_delay_compensation_lowers_the_error():
+    """The autopilot's position is at least 30% closer to the truth with delays compensated (and
+    the velocity no worse: 100 ms ahead it is dominated by the truth's unpredictable process noise)."""
+    fl = generate_flight(FlightScript(duration=20.0, landmark=(3.0, 0.0, 1.0, 0.0)), seed=5,
+                         process_noise_truth=Q_TRUTH)
+    comp = replay(fl, _estimator(fl), source="object")
+    plain = replay(fl, _estimator(fl, config=EstimatorConfig(control_delay_s=0.0)), source="object",
+                   compensate_delays=False)
+    # Both are what an autopilot would use for the command it sends now; that command acts
+    # control_delay_s later, so that is when the state matters.
+    when = comp.t + fl.script.control_delay_s
+    e_comp = _errors(fl, when, comp.predicted)
+    e_plain = _errors(fl, when, plain.predicted)
+    assert _rmse(e_comp, [0, 1, 2]) < 0.7 * _rmse(e_plain, [0, 1, 2])
+    assert _rmse(e_comp, [3, 4, 5]) < _rmse(e_plain, [3, 4, 5])
+
+
+def test_injected_visual_outliers_are_gated():
+    """Ten world poses off by ~1.9 m are gated, counted, and do not move the estimate."""
+    outliers = tuple(3.0 + 1.3 * k for k in range(10))
+    script = FlightScript(duration=18.0, visual_outliers=outliers)
+    fl = generate_flight(script, seed=6, process_noise_truth=Q_TRUTH)
+    est = _estimator(fl, known_map_scale=script.map_scale, frames_to_align=30)
+    res = replay(fl, est)
+    assert 10 <= est.gated["world"] <= 12
+    gated_t = [c.t for c in est.corrections if not c.accepted]
+    assert all(any(abs(t - o) < 0.02 for t in gated_t) for o in outliers)
+    e = _errors(fl, res.t + 0.1, res.predicted)
+    assert np.max(np.linalg.norm(e[60:, :3], axis=1)) < 0.25
+
+
+def _navdata_only(script, altitude=None):
+    fl = generate_flight(script, seed=3, process_noise_truth=Q_TRUTH)
+    est = _estimator(fl, altitude=altitude)
+    res = replay(fl, est, source="none")
+    ez = _errors(fl, res.latest_t, res.latest)[:, 2]
+    return est, res, ez
+
+
+KICKS = FlightScript(duration=10.0, setpoints=HOVER, kicks=(Kick(3.0, 0.5, 0.2), Kick(6.0, -0.4, 0.2)))
+
+
+def test_vertical_kick_is_followed_not_taken_for_a_floor_step():
+    """A 0.5 m push up and a 0.4 m push down (navdata only) are tracked: z error < 6 cm at the end."""
+    est, res, ez = _navdata_only(KICKS)
+    assert est.kicks >= 1 and est.floor_steps == 0
+    assert np.max(np.abs(ez[res.t > 8.0])) < 0.06
+
+
+def test_without_the_accelerometer_the_kick_is_lost():
+    """The tum rule (every unexplained jump is a floor step) keeps a ~0.4 m error after the kicks."""
+    est, res, ez = _navdata_only(KICKS, AltitudeObserver(kick_min_speed=math.inf))
+    assert est.floor_steps >= 1
+    assert np.max(np.abs(ez[res.t > 8.0])) > 0.3
+
+
+def test_table_under_the_drone_is_still_rejected():
+    """Flying over a 0.7 m table: two floor steps (on and off), z error stays under 6 cm."""
+    script = FlightScript(duration=12.0, setpoints=((0.0, (0.0, 0.0, 1.0, 0.0)), (2.0, (2.5, 0.0, 1.0, 0.0))),
+                          tables=(Table(0.8, 1.6, -1.0, 1.0, 0.7),))
+    est, res, ez = _navdata_only(script)
+    assert est.floor_steps == 2 and est.kicks == 0
+    assert np.max(np.abs(ez)) < 0.06
+
+
+def test_refiltering_equals_processing_in_capture_order():
+    """Feeding delayed streams in arrival order (re-filtering) ends in the same state as feeding
+    them in capture order (no re-filtering needed)."""
+    fl = generate_flight(FlightScript(duration=5.0, landmark=(3.0, 0.0, 1.0, 0.0)), seed=7,
+                         process_noise_truth=Q_TRUTH)
+    items = [(nav.t_received, nav.t_capture, 0, nav) for nav in fl.navdata]
+    items += [(o[0], o[1], 1, o[1:]) for o in fl.objects]
+    items += [(t, t, 2, (t, c)) for t, c in fl.commands]
+    results = []
+    for key in (lambda a: (a[0], a[2]), lambda a: (a[1], a[2])):
+        est = _estimator(fl)
+        for _, _, kind, item in sorted(items, key=key):
+            if kind == 0:
+                est.add_navdata(item)
+            elif kind == 1:
+                est.add_object_pose(*item)
+            else:
+                est.add_command(*item)
+        results.append(est.state())
+    assert results[0].t == results[1].t == fl.navdata[-1].t_capture
+    np.testing.assert_allclose(results[0].x, results[1].x, atol=1e-12)
+    np.testing.assert_allclose(results[0].P, results[1].P, atol=1e-14)
+
+
+def _nav(t, seq, altitude=1.0):
+    return NavdataSample(t_capture=t, t_received=t + 0.04, seq=seq, state=StateBit.FLYING,
+                         control_state=ControlState.HOVERING, battery=0.9, roll=0.0, pitch=0.0,
+                         yaw=0.0, altitude=altitude, vx=0.0, vy=0.0)
+
+
+def test_measurements_older_than_the_horizon_are_dropped():
+    """A packet older than the re-filtering horizon is dropped and counted; others are inserted."""
+    est = Estimator(config=EstimatorConfig(horizon_s=0.5))
+    est.reset(position=np.array([0.0, 0.0, 1.0]))
+    for k in range(200):
+        est.add_navdata(_nav(k * 0.005, k))
+    est.add_navdata(_nav(0.3, 1000))  # 0.695 s old: beyond the horizon
+    assert est.late_dropped == 1
+    est.add_navdata(_nav(0.9, 1001))  # 0.095 s old: re-filtered in
+    assert est.late_dropped == 1 and est.accepted["navdata"] == 201
+
+
+def test_filter_is_pushed_forward_when_navdata_stops():
+    """Asked for a state 1 s past the newest packet, the filter predicts itself forward once."""
+    est = Estimator()
+    est.reset(position=np.array([0.0, 0.0, 1.0]))
+    est.add_command(0.0, Command(pitch=0.3))
+    for k in range(20):
+        est.add_navdata(_nav(k * 0.005, k))
+    state = est.predict(1.1)
+    assert est.pushed_forward == 1
+    assert est.state().t == pytest.approx(1.0)  # 1.1 minus the 100 ms command delay
+    assert state.t == pytest.approx(1.1)
+    assert state.x[3] > 0.0  # the command (acting from 0.1 s) accelerated it forward
+    est.add_navdata(_nav(0.5, 99))  # now older than the pushed-forward filter: dropped
+    assert est.late_dropped == 1
