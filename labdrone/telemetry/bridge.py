@@ -194,6 +194,8 @@ class MavlinkBridge:
         self._refused_reported = 0
         self._refused_report_t = -math.inf
         self._closed = False
+        self._in_tick = False  # inside publish/poll_commands: one flush at the end
+        self._params_seen = -1
 
     # -- helpers ----------------------------------------------------------------------------
     def _param(self, name: str, default: float) -> float:
@@ -225,33 +227,52 @@ class MavlinkBridge:
             raise ValueError(f"status_text: severity must be in 0..7 (MAV_SEVERITY); got {severity!r}")
         for msg in self._encoder.statustext(int(severity), text):
             self._send(msg)
+        if not self._in_tick:
+            self.link.flush()
 
     def publish(self, snapshot: VehicleSnapshot) -> None:
         """One tick of telemetry: handle input, announce changes, send what is due."""
         if snapshot.estimate is not None:
             check_estimate(snapshot.estimate, where="VehicleSnapshot.estimate")
         now = self._clock.now()
+        self._in_tick = True
+        try:
+            self._publish(snapshot, now)
+        finally:
+            self._in_tick = False
+            self.link.flush()
+
+    def _publish(self, snapshot: VehicleSnapshot, now: float) -> None:
         self._service(now)
         self._announce(self._snapshot, snapshot, now)
         self._snapshot = snapshot
         self._resolve_pending(snapshot, now)
-        prev = self._prev_estimate(snapshot.estimate) if snapshot.estimate is not None else None
-        intended = self._intended_stage()
-        for name in self._schedule.due(now):
-            for msg in self._encoder.encode(name, snapshot, prev=prev, intended=intended):
-                self._send(msg)
+        due = self._schedule.due(now)
+        if due:
+            prev = self._prev_estimate(snapshot.estimate) if snapshot.estimate is not None else None
+            intended = self._intended_stage()
+            for name in due:
+                for msg in self._encoder.encode(name, snapshot, prev=prev, intended=intended):
+                    self._send(msg)
         if snapshot.estimate is not None:
             self._history.append(snapshot.estimate)
 
     def poll_commands(self) -> list[GroundCommand]:
         """Commands queued since the last call, oldest first (handles pending input first)."""
-        self._service(self._clock.now())
+        self._in_tick = True
+        try:
+            self._service(self._clock.now())
+        finally:
+            self._in_tick = False
+            self.link.flush()
         out, self._queue = self._queue, []
         return out
 
     def ground_link_lost(self, t: float) -> bool:
         """True when a ground station was seen and has been silent longer than GCS_TIMEOUT."""
-        self._watch.timeout_s = self._param("GCS_TIMEOUT", self._watch.timeout_s)
+        if self.params.version != self._params_seen:  # a PARAM_SET may have changed it
+            self._params_seen = self.params.version
+            self._watch.timeout_s = self._param("GCS_TIMEOUT", self._watch.timeout_s)
         return self._watch.lost(t)
 
     @property
@@ -300,7 +321,7 @@ class MavlinkBridge:
         if lost and not self._announced_lost:
             self.status_text(Severity.CRITICAL, "Ground link lost")
         self._announced_lost = lost
-        refused = self.link.stats().rx_unsigned_refused
+        refused = self.link.unsigned_refused
         if refused > self._refused_reported and now - self._refused_report_t >= 5.0:
             self.status_text(Severity.WARNING, f"Signing on: refused {refused} unsigned messages")
             self._refused_reported, self._refused_report_t = refused, now

@@ -53,19 +53,21 @@ _E2 = 6.69437999014e-3  # first eccentricity squared
 _POS = [0, 1, 2]
 _VEL = [3, 4, 5]
 _POSE = [0, 1, 2, 6, 7, 8]  # x, y, z, roll, pitch, yaw
+_POSE_BLOCK = np.ix_(_POSE, _POSE)
+_VEL_BLOCK = np.ix_(_VEL, _VEL)
+_TRIU = np.triu_indices(6)  # row-major upper triangle, the ODOMETRY covariance order
 _FLIP3 = np.diag([1.0, -1.0, -1.0])
 _FLIP6 = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
 
 
 def check_estimate(estimate: StateEstimate, *, where: str = "estimate") -> StateEstimate:
     """Raise ``ValueError`` unless ``estimate.x`` is a finite (10,) and ``estimate.P`` a (10, 10)."""
-    x = np.asarray(estimate.x)
-    p = np.asarray(estimate.P)
-    if x.shape != (10,):
-        raise ValueError(f"{where}.x: expected shape (10,); got {x.shape}")
-    if p.shape != (10, 10):
-        raise ValueError(f"{where}.P: expected shape (10, 10); got {p.shape}")
-    if not np.all(np.isfinite(x)):
+    x, p = estimate.x, estimate.P
+    if getattr(x, "shape", None) != (10,):
+        raise ValueError(f"{where}.x: expected an array of shape (10,); got {getattr(x, 'shape', type(x))}")
+    if getattr(p, "shape", None) != (10, 10):
+        raise ValueError(f"{where}.P: expected an array of shape (10, 10); got {getattr(p, 'shape', type(p))}")
+    if not np.isfinite(x).all():
         raise ValueError(f"{where}.x: expected finite values; got {x.tolist()}")
     return estimate
 
@@ -154,7 +156,7 @@ def upper_triangle(c: NDArray[np.float64]) -> list[float]:
     c = np.asarray(c, dtype=float)
     if c.shape != (6, 6):
         raise ValueError(f"upper_triangle: expected a (6, 6) matrix; got {c.shape}")
-    return [float(c[i, j]) for i in range(6) for j in range(i, 6)]
+    return c[_TRIU].tolist()
 
 
 def odometry_covariances(prev: StateEstimate | None, cur: StateEstimate) -> tuple[list[float], list[float]]:
@@ -169,11 +171,11 @@ def odometry_covariances(prev: StateEstimate | None, cur: StateEstimate) -> tupl
     """
     x = np.asarray(cur.x, dtype=float)
     P = np.asarray(cur.P, dtype=float)
-    pose_cov = _FLIP6 @ P[np.ix_(_POSE, _POSE)] @ _FLIP6.T
+    pose_cov = _FLIP6 @ P[_POSE_BLOCK] @ _FLIP6.T
     body_to_world = euler_to_matrix(float(x[6]), float(x[7]), float(x[8]))
     a = _FLIP3 @ body_to_world.T
     vel_cov = np.zeros((6, 6))
-    vel_cov[:3, :3] = a @ P[np.ix_(_VEL, _VEL)] @ a.T
+    vel_cov[:3, :3] = a @ P[_VEL_BLOCK] @ a.T
     _, var = _euler_rates(prev, cur)
     if np.isnan(var).any():
         velocity = [math.nan] + [0.0] * 20

@@ -110,8 +110,8 @@ class LinkStats:
     rx_unknown: int = 0  # well-formed frames of message ids we do not know
     rx_unsigned_refused: int = 0  # unsigned (or badly signed) frames refused in signed mode
     rx_queue_dropped: int = 0  # messages dropped because the tick thread fell behind
-    tx_packets: int = 0
-    tx_errors: int = 0
+    tx_packets: int = 0  # MAVLink frames sent
+    tx_errors: int = 0  # datagrams/segments the OS refused (no peer listening, buffer full)
 
 
 class _Counters:
@@ -179,7 +179,9 @@ class Link:
         self._udp: socket.socket | None = None
         self._open_sockets()
 
-        self.mav = mavlink2.MAVLink(_Sink(self._write), srcSystem=source_system, srcComponent=source_component)
+        self._out = bytearray()  # frames packed this tick, written by flush()
+        self._max_out = 1400  # bytes per datagram: below the Ethernet MTU, so never IP-fragmented
+        self.mav = mavlink2.MAVLink(_Sink(self._append), srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
         if signing_key is not None:
             self.mav.signing.secret_key = signing_key
@@ -238,32 +240,44 @@ class Link:
 
     # -- send (tick thread) -----------------------------------------------------------------
     def _write(self, buf: bytes) -> None:
-        ok = False
         with self._peers_lock:
             if self._udp is not None:
                 for peer in self._udp_peers:
                     try:
                         self._udp.sendto(buf, peer)
-                        ok = True
                     except OSError:  # ECONNREFUSED after ICMP, EAGAIN when the buffer is full
                         self._counters.add("tx_errors")
             for client in list(self._tcp_clients):
                 try:
                     sent = client.send(buf)
-                    ok = ok or sent == len(buf)
                     if sent != len(buf):  # a half-written frame would corrupt the stream
                         raise OSError("short write")
                 except OSError:
                     self._counters.add("tx_errors")
                     self._drop_client(client)
-        if ok:
-            self._counters.add("tx_packets")
+
+    def _append(self, buf: bytes) -> None:
+        if self._out and len(self._out) + len(buf) > self._max_out:
+            self.flush()
+        self._out += buf
+        self._counters.add("tx_packets")
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
-        """Pack (sign if configured), send to every peer, record in the tlog. Never blocks."""
+        """Pack (sign if configured) and record in the tlog; goes out at the next `flush`.
+
+        Frames of one tick share datagrams (up to 1400 bytes): MAVLink parsers read any number of
+        frames per datagram, and one ``sendto`` per tick instead of one per message is most of
+        the telemetry's CPU cost (benchmarks/bench_telemetry.py).
+        """
         self.mav.send(msg)
         if self._tlog is not None:
             self._tlog.write(msg.get_msgbuf())
+
+    def flush(self) -> None:
+        """Write the frames packed since the last flush to every peer. Never blocks."""
+        if self._out:
+            buf, self._out = bytes(self._out), bytearray()
+            self._write(buf)
 
     # -- receive (reader thread) ------------------------------------------------------------
     def _drop_client(self, client: socket.socket) -> None:
@@ -323,7 +337,8 @@ class Link:
             with self._peers_lock:
                 readers = [s for s in (self._udp, self._listen) if s is not None] + list(self._tcp_clients)
             try:
-                ready, _, _ = select.select(readers, [], [], 0.05)
+                # A blocked select costs nothing; the timeout only bounds how long close() waits.
+                ready, _, _ = select.select(readers, [], [], 0.2)
             except (OSError, ValueError):
                 if self._stop.is_set():
                     return
@@ -379,11 +394,16 @@ class Link:
     def stats(self) -> LinkStats:
         return LinkStats(**self._counters.values)
 
+    @property
+    def unsigned_refused(self) -> int:
+        """`LinkStats.rx_unsigned_refused` without building the whole record (read every tick)."""
+        return self._counters.values["rx_unsigned_refused"]
+
     def close(self) -> None:
         """Stop the reader thread and close the sockets (idempotent)."""
         self._stop.set()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
-            self._thread.join(timeout=1.0)
+            self._thread.join(timeout=2.0)
         with self._peers_lock:
             for client in list(self._tcp_clients):
                 self._drop_client(client)

@@ -16,6 +16,7 @@ from pymavlink.dialects.v20 import development as mavlink2
 
 from labdrone.estimation.state import StateEstimate
 from labdrone.telemetry.export import (
+    FrdPose,
     body_rates_frd,
     compass_heading,
     frd_pose,
@@ -107,6 +108,7 @@ class StreamSchedule:
     def __init__(self, rates_hz: Mapping[str, float]) -> None:
         self._rate = dict(rates_hz)
         self._next: dict[str, float | None] = {name: None for name in rates_hz}
+        self._earliest = -math.inf  # no stream is due before this time
 
     def rate(self, name: str) -> float:
         return self._rate.get(name, 0.0)
@@ -115,9 +117,12 @@ class StreamSchedule:
         """Change a stream's rate (0 = off); the next one goes out at the next `due` call."""
         self._rate[name] = float(rate_hz)
         self._next[name] = None
+        self._earliest = -math.inf
 
     def due(self, now: float) -> list[str]:
         """Streams to send at ``now`` (s); advances their next due times by one period."""
+        if now < self._earliest:
+            return []  # most ticks: nothing due (checked once, not per stream)
         out = []
         for name, rate in self._rate.items():
             if rate <= 0.0:
@@ -129,6 +134,8 @@ class StreamSchedule:
                 nxt = now + period if nxt is None else nxt + period
                 # Fell more than a period behind (a stalled tick): restart from now, no burst.
                 self._next[name] = nxt if nxt > now else now + period
+        pending = [t for n, t in self._next.items() if t is not None and self._rate[n] > 0.0]
+        self._earliest = min(pending) if pending else math.inf
         return out
 
 
@@ -162,6 +169,11 @@ class StreamEncoder:
         self._reset_counter = 0
         self._last_source: str | None = None
         self._text_id = 0
+        # The pose streams of one tick share one export (a tick sends several at 10 Hz).
+        self._memo_e: StateEstimate | None = None
+        self._memo_prev: StateEstimate | None = None
+        self._memo_pose: FrdPose | None = None
+        self._memo_rates: tuple[float, float, float] | None = None
 
     # -- helpers ----------------------------------------------------------------------------
     def _ms(self, t: float) -> int:
@@ -169,6 +181,15 @@ class StreamEncoder:
 
     def _us(self, t: float) -> int:
         return int(max(0.0, t - self.boot_time) * 1e6)
+
+    def _export(self, e: StateEstimate, prev: StateEstimate | None) -> tuple[FrdPose, tuple[float, float, float]]:
+        # Identity checks on held references (not id()), so a recycled address cannot alias.
+        if e is not self._memo_e:
+            self._memo_e, self._memo_pose, self._memo_prev, self._memo_rates = e, frd_pose(e), None, None
+        if self._memo_rates is None or prev is not self._memo_prev:
+            self._memo_prev = prev
+            self._memo_rates = tuple(float(v) for v in body_rates_frd(prev, e))
+        return self._memo_pose, self._memo_rates
 
     # -- messages ---------------------------------------------------------------------------
     def heartbeat(self, s: VehicleSnapshot) -> mavlink2.MAVLink_message:
@@ -186,27 +207,23 @@ class StreamEncoder:
 
     def attitude(self, s: VehicleSnapshot, prev: StateEstimate | None) -> mavlink2.MAVLink_message:
         """ATTITUDE: FRD Euler angles (rad), body FRD rates (rad/s)."""
-        e = s.estimate
-        pose = frd_pose(e)
-        w = body_rates_frd(prev, e)
-        return self.mav.attitude_encode(self._ms(s.t), pose.roll, pose.pitch, pose.yaw, *map(float, w))
+        pose, w = self._export(s.estimate, prev)
+        return self.mav.attitude_encode(self._ms(s.t), pose.roll, pose.pitch, pose.yaw, *w)
 
     def attitude_quaternion(self, s: VehicleSnapshot, prev: StateEstimate | None) -> mavlink2.MAVLink_message:
         """ATTITUDE_QUATERNION: (w, x, y, z) body FRD -> earth FRD."""
-        e = s.estimate
-        q = frd_pose(e).quaternion
-        w = body_rates_frd(prev, e)
-        return self.mav.attitude_quaternion_encode(self._ms(s.t), *map(float, q), *map(float, w), [0.0, 0.0, 0.0, 0.0])
+        pose, w = self._export(s.estimate, prev)
+        return self.mav.attitude_quaternion_encode(self._ms(s.t), *map(float, pose.quaternion), *w, [0.0, 0.0, 0.0, 0.0])
 
-    def local_position_ned(self, s: VehicleSnapshot) -> mavlink2.MAVLink_message:
+    def local_position_ned(self, s: VehicleSnapshot, prev: StateEstimate | None) -> mavlink2.MAVLink_message:
         """LOCAL_POSITION_NED: earth-fixed FRD position (m) and velocity (m/s)."""
-        pose = frd_pose(s.estimate)
+        pose, _ = self._export(s.estimate, prev)
         return self.mav.local_position_ned_encode(self._ms(s.t), *map(float, pose.position), *map(float, pose.velocity))
 
     def odometry(self, s: VehicleSnapshot, prev: StateEstimate | None) -> mavlink2.MAVLink_message:
         """ODOMETRY: LOCAL_FRD pose, BODY_FRD velocity, EKF covariances, VIO estimator."""
         e = s.estimate
-        pose = frd_pose(e)
+        pose, w = self._export(e, prev)
         pose_cov, vel_cov = odometry_covariances(prev, e)
         if self._last_source is not None and e.source != self._last_source:
             self._reset_counter = (self._reset_counter + 1) % 256  # a source switch jumps the pose
@@ -221,7 +238,7 @@ class StreamEncoder:
             *map(float, pose.position),
             [float(v) for v in pose.quaternion],
             *map(float, velocity_body_frd(e)),
-            *map(float, body_rates_frd(prev, e)),
+            *w,
             pose_cov,
             vel_cov,
             self._reset_counter,
@@ -241,7 +258,7 @@ class StreamEncoder:
             int(round(lon * 1e7)),
             int(round(alt * 1000.0)),
             int(round((float(e.position[2]) - s.home_world[2]) * 1000.0)),
-            *[int(np.clip(round(v * 100.0), -32768, 32767)) for v in v_ned],
+            *[min(32767, max(-32768, int(round(float(v) * 100.0)))) for v in v_ned],
             hdg,
         )
 
@@ -356,7 +373,7 @@ class StreamEncoder:
         if name == "ATTITUDE_QUATERNION":
             return [self.attitude_quaternion(s, prev)]
         if name == "LOCAL_POSITION_NED":
-            return [self.local_position_ned(s)]
+            return [self.local_position_ned(s, prev)]
         if name == "ODOMETRY":
             return [self.odometry(s, prev)]
         if name == "GLOBAL_POSITION_INT":
