@@ -76,3 +76,25 @@ class Flight:
 @pytest.fixture
 def flight() -> Callable[[SimDrone], Flight]:
     return Flight
+
+
+def goto_on_truth(drone: SimDrone, goal, *, kp: float = 0.6, kd: float = 0.9, kz: float = 1.0):
+    """Test-only position controller on the *truth* (x, y[, z]) in the heading frame: it exercises
+    the plant and the sensors, not an estimator. Returns a ``command(t)`` for `Flight.run`."""
+    import math
+
+    import numpy as np
+
+    def command(t: float) -> Command:
+        s = drone.truth.at(drone.t)
+        c, sn = math.cos(s.yaw), math.sin(s.yaw)
+        dx, dy = goal[0] - s.position[0], goal[1] - s.position[1]
+        ex, ey = c * dx + sn * dy, -sn * dx + c * dy
+        vx = c * s.velocity[0] + sn * s.velocity[1]
+        vy = -sn * s.velocity[0] + c * s.velocity[1]
+        pitch = float(np.clip(kp * ex - kd * vx, -0.5, 0.5))
+        roll = float(np.clip(-(kp * ey - kd * vy), -0.5, 0.5))  # positive roll accelerates -y
+        gaz = 0.0 if len(goal) < 3 else float(np.clip(kz * (goal[2] - s.position[2]), -1.0, 1.0))
+        return Command(roll=roll, pitch=pitch, gaz=gaz)
+
+    return command

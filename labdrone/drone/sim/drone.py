@@ -86,7 +86,7 @@ class SimDrone:
                                           ground_height=self.scene.ground_height)
         self._nav_link: DelayLine[NavdataSample] = DelayLine(
             delay_s=sim.navdata.delay_s, jitter_s=sim.navdata.jitter_s, loss=sim.navdata.loss, rng=rng_navlink,
-            ordered=False)
+            ordered=True)  # one Wi-Fi hop: jitter bunches packets up, it hardly reorders them
         self._cmd_link: DelayLine[tuple[str, object]] = DelayLine(
             delay_s=sim.command.delay_s, jitter_s=sim.command.jitter_s, loss=sim.command.loss, rng=rng_cmdlink,
             ordered=True)

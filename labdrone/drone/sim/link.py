@@ -3,8 +3,9 @@
 A `DelayLine` holds items with the simulated time they arrive; ``pop_until(t)`` hands over those
 that have arrived by ``t``. Delay = ``delay_s`` + |N(0, ``jitter_s``)|: ``delay_s`` is the minimum
 one-way delay and the mean is ``delay_s + jitter_s * sqrt(2 / pi)`` (a link never delivers early);
-``ordered`` links (TCP video, the AT command stream as the drone applies it) never overtake, while
-UDP navdata may arrive out of order (the receiver drops stale sequence numbers).
+``ordered`` links never overtake: a late item holds back the ones behind it (one Wi-Fi hop bunches
+packets rather than reordering them; TCP video is ordered by construction). An unordered link lets
+items overtake (the navdata receiver would then drop stale sequence numbers).
 """
 
 from __future__ import annotations
