@@ -77,6 +77,8 @@ def parse_xml(data: bytes | str, *, file: str) -> Element:
     except expat.ExpatError as exc:
         raise TreeError(f"XML syntax error: {expat.ErrorString(exc.code)} (column {exc.offset + 1})",
                         file=file, line=exc.lineno) from None
+    except LookupError as exc:  # an XML declaration naming an encoding Python does not know
+        raise TreeError(f"XML declaration: {exc}", file=file, line=1) from None
     except RecursionError:
         raise TreeError("XML nested too deeply", file=file, line=parser.CurrentLineNumber) from None
     if not result:

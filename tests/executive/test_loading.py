@@ -159,3 +159,9 @@ def test_unsupported_reserved_attribute_and_bad_condition_script(build):
     assert "'_skipIff' is not supported" in error_of(build, '<AlwaysSuccess _skipIff="true"/>').message
     err = error_of(build, '<AlwaysSuccess _skipIf="a &amp; b"/>')
     assert "_skipIf" in err.message and "column 3" in err.message
+
+
+def test_unknown_encoding_is_a_tree_error(tmp_path):
+    """An XML declaration with an unknown encoding is a TreeError (found by the property test)."""
+    p = write(tmp_path, "enc.xml", '<?xml version="1.0" encoding="TF-8"?><root BTCPP_format="4"/>')
+    assert "unknown encoding" in error_of(load_document, p).message

@@ -4,6 +4,7 @@ import os
 
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
+from py_trees.common import Status
 
 from labdrone.executive.builder import build_tree
 from labdrone.executive.errors import TreeError
@@ -113,3 +114,45 @@ def test_arbitrary_bytes_give_element_or_tree_error(data):
         parse_xml(data, file="fuzz.xml")
     except TreeError:
         pass
+
+
+CONTROLS = ["Sequence", "SequenceWithMemory", "ReactiveSequence", "Fallback", "ReactiveFallback",
+            "Parallel", "ParallelAll"]
+DECORATORS = ['Inverter', 'ForceSuccess', 'ForceFailure', 'KeepRunningUntilFailure', 'Repeat num_cycles="2"',
+              'RetryUntilSuccessful num_attempts="2"', 'Timeout msec="200"', 'Delay delay_msec="100"',
+              'RunOnce', 'Precondition if="n &lt; 3"']
+LEAVES = ['AlwaysSuccess', 'AlwaysFailure', 'Sleep msec="150"', 'Script code="n := n + 1"',
+          'ScriptCondition code="n &gt; 2"', 'TakeOff timeout="1"', 'Land timeout="1"',
+          'Hover duration="0.2"', 'BatteryAbove', 'NavdataAlive', 'IsFlying',
+          'AlwaysSuccess _skipIf="n &gt; 4"', 'AlwaysFailure _while="n &lt; 6" _onFailure="n += 2"']
+
+
+@st.composite
+def valid_element(draw, depth=0):
+    kind = draw(st.sampled_from(["leaf"] * 3 + (["control", "decorator"] if depth < 4 else [])))
+    if kind == "leaf":
+        return f"<{draw(st.sampled_from(LEAVES))}/>"
+    if kind == "decorator":
+        head = draw(st.sampled_from(DECORATORS))
+        return f"<{head}>{draw(valid_element(depth + 1))}</{head.split()[0]}>"
+    tag = draw(st.sampled_from(CONTROLS))
+    kids = "".join(draw(valid_element(depth + 1)) for _ in range(draw(st.integers(1, 3))))
+    return f"<{tag}>{kids}</{tag}>"
+
+
+@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@given(valid_element())
+def test_valid_random_trees_build_and_tick_without_exceptions(tmp_path, body):
+    """Trees made only of valid nodes always build and tick 40 times against the stub with no exception."""
+    path = tmp_path / "v.xml"
+    path.write_text(f'<root BTCPP_format="4"><BehaviorTree ID="T"><Sequence><Script code="n := 0"/>{body}'
+                    '</Sequence></BehaviorTree></root>')
+    services = _services()
+    tree = build_tree(load_document(path), registry=REGISTRY, services=services)
+    for k in range(40):
+        t = (k + 1) / 30
+        services.clock.advance_to(t)
+        services.drone.step_to(t)
+        services.navdata.drain(services.drone, t)
+        tree.root.tick_once()
+        assert tree.root.status in (Status.SUCCESS, Status.FAILURE, Status.RUNNING)
