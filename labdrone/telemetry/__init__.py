@@ -18,7 +18,7 @@ from labdrone.telemetry.commands import (
 )
 from labdrone.telemetry.ground_watch import GroundLinkWatch
 from labdrone.telemetry.link import LinkStats, load_signing_key, parse_endpoint
-from labdrone.telemetry.params import ParamError, ParameterStore, ParamSpec, ParamType, SetResult
+from labdrone.telemetry.params import ParamError, ParameterStore, ParamSpec, ParamType, SetResult, specs_from_table
 from labdrone.telemetry.snapshot import (
     DEFAULT_STAGES,
     Health,
@@ -54,6 +54,7 @@ __all__ = [
     "ParamSpec",
     "ParamType",
     "SetResult",
+    "specs_from_table",
     "DEFAULT_STAGES",
     "Health",
     "LabOrigin",

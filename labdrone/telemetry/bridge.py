@@ -30,6 +30,7 @@ from labdrone.telemetry.commands import (
     GroundCommand,
     MavCmd,
     MavResult,
+    SET_MODE_MESSAGE,
     RetryFilter,
     StagePolicy,
     decode_command,
@@ -371,6 +372,9 @@ class MavlinkBridge:
         elif kind == "COMMAND_INT":
             params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
             self._command(source, msg.command, params, None, now)
+        elif kind == "SET_MODE":  # deprecated, still sent by older ground stations
+            params = (float(msg.base_mode), float(msg.custom_mode), 0.0, 0.0, 0.0, 0.0, 0.0)
+            self._command(source, SET_MODE_MESSAGE, params, None, now)
         elif kind == "PARAM_REQUEST_LIST":
             for name in self.params:
                 self._param_value(name)

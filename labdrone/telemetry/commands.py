@@ -40,9 +40,11 @@ __all__ = [
     "CommandPolicy",
     "StagePolicy",
     "FORCE_DISARM_MAGIC",
+    "SET_MODE_MESSAGE",
 ]
 
 FORCE_DISARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: disarm even in flight (QGC's emergency stop)
+SET_MODE_MESSAGE = 11  # the deprecated SET_MODE message, decoded like DO_SET_MODE; ACKed with command 11
 
 
 class MavResult(IntEnum):
@@ -179,7 +181,7 @@ def decode_command(
         if not (math.isfinite(p1) and p1 > 0.5):
             raise DecodeError(f"DO_FLIGHTTERMINATION param1: expected > 0.5 to terminate; got {p1}")
         return CommandKind.FLIGHT_TERMINATION, {}
-    if command == MavCmd.DO_SET_MODE:
+    if command in (MavCmd.DO_SET_MODE, SET_MODE_MESSAGE):
         base = _whole(p1, where="DO_SET_MODE param1 (base mode)", lo=0, hi=255)
         if not base & 1:
             raise DecodeError(f"DO_SET_MODE: base mode {base} lacks MAV_MODE_FLAG_CUSTOM_MODE_ENABLED (1)")

@@ -22,7 +22,7 @@ from typing import Iterator, Mapping
 
 import numpy as np
 
-__all__ = ["ParamError", "ParamType", "ParamSpec", "SetResult", "ParameterStore"]
+__all__ = ["ParamError", "ParamType", "ParamSpec", "SetResult", "ParameterStore", "specs_from_table"]
 
 _NAME = re.compile(r"^[A-Z][A-Z0-9_]{0,15}$")
 
@@ -88,6 +88,27 @@ class ParamSpec:
             raise ParamError(
                 f"ParamSpec {self.name}: default {self.default:g} outside [{self.minimum:g}, {self.maximum:g}]"
             )
+
+
+def specs_from_table(
+    bounds: Mapping[str, tuple[float, float, str, str]],
+    defaults: Mapping[str, float],
+    *,
+    type: ParamType = ParamType.REAL32,
+) -> list[ParamSpec]:
+    """ParamSpecs from a package's plain table ``name -> (min, max, unit, description)``.
+
+    Lets a package (e.g. ``autopilot.gains.PARAMETER_TABLE``) describe its tunables without
+    importing telemetry; ``defaults`` gives each one's current value. A name in one mapping but not
+    the other is an error naming it.
+    """
+    missing = sorted(set(bounds) ^ set(defaults))
+    if missing:
+        raise ParamError(f"specs_from_table: bounds and defaults must name the same parameters; unmatched: {missing}")
+    return [
+        ParamSpec(name, float(defaults[name]), float(lo), float(hi), type, unit, text)
+        for name, (lo, hi, unit, text) in bounds.items()
+    ]
 
 
 @dataclass(frozen=True)

@@ -107,6 +107,10 @@ def test_set_mode_user_commands_and_unknown_ids(harness):
     h.stage = Stage(4, "GO_HOME")
     assert results(h.acks_after_tick(176)) == [(ACCEPTED, 100)]
     assert results(h.command(176, 1, 42)) == [DENIED]  # not a stage
+    before = h.rx_count()
+    h.gcs.mav.set_mode_send(1, 1, 6)  # the deprecated SET_MODE message: LAND
+    h.wait_delivered(before)
+    assert results(h.acks_after_tick(11)) == [(IN_PROGRESS, 0)]
     assert results(h.command(176, 0, 4)) == [DENIED]  # custom-mode flag missing
     assert results(h.command(31010, 5)) == [DENIED]  # 3 instruments: 0..2
     assert results(h.command(31010, 1.5)) == [DENIED]
@@ -119,6 +123,7 @@ def test_set_mode_user_commands_and_unknown_ids(harness):
     cmds = h.bridge.poll_commands()
     assert [(c.kind, dict(c.params)) for c in cmds] == [
         (CommandKind.SET_STAGE, {"stage": 4}),
+        (CommandKind.SET_STAGE, {"stage": 6}),
         (CommandKind.INSPECT_INSTRUMENT, {"instrument": 2}),
         (CommandKind.CALL_TEACHER, {}),
     ]

@@ -7,7 +7,7 @@ import json
 import numpy as np
 import pytest
 
-from labdrone.telemetry import ParamError, ParameterStore, ParamSpec, ParamType
+from labdrone.telemetry import ParamError, ParameterStore, ParamSpec, ParamType, specs_from_table
 
 
 def test_spec_validation_names_and_bounds():
@@ -72,3 +72,21 @@ def test_save_load_round_trip_and_all_or_nothing_errors(tuning_params, tmp_path)
     path.write_text(json.dumps({"PID_X_KP": "fast"}))
     with pytest.raises(ParamError, match="expected numbers"):
         fresh.load(path)
+
+
+def test_specs_from_a_plain_table_like_the_autopilots():
+    """A package's name -> (min, max, unit, text) table plus current values become ParamSpecs."""
+    gains = pytest.importorskip("labdrone.autopilot.gains")
+    PARAMETER_TABLE = getattr(gains, "PARAMETER_TABLE", None)
+    if PARAMETER_TABLE is None:
+        pytest.skip("labdrone.autopilot.gains has no PARAMETER_TABLE")
+    bounds = {name: row[2:] for name, row in PARAMETER_TABLE.items()}
+    defaults = {name: (lo + hi) / 2 for name, (lo, hi, _, _) in bounds.items()}
+    specs = specs_from_table(bounds, defaults)
+    store = ParameterStore()
+    store.register_all(specs)
+    assert len(store) == len(PARAMETER_TABLE) and all(len(n) <= 16 for n in store)
+    name = next(iter(bounds))
+    assert not store.set(name, bounds[name][1] + 1.0).accepted
+    with pytest.raises(ParamError, match="unmatched"):
+        specs_from_table(bounds, {})
