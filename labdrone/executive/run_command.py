@@ -19,7 +19,7 @@ from .errors_cli import report_tree_error
 from .record import FlightRecord
 from .registry import NodeRegistry
 from .runner import Runner
-from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, make_services
+from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, open_session
 
 __all__ = ["add_arguments", "run"]
 
@@ -43,17 +43,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="stop (and land) after S seconds of clock time")
     parser.add_argument("--rate-hz", type=_positive, default=30.0, metavar="HZ", help="tick rate (default 30)")
     parser.add_argument("--seed", type=int, default=0, help="seed of simulated randomness (default 0)")
+    parser.add_argument("--lab", metavar="TOML", help="lab description (default: the shipped trees/lab.toml)")
     parser.add_argument("--record", metavar="DIR", help="write the flight record to DIR/flight_record.jsonl")
     parser.add_argument("--quiet", action="store_true", help="print only the final line")
 
 
 def run(args: argparse.Namespace) -> int:
     try:
-        services = make_services(args.drone, seed=args.seed)
+        session = open_session(args.drone, seed=args.seed, lab_path=args.lab)
     except DroneUnavailable as exc:
         print(f"labdrone run: {exc}", file=sys.stderr)
         return 2
-    drone = services.drone
+    services = session.services
     try:
         try:
             tree = load_tree(args.tree, registry=NodeRegistry.default(), services=services, tree_id=args.tree_id)
@@ -69,16 +70,16 @@ def run(args: argparse.Namespace) -> int:
             ids = {k: o.node_id for k, o in tree.origins.items()}
             record = FlightRecord(tree.root, stream=stream, keep=False, node_ids=ids)
             runner = Runner(tree.root, services=services, rate_hz=args.rate_hz, max_time=args.max_time,
-                            record=record)
+                            before_tick=session.before_tick, after_tick=session.after_tick, record=record)
             result = _run_with_signals(runner)
         finally:
             if stream is not None:
                 stream.close()
     finally:
-        drone.close()
+        session.close()
     if not args.quiet:
         print(f"tree {tree.tree_id!r} ({tree.node_count()} nodes) on the {args.drone} drone: "
-              f"{result.ticks} ticks, {result.t_end:.2f} s {'simulated' if DRONES[args.drone].simulated else 'wall'} "
+              f"{result.ticks} ticks, {result.t_end:.2f} s {'simulated' if session.simulated else 'wall'} "
               f"time, {record.changes} status changes")
     print(f"{result.reason}: root {result.status.name}" + (" (failsafe landing)" if result.landed_by_failsafe else ""))
     if result.reason.startswith("stopped"):

@@ -1,30 +1,35 @@
-"""What a CLI command flies against: the drone factory table, the clock, the services.
+"""What a CLI command flies against: the drone factory table, the clock, services and hooks.
 
-`DRONES` maps ``--drone`` names to factories ``f(*, clock, seed) -> Drone``. The stub is the
+`DRONES` maps ``--drone`` names to factories ``f(*, clock, seed, lab) -> Drone``. The stub is the
 default until the simulator lands; switching the default is the one line `DEFAULT_DRONE`.
 Simulated drones run on a `SimClock`, the real AR.Drone on a `WallClock`.
+
+`open_session` is the one place that assembles a run: later issues add their services (lab
+description, estimator, autopilot, perception, telemetry) to the `Services` it builds and their
+per-tick work to ``before_tick`` / ``after_tick`` (the runner drains navdata itself).
 """
 
 from __future__ import annotations
 
 import importlib
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from typing import Any
 
 from labdrone.behaviours.navdata import NavdataCache
 
 from .clock import SimClock, WallClock
 from .registry import Services
+from .runner import Hook
 
-__all__ = ["DRONES", "DEFAULT_DRONE", "DroneUnavailable", "make_services"]
+__all__ = ["DRONES", "DEFAULT_DRONE", "DroneChoice", "DroneUnavailable", "Session", "open_session"]
 
 
 class DroneUnavailable(RuntimeError):
-    """The asked drone cannot be built in this installation (a missing module or class)."""
+    """The asked drone cannot be built: a missing module or class, or a bad lab description."""
 
 
-def _stub(*, clock: Any, seed: int) -> Any:
+def _stub(*, clock: Any, seed: int, lab: Any) -> Any:
     from labdrone.drone.stub import StubDrone
 
     return StubDrone()  # scripted and deterministic: the seed has nothing to draw
@@ -37,35 +42,70 @@ def _lookup(module: str, name: str) -> Any:
         raise DroneUnavailable(f"{module}.{name} is not available in this installation ({exc})") from None
 
 
-def _sim(*, clock: Any, seed: int) -> Any:
-    return _lookup("labdrone.drone.sim", "SimDrone")(seed=seed)
+def _sim(*, clock: Any, seed: int, lab: Any) -> Any:
+    return _lookup("labdrone.drone.sim", "SimDrone")(lab, seed=seed, t0=clock.now())
 
 
-def _ardrone(*, clock: Any, seed: int) -> Any:
-    return _lookup("labdrone.drone.ardrone2", "ArDroneClient")(clock=clock)
+def _ardrone(*, clock: Any, seed: int, lab: Any) -> Any:
+    return _lookup("labdrone.drone.ardrone2", "ArDroneClient")(clock=clock, lab=lab)
 
 
 @dataclass(frozen=True)
 class DroneChoice:
-    """A ``--drone`` option: its factory and whether it runs on simulated time."""
+    """A ``--drone`` option: its factory, whether it runs on simulated time, whether it needs
+    the lab description."""
 
     factory: Callable[..., Any]
     simulated: bool
+    needs_lab: bool
 
 
 DRONES: dict[str, DroneChoice] = {
-    "stub": DroneChoice(_stub, simulated=True),
-    "sim": DroneChoice(_sim, simulated=True),
-    "ardrone": DroneChoice(_ardrone, simulated=False),
+    "stub": DroneChoice(_stub, simulated=True, needs_lab=False),
+    "sim": DroneChoice(_sim, simulated=True, needs_lab=True),
+    "ardrone": DroneChoice(_ardrone, simulated=False, needs_lab=True),
 }
 DEFAULT_DRONE = "stub"
 
 
-def make_services(drone_name: str, *, seed: int = 0) -> Services:
-    """Clock, drone and navdata cache for ``--drone drone_name``; raises DroneUnavailable."""
+@dataclass
+class Session:
+    """Services and per-tick hooks of one run; `close` releases what was opened."""
+
+    services: Services
+    simulated: bool
+    before_tick: list[Hook] = field(default_factory=list)
+    after_tick: list[Hook] = field(default_factory=list)
+
+    def close(self) -> None:
+        """Close the drone link (it does not land: the runner's shutdown does that)."""
+        if self.services.drone is not None:
+            self.services.drone.close()
+
+
+def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None) -> Session:
+    """Clock, drone, navdata cache and lab description for ``--drone drone_name``.
+
+    The lab description (``lab_path``, default the shipped ``trees/lab.toml``) is read when the
+    drone needs it or when a path is given.
+
+    Raises
+    ------
+    DroneUnavailable
+        Unknown name, a drone this installation cannot build, or an invalid lab description.
+    """
     choice = DRONES.get(drone_name)
     if choice is None:
         raise DroneUnavailable(f"unknown drone {drone_name!r}; choose one of {', '.join(DRONES)}")
+    lab = None
+    if choice.needs_lab or lab_path is not None:
+        from labdrone.lab import LabConfigError, default_lab_path, load_lab
+
+        try:
+            lab = load_lab(lab_path if lab_path is not None else default_lab_path())
+        except LabConfigError as exc:
+            raise DroneUnavailable(f"lab description: {exc}") from None
     clock = SimClock() if choice.simulated else WallClock()
-    drone = choice.factory(clock=clock, seed=seed)
-    return Services(drone=drone, clock=clock, navdata=NavdataCache())
+    drone = choice.factory(clock=clock, seed=seed, lab=lab)
+    services = Services(drone=drone, clock=clock, navdata=NavdataCache(), lab=lab)
+    return Session(services, choice.simulated)

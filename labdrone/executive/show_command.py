@@ -10,7 +10,7 @@ from .display import dot_tree, svg_tree, text_tree
 from .errors import TreeError
 from .errors_cli import report_tree_error
 from .registry import NodeRegistry
-from .session import DEFAULT_DRONE, DroneUnavailable, make_services
+from .session import DEFAULT_DRONE, DroneUnavailable, open_session
 
 __all__ = ["add_arguments", "run"]
 
@@ -26,18 +26,18 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     try:
-        services = make_services(DEFAULT_DRONE)
+        session = open_session(DEFAULT_DRONE)
     except DroneUnavailable as exc:
         print(f"labdrone show: {exc}", file=sys.stderr)
         return 2
     registry = NodeRegistry.default()
     try:
-        tree = load_tree(args.tree, registry=registry, services=services, tree_id=args.tree_id,
+        tree = load_tree(args.tree, registry=registry, services=session.services, tree_id=args.tree_id,
                          stub_unknown=args.stub_unknown)
     except TreeError as exc:
         return report_tree_error(exc, prog="show")
     finally:
-        services.drone.close()
+        session.close()
     sys.stdout.write(text_tree(tree))
     kinds = {decl.node_id: decl.kind for decl in registry}
     for path, render in ((args.dot, dot_tree), (args.svg, svg_tree)):

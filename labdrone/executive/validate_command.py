@@ -14,7 +14,7 @@ from .builder import build_tree
 from .errors import TreeError
 from .errors_cli import report_tree_error
 from .registry import NodeRegistry
-from .session import DEFAULT_DRONE, DroneUnavailable, make_services
+from .session import DEFAULT_DRONE, DroneUnavailable, open_session
 from .xmldoc import load_document
 
 __all__ = ["add_arguments", "run", "validate_file"]
@@ -35,15 +35,15 @@ def validate_file(path: str, *, registry: NodeRegistry, tree_id: str | None, stu
     lines = [f"warning: {w}" for w in document.warnings]
     problems: list[TreeError] = []
     for tid in ids:
-        services = make_services(DEFAULT_DRONE)
+        session = open_session(DEFAULT_DRONE)
         try:
-            tree = build_tree(document, registry=registry, services=services, tree_id=tid,
+            tree = build_tree(document, registry=registry, services=session.services, tree_id=tid,
                               stub_unknown=stub_unknown)
         except TreeError as exc:
             problems.extend(e for e in exc.errors if str(e) not in {str(p) for p in problems})
             continue
         finally:
-            services.drone.close()
+            session.close()
         lines.append(f"{path}: tree {tid!r} OK ({tree.node_count()} nodes)")
         for origin in tree.placeholders:
             lines.append(f"{origin.file}:{origin.line}: placeholder for unknown node {origin.node_id!r}")
