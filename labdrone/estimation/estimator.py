@@ -181,6 +181,7 @@ class Estimator:
         if reset_map:
             self.alignment.reset()
             self.map_scale.reset()
+            self._world_fused = False
 
     def _checkpoint(self) -> tuple:
         # DroneEkf never mutates x or P in place (every step assigns new arrays): no copies needed.
@@ -277,13 +278,15 @@ class Estimator:
             return
         if self.known_map_scale is None:
             if self.map_scale.add_visual(t, self.alignment.height_map(pose.position_map), True):
-                self.alignment.set_scale(self.map_scale.scale, pose.position_map)
+                self.alignment.set_scale(self.map_scale.scale, pose.position_map,
+                                         keep_present=self._world_fused)
             if not self.map_scale.good:
                 return
         if not self.alignment.usable:
             return
         p, roll, pitch, yaw = self.alignment.body_pose_world(pose)
         z = np.array([p[0], p[1], p[2], roll, pitch, yaw])
+        self._world_fused = True
         self._insert([t, _POSE, (z, self._visual_R, "world"), None, None])
 
     def add_object_pose(self, t_capture: float, camera_to_object: Mat4, object_to_world: Mat4,

@@ -14,8 +14,13 @@ scale * visual`` (reference/tum-ardrone.md). Here, in rigid-transform form:
   scale of eq. 3.8 (map units per metre), then the body centre is ``p_cam_world - R_body_to_world
   p_cam_body`` (the camera is 0.2 m ahead of the body centre).
 
-When ``lam`` changes, the fixpoint moves to the newest camera position (tum's scaling fixpoint),
-so the present pose stays where it is and only displacements are rescaled.
+While the scale is still being estimated (the source does not correct the filter yet) a new
+``lam`` only rescales displacements from the fixpoint of the alignment, taken when the filter was
+freshly initialised. Once the source corrects the filter, a new ``lam`` moves the fixpoint to the
+newest camera position (tum's scaling fixpoint), mapped with the old scale, so the present pose
+does not jump; only the (small, the scale being good) change of scale times the distance to the
+old fixpoint enters the offset. Taking the filter's position as the new fixpoint instead would
+inject the filter's own error into the offset at every scale update (a random walk).
 """
 
 from __future__ import annotations
@@ -107,14 +112,16 @@ class MapAlignment:
             return math.nan
         return float(self.map_to_world[2] @ np.asarray(position_map, dtype=float))
 
-    def set_scale(self, scale: float, position_map: Vec3) -> None:
-        """Switch to a new map scale (map units per metre), keeping the camera at ``position_map``
-        (its newest map position) where it is in the world."""
+    def set_scale(self, scale: float, position_map: Vec3, *, keep_present: bool) -> None:
+        """Switch to a new map scale (map units per metre). With ``keep_present`` the camera at
+        ``position_map`` (its newest map position) stays where the old scale put it; without, the
+        alignment's fixpoint is kept and displacements from it are rescaled."""
         if self.map_to_world is None or not (scale > 0.0 and math.isfinite(scale)):
             return
-        p = np.asarray(position_map, dtype=float)
-        self.p_fix_world = self._camera_world(p)
-        self.p_fix_map = p.copy()
+        if keep_present:
+            p = np.asarray(position_map, dtype=float)
+            self.p_fix_world = self._camera_world(p)
+            self.p_fix_map = p.copy()
         self.scale = scale
 
     def _camera_world(self, position_map: Vec3) -> Vec3:
