@@ -55,6 +55,10 @@ class AxisGains:
         Largest magnitude of the integral's contribution ``ki * I`` to the command (normalised).
     output_min, output_max : float
         Limits of the loop's command (normalised, inside [-1, 1]).
+    integral_zone : float
+        The integral only accumulates while ``|error|`` is below this (m or rad; inf: always).
+        It trims a steady bias near the target without winding up during a long approach
+        (integral separation), which is what makes an integral on x/y affordable.
     """
 
     kp: float
@@ -63,8 +67,12 @@ class AxisGains:
     integral_limit: float
     output_min: float
     output_max: float
+    integral_zone: float = math.inf
 
     def __post_init__(self) -> None:
+        zone = float(self.integral_zone)
+        if math.isnan(zone) or zone <= 0.0:
+            raise ValueError(f"AxisGains.integral_zone must be > 0 (inf: always integrate); got {self.integral_zone!r}")
         for name in ("kp", "ki", "kd", "integral_limit"):
             _check_finite(f"AxisGains.{name}", getattr(self, name), minimum=0.0)
         lo = _check_finite("AxisGains.output_min", self.output_min, minimum=-1.0)
@@ -78,12 +86,14 @@ class AxisGains:
 
 def _horizontal() -> AxisGains:
     # loop_analysis at 100 ms command delay + half a 30 Hz period: PM 54 deg, GM 15 dB, PM 45 deg
-    # at 200 ms; step: rise 1.7 s, overshoot < 1 %, settling 2.9 s. tum (kp 0.5, kd 0.35) has
-    # PM 43 deg here. No integral by default (as tum): any ki > 0.005 adds a slow creep that
-    # triples the settling time; the anti-windup integral is there for a lab with a steady
-    # draught (integral_limit 0.1 = tum's cap). The limit 0.5 is
-    # PredictionParams.tilt_command_clip: beyond it the model (and tum) saturates.
-    return AxisGains(kp=0.35, ki=0.0, kd=0.35, integral_limit=0.1, output_min=-0.5, output_max=0.5)
+    # at 200 ms. tum (kp 0.5, kd 0.35, no integral) has PM 43 deg here. The integral, active only
+    # within 0.2 m of the target (integral separation), trims a tilt bias: in the simulator
+    # (attitude trim, navdata biases) the hover offset drops from ~7 cm to ~4 cm; a 0.05 m/s^2
+    # draught is removed instead of leaving 3.4 cm. Its cost: ~7 % overshoot on steps inside the
+    # zone (a 1 m goto: < 2 %). The limit 0.5 is PredictionParams.tilt_command_clip: beyond it
+    # the model (and tum) saturates.
+    return AxisGains(kp=0.35, ki=0.03, kd=0.35, integral_limit=0.1, output_min=-0.5, output_max=0.5,
+                     integral_zone=0.2)
 
 
 def _vertical() -> AxisGains:
@@ -91,16 +101,18 @@ def _vertical() -> AxisGains:
     # 0.33 rad/s, rise 4.3 s). We invert the model's doubled descent gain instead of a rise factor
     # (see Autopilot), so one linear plant holds both ways: PM 63 deg, GM 34 dB, rise 2.5 s,
     # overshoot 8 %, settling 8.9 s. The small ki takes up a steady gaz bias (battery sag,
-    # ground effect) within the integral cap 0.2 (tum's).
-    return AxisGains(kp=1.2, ki=0.01, kd=0.5, integral_limit=0.2, output_min=-0.25, output_max=0.8)
+    # ground effect) within the integral cap 0.2 (tum's), near the target only (0.3 m).
+    return AxisGains(kp=1.2, ki=0.01, kd=0.5, integral_limit=0.2, output_min=-0.25, output_max=0.8,
+                     integral_zone=0.3)
 
 
 def _yaw() -> AxisGains:
     # tum: 0.05 per degree = 2.86 per rad (PM 50 deg, GM 7.7 dB, 3 dB left at 200 ms). kp 1.8 and a
     # little D on the yaw rate: PM 69 deg, GM 13 dB (8 dB at 200 ms), rise 0.45 s, no overshoot.
-    # The command is limited to 0.5 (45 deg/s in the model): tum's fast pure rotations made PTAM
-    # lose tracking.
-    return AxisGains(kp=1.8, ki=0.0, kd=0.05, integral_limit=0.0, output_min=-0.5, output_max=0.5)
+    # The command is limited to 0.5 (45 deg/s in the model, 50 deg/s with the firmware's
+    # control_yaw): tum's fast pure rotations made PTAM lose tracking.
+    return AxisGains(kp=1.8, ki=0.0, kd=0.05, integral_limit=0.0, output_min=-0.5, output_max=0.5,
+                     integral_zone=math.radians(20.0))
 
 
 # Ground-station tunables (MAVLink param_id <= 16 chars): name -> (axis or None, field, min, max,
@@ -113,6 +125,7 @@ _AXIS_FIELDS = (
     ("ILIM", "integral_limit", 0.0, 1.0, ("", ""), "largest integral contribution"),
     ("MIN", "output_min", -1.0, 0.0, ("", ""), "lowest command"),
     ("MAX", "output_max", 0.0, 1.0, ("", ""), "highest command"),
+    ("IZONE", "integral_zone", 0.01, 100.0, ("m", "rad"), "error below which the integral runs"),
 )
 PARAMETER_TABLE: dict[str, tuple[str | None, str, float, float, str, str]] = {
     f"PID_{axis.upper()}_{suffix}": (axis, name, lo, hi, units[axis == "yaw"], f"{axis} loop {text}")
@@ -198,13 +211,16 @@ class AutopilotGains:
 
     @classmethod
     def tum_reference(cls) -> "AutopilotGains":
-        """tum_ardrone's defaults in our units (yaw 0.05/deg -> 2.865/rad; caps as its code)."""
-        horizontal = AxisGains(kp=0.5, ki=0.0, kd=0.35, integral_limit=0.1, output_min=-1.0, output_max=1.0)
+        """tum_ardrone's defaults in our units (yaw 0.05/deg -> 2.865/rad; caps as its code; it has
+        no integral zone, written as 100 so the values fit the parameter bounds)."""
+        horizontal = AxisGains(kp=0.5, ki=0.0, kd=0.35, integral_limit=0.1, output_min=-1.0, output_max=1.0,
+                               integral_zone=100.0)
         return cls(
             x=horizontal,
             y=horizontal,
-            z=AxisGains(kp=0.6, ki=0.001, kd=0.1, integral_limit=0.2, output_min=-0.25, output_max=0.8),
+            z=AxisGains(kp=0.6, ki=0.001, kd=0.1, integral_limit=0.2, output_min=-0.25, output_max=0.8,
+                        integral_zone=100.0),
             yaw=AxisGains(kp=math.degrees(0.05), ki=0.0, kd=0.0, integral_limit=0.0,
-                          output_min=-1.0, output_max=1.0),
+                          output_min=-1.0, output_max=1.0, integral_zone=100.0),
         )
 

@@ -15,7 +15,8 @@ Anti-windup (tum's ``i_term_increase`` plus conditional integration):
   (conditional integration);
 - the first time the error changes sign after a reset (the first crossing of a new target),
   ``I`` is reset: what it had accumulated on the way is overshoot, not a bias;
-- steps with ``dt <= 0`` or ``dt > max_dt`` (a gap: hover, stale state) do not integrate.
+- steps with ``dt <= 0`` or ``dt > max_dt`` (a gap: hover, stale state) do not integrate, nor do
+  errors outside ``integral_zone`` (integral separation: no windup on a long approach).
 """
 
 from __future__ import annotations
@@ -104,7 +105,7 @@ class PidAxis:
 
     def _integrate(self, error: float, dt: float) -> None:
         g = self.gains
-        if g.ki <= 0.0 or dt <= 0.0 or dt > self.max_dt:
+        if g.ki <= 0.0 or dt <= 0.0 or dt > self.max_dt or abs(error) >= g.integral_zone:
             return
         inc = error * dt
         if self._integral > 0.0 and error < 0.0:

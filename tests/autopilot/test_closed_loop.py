@@ -68,20 +68,34 @@ def test_delay_compensation_makes_the_response_delay_independent():
 
 
 def test_integral_removes_a_steady_draught_offset():
-    """A 0.05 m/s^2 draught leaves e = w/(c1 c2 c4 kp) without I (closed form); with ki it goes to 0."""
+    """A 0.05 m/s^2 draught leaves e = w/(c1 c2 c4 kp) without I (closed form); the shipped I removes it."""
     params = PredictionParams()
     wind = np.array([-0.05, 0.0, 0.0])
     target = Setpoint(0.0, 0.0, 1.0, 0.0)
     gains = AutopilotGains()
-    ap = Autopilot(gains=gains)
-    ap.set_target(target)
-    run = simulate_closed_loop(ap, start(), duration_s=30.0, wind_accel=wind)
+    assert gains.x.ki > 0.0
+    no_i = Autopilot(gains=gains.with_axis("x", ki=0.0))
+    no_i.set_target(target)
+    run = simulate_closed_loop(no_i, start(), duration_s=30.0, wind_accel=wind)
     expected = 0.05 / (params.c1 * params.c2 * params.tilt_per_command * gains.x.kp)
     assert -run.x[-1, 0] == pytest.approx(expected, rel=0.02)  # 2%: the model's small-angle sin
-    with_i = Autopilot(gains=gains.with_axis("x", ki=0.05))
-    with_i.set_target(target)
-    run_i = simulate_closed_loop(with_i, start(), duration_s=60.0, wind_accel=wind)
+    shipped = Autopilot(gains=gains)
+    shipped.set_target(target)
+    run_i = simulate_closed_loop(shipped, start(), duration_s=60.0, wind_accel=wind)
     assert abs(run_i.x[-1, 0]) < 0.002
+    assert shipped.status.terms["x"].i == pytest.approx(expected * gains.x.kp, rel=0.05)  # I holds the trim
+
+
+def test_integral_zone_keeps_a_long_goto_from_overshooting():
+    """With the integral active only within 0.2 m, a 2 m goto overshoots < 2 %; always active, > 5 %."""
+    overshoot = {}
+    for zone in (0.2, math.inf):
+        gains = AutopilotGains().with_axis("x", integral_zone=zone, ki=0.06)
+        ap = Autopilot(gains=gains)
+        ap.set_target(Setpoint(2.0, 0.0, 1.0, 0.0))
+        run = simulate_closed_loop(ap, start(), duration_s=20.0)
+        overshoot[zone] = step_figures(run.t, run.x[:, 0], start=0.0, goal=2.0)["overshoot_pct"]
+    assert overshoot[0.2] < 2.0 < 5.0 < overshoot[math.inf]
 
 
 def test_lost_localisation_flies_slower_but_gets_there():
@@ -100,13 +114,15 @@ def test_lost_localisation_flies_slower_but_gets_there():
 
 
 def test_linear_analysis_matches_the_simulated_small_step():
-    """A 0.2 m x step in simulation has the rise time and overshoot the linear analysis predicts."""
+    """A 0.2 m x step in simulation has the rise time and overshoot the linear analysis predicts
+    (PD gains: the shipped integral's zone and first-crossing reset are not linear)."""
     from labdrone.autopilot.loop_analysis import analyse_axis
 
-    linear = analyse_axis("x", delay_s=0.1, rate_hz=30.0)
-    ap = Autopilot()
+    pd = AutopilotGains().with_axis("x", ki=0.0)
+    linear = analyse_axis("x", pd, delay_s=0.1, rate_hz=30.0)
+    ap = Autopilot(gains=pd)
     ap.set_target(Setpoint(0.2, 0.0, 1.0, 0.0))
     run = simulate_closed_loop(ap, start(), duration_s=15.0, delay_s=0.1)
     sim = step_figures(run.t, run.x[:, 0], start=0.0, goal=0.2)
     assert sim["rise_time_s"] == pytest.approx(linear.rise_time_s, rel=0.05)  # 30 Hz sampling of t
-    assert sim["overshoot_pct"] == pytest.approx(linear.overshoot_pct, abs=1.0)
+    assert sim["overshoot_pct"] == pytest.approx(linear.overshoot_pct, abs=0.5)

@@ -177,18 +177,18 @@ def test_hover_without_target_or_fresh_state():
 def test_set_target_refines_or_resets():
     """A target within 5 cm / 2 deg refines (False, integral kept); a farther one resets it."""
     ap = Autopilot()
-    assert ap.set_target(Setpoint(0.0, 0.0, 1.3, 0.0)) is True  # 0.3 m up: gaz 0.36, unsaturated
+    assert ap.set_target(Setpoint(0.0, 0.0, 1.2, 0.0)) is True  # 0.2 m up: inside the integral zone
     for k in range(30):
         ap.update(state(t=k / 30), k / 30)
     i_before = ap.status.terms["z"].i
-    assert i_before == pytest.approx(G.z.ki * 0.3 * 29 / 30, rel=1e-9)  # 29 integrated steps
-    assert ap.set_target(Setpoint(0.02, 0.0, 1.3, math.radians(1.0))) is False
+    assert i_before == pytest.approx(G.z.ki * 0.2 * 29 / 30, rel=1e-9)  # 29 integrated steps
+    assert ap.set_target(Setpoint(0.02, 0.0, 1.2, math.radians(1.0))) is False
     ap.update(state(t=1.0), 1.0)
-    assert ap.status.terms["z"].i == pytest.approx(G.z.ki * 0.3 * 30 / 30, rel=1e-9)
-    assert ap.set_target(Setpoint(0.0, 0.0, 1.5, 0.0)) is True
+    assert ap.status.terms["z"].i == pytest.approx(G.z.ki * 0.2 * 30 / 30, rel=1e-9)
+    assert ap.set_target(Setpoint(0.0, 0.0, 1.1, 0.0)) is True
     ap.update(state(t=1.0 + 1 / 30), 1.0 + 1 / 30)
-    # the old integral is gone: only this step's 0.5 m * 1/30 s is in it
-    assert ap.status.terms["z"].i == pytest.approx(G.z.ki * 0.5 / 30, rel=1e-9)
+    # the old integral is gone: only this step's 0.1 m * 1/30 s is in it
+    assert ap.status.terms["z"].i == pytest.approx(G.z.ki * 0.1 / 30, rel=1e-9)
     assert ap.target_count == 2
 
 

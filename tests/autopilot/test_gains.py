@@ -43,7 +43,7 @@ def test_tum_reference_converted_to_radians():
 def test_set_gains_in_flight_keeps_and_clamps_the_integral():
     """Retuning keeps the integrated error, clamped to the new cap, and the next command uses new gains."""
     ap = Autopilot()
-    ap.set_target(Setpoint(0.0, 0.0, 1.3, 0.0))
+    ap.set_target(Setpoint(0.0, 0.0, 1.25, 0.0))  # inside the 0.3 m integral zone
     x = np.zeros(10)
     x[2] = 1.0
     for k in range(300):
@@ -52,4 +52,4 @@ def test_set_gains_in_flight_keeps_and_clamps_the_integral():
     ap.set_gains(ap.gains.with_axis("z", kp=0.5, integral_limit=0.01))
     cmd = ap.update(StateEstimate(t=10.0, x=x, P=np.eye(10) * 1e-3, source="world"), 10.0)
     assert ap.status.terms["z"].i == pytest.approx(0.01, rel=1e-9)
-    assert cmd.gaz == pytest.approx(0.5 * 0.3 + 0.01, rel=1e-9)
+    assert cmd.gaz == pytest.approx(0.5 * 0.25 + 0.01, rel=1e-9)

@@ -123,8 +123,8 @@ def test_d_on_measurement_changes_the_step_not_the_margins():
     plant = axis_plant("x", PredictionParams())
     g = AutopilotGains().x
     tau = 0.1 + 0.5 / 30.0
-    # the textbook loop built independently: (kp + kd s) * G(s) * Pade(tau)
-    on_error = ct.tf([g.kd, g.kp], [1.0]) * plant.tf() * ct.tf(*ct.pade(tau, 4))
+    # the textbook loop built independently: (kp + ki/s + kd s) * G(s) * Pade(tau)
+    on_error = ct.tf([g.kd, g.kp, g.ki], [1.0, 0.0]) * plant.tf() * ct.tf(*ct.pade(tau, 4))
     pm_a = ct.stability_margins(on_error)[1]
     r = analyse_axis("x")
     assert r.phase_margin_deg == pytest.approx(pm_a, abs=1e-6)

@@ -92,6 +92,17 @@ def test_gaps_and_reset_do_not_integrate():
     assert pid.integral == 0.0 and pid.last.output == 0.0
 
 
+def test_integral_zone():
+    """Errors at or beyond integral_zone do not integrate; smaller ones do."""
+    pid = PidAxis(AxisGains(kp=0.1, ki=0.5, kd=0.0, integral_limit=0.1, output_min=-1.0, output_max=1.0,
+                            integral_zone=0.2))
+    pid.update(0.5, 0.0, 0.0)
+    pid.update(0.5, 0.0, DT)
+    assert pid.integral == 0.0
+    pid.update(0.19, 0.0, DT)
+    assert pid.integral == pytest.approx(0.19 * DT, rel=1e-9)
+
+
 def test_invalid_input_raises():
     """A non-finite error or rate is rejected with a message naming both."""
     pid = PidAxis(GAINS)
