@@ -61,9 +61,12 @@ def test_motion_blur_grows_with_the_angular_rate(lab, shared_renderer):
         assert pipe.blur_length(ticket.omega_camera) == pytest.approx(0.5 * (lab.front_camera.fx + lab.front_camera.fy)
                                                                        * rate * 0.01)
         img = pipe.develop(ticket).image
-        sharp.append(cv2.Laplacian(img, cv2.CV_64F).var())
-    # 0, 5.7 and 17 px of blur: each step removes most of the Laplacian energy
-    assert sharp[0] > 1.5 * sharp[1] and sharp[1] > 1.5 * sharp[2], sharp
+        f = img.astype(np.float64)
+        sharp.append((cv2.Sobel(f, cv2.CV_64F, 2, 0).var(), cv2.Sobel(f, cv2.CV_64F, 0, 2).var()))
+    sharp = np.array(sharp)  # rows: rate; columns: d2/du2, d2/dv2 energy
+    # yawing moves the image along u: 0, 5.7, 17 px of blur remove the u detail, much less the v detail
+    assert sharp[0, 0] > 2.0 * sharp[1, 0] and sharp[1, 0] > 2.0 * sharp[2, 0], sharp
+    assert sharp[2, 1] / sharp[0, 1] > 3.0 * sharp[2, 0] / sharp[0, 0], sharp
     # rotation about the optical axis is not blurred by this model
     roll_ticket = pipe.take(0.0, 0.0, c2w, np.array([3.0, 0.0, 0.0]), body)
     assert pipe.blur_length(roll_ticket.omega_camera) == pytest.approx(0.0, abs=1e-9)
