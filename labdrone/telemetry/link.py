@@ -77,25 +77,22 @@ def load_signing_key(*, path: str | None = None, env: str = "LABDRONE_MAVLINK_KE
     Returns None when neither is given. MAVProxy's ``signing setup PASS`` uses sha256(PASS): give
     ``hashlib.sha256(PASS.encode()).hexdigest()`` here for the same key.
     """
-    raw: bytes | None = None
-    where = ""
     if path is not None:
         with open(path, "rb") as f:
-            raw = f.read().strip()
-        where = path
+            raw = f.read()
+        if len(raw) == 32:
+            return raw  # a binary key: taken as is (stripping could eat a 0x0a or 0x20 byte)
+        text, where = raw.strip(), path
     elif os.environ.get(env):
-        raw = os.environ[env].strip().encode()
-        where = f"${env}"
-    if raw is None:
+        text, where = os.environ[env].strip().encode(), f"${env}"
+    else:
         return None
-    if len(raw) == 32 and path is not None and not all(chr(b) in "0123456789abcdefABCDEF" for b in raw):
-        return raw
     try:
-        key = bytes.fromhex(raw.decode("ascii"))
+        key = bytes.fromhex(text.decode("ascii"))
     except (UnicodeDecodeError, ValueError):
         key = b""
     if len(key) != 32:
-        raise ValueError(f"signing key from {where}: expected 32 raw bytes or 64 hex characters; got {len(raw)} bytes")
+        raise ValueError(f"signing key from {where}: expected 32 raw bytes or 64 hex characters; got {len(text)} bytes")
     return key
 
 
