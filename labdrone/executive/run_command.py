@@ -13,6 +13,8 @@ import signal
 import sys
 from types import FrameType
 
+from labdrone.behaviours.blackboard import Blackboard
+
 from .builder import load_tree
 from .errors import TreeError
 from .errors_cli import report_tree_error
@@ -34,6 +36,17 @@ def _positive(text: str) -> float:
     return value
 
 
+def _entry(text: str) -> tuple[str, str]:
+    key, sep, value = text.partition("=")
+    try:
+        Blackboard.check_key(key.strip())
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected KEY=VALUE; got {text!r}")
+    return key.strip(), value
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("tree", help="BehaviorTree.CPP v4 XML file")
     parser.add_argument("--tree", dest="tree_id", metavar="ID", help="which <BehaviorTree> to run")
@@ -45,6 +58,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of simulated randomness (default 0)")
     parser.add_argument("--lab", metavar="TOML", help="lab description (default: the shipped trees/lab.toml)")
     parser.add_argument("--record", metavar="DIR", help="write the flight record to DIR/flight_record.jsonl")
+    parser.add_argument("--set", dest="entries", action="append", default=[], metavar="KEY=VALUE",
+                        type=_entry, help="write a string entry to the root blackboard before the first tick "
+                                          "(repeatable; read by ports as {KEY})")
     parser.add_argument("--quiet", action="store_true", help="print only the final line")
 
 
@@ -57,7 +73,11 @@ def run(args: argparse.Namespace) -> int:
     services = session.services
     try:
         try:
-            tree = load_tree(args.tree, registry=NodeRegistry.default(), services=services, tree_id=args.tree_id)
+            blackboard = Blackboard()
+            for key, value in args.entries:
+                blackboard.set(key, value)
+            tree = load_tree(args.tree, registry=NodeRegistry.default(), services=services, tree_id=args.tree_id,
+                             blackboard=blackboard)
         except TreeError as exc:
             return report_tree_error(exc, prog="run")
         for warning in tree.document.warnings:
