@@ -13,6 +13,7 @@ Commands never act here: see `labdrone.telemetry.commands` for the ACK design.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections import deque
@@ -35,7 +36,7 @@ from labdrone.telemetry.commands import (
     StagePolicy,
     decode_command,
 )
-from labdrone.telemetry.export import check_estimate
+from labdrone.telemetry.export import check_estimate, is_finite
 from labdrone.telemetry.ground_watch import MAV_TYPE_GCS, GroundLinkWatch
 from labdrone.telemetry.link import Link, LinkStats, parse_endpoint
 from labdrone.telemetry.params import ParameterStore, ParamSpec, ParamType
@@ -159,17 +160,17 @@ class MavlinkBridge:
         self._clock = clock
         self.options = options
         self._stages = MappingProxyType(check_stage_map(options.stages))
-        rates = dict(DEFAULT_RATES_HZ)
-        rates.update(check_rates(options.rates_hz, max_rate_hz=options.max_rate_hz))
+        rates = check_rates({**DEFAULT_RATES_HZ, **options.rates_hz}, max_rate_hz=options.max_rate_hz)
         self._schedule = StreamSchedule(rates)
         self.params = params if params is not None else ParameterStore()
         for spec in BRIDGE_PARAMS:
             if spec.name not in self.params and not self.params.frozen:
                 self.params.register(spec)
-        if "GCS_TIMEOUT" in self.params:
-            self.params.set("GCS_TIMEOUT", options.ground_timeout_s)
-        if "CMD_TIMEOUT" in self.params:
-            self.params.set("CMD_TIMEOUT", options.command_timeout_s)
+        for name, value in (("GCS_TIMEOUT", options.ground_timeout_s), ("CMD_TIMEOUT", options.command_timeout_s)):
+            if name in self.params:
+                result = self.params.set(name, value)
+                if not result.accepted:
+                    raise ValueError(f"BridgeOptions: {result.reason}")
         self.params.freeze()
         self._policy: CommandPolicy = policy if policy is not None else StagePolicy()
         endpoint = parse_endpoint(options.url, allow_remote=options.allow_remote)
@@ -197,6 +198,7 @@ class MavlinkBridge:
         self._closed = False
         self._in_tick = False  # inside publish/poll_commands: one flush at the end
         self._params_seen = -1
+        self._estimate_bad = False
 
     # -- helpers ----------------------------------------------------------------------------
     def _param(self, name: str, default: float) -> float:
@@ -233,15 +235,33 @@ class MavlinkBridge:
 
     def publish(self, snapshot: VehicleSnapshot) -> None:
         """One tick of telemetry: handle input, announce changes, send what is due."""
-        if snapshot.estimate is not None:
-            check_estimate(snapshot.estimate, where="VehicleSnapshot.estimate")
         now = self._clock.now()
         self._in_tick = True
         try:
-            self._publish(snapshot, now)
+            self._publish(self._usable(snapshot), now)
         finally:
             self._in_tick = False
             self.link.flush()
+
+    def _usable(self, snapshot: VehicleSnapshot) -> VehicleSnapshot:
+        """The snapshot, with a non-finite estimate dropped (pose streams pause, an ERROR says so).
+
+        A diverged EKF is a flight condition the tree handles, not a reason for telemetry to stop;
+        a wrongly shaped estimate is a programming error and raises.
+        """
+        e = snapshot.estimate
+        if e is None:
+            return snapshot
+        check_estimate(e, where="VehicleSnapshot.estimate", require_finite=False)
+        if not is_finite(e):
+            if not self._estimate_bad:
+                self.status_text(Severity.ERROR, "Estimate not finite: pose streams paused")
+            self._estimate_bad = True
+            return dataclasses.replace(snapshot, estimate=None)
+        if self._estimate_bad:
+            self.status_text(Severity.INFO, "Estimate finite again")
+        self._estimate_bad = False
+        return snapshot
 
     def _publish(self, snapshot: VehicleSnapshot, now: float) -> None:
         self._service(now)
@@ -405,6 +425,10 @@ class MavlinkBridge:
 
     # -- commands ---------------------------------------------------------------------------
     def _command(self, source: tuple[int, int], command: int, params: tuple, confirmation: int | None, now: float) -> None:
+        # Requests (SET_MESSAGE_INTERVAL, REQUEST_MESSAGE...) are idempotent: a retry means the
+        # answer was lost, so it is served again rather than filtered.
+        if self._serve_request(source, command, params) is not None:
+            return
         key = RetryFilter.key(source, command, params, confirmation is None)
         original = self._retry.original(key, confirmation, now)
         if original is not None:
@@ -415,9 +439,6 @@ class MavlinkBridge:
         self._retry.remember(key, confirmation, now, command_id, result)
 
     def _execute(self, source: tuple[int, int], command: int, params: tuple, now: float) -> tuple[MavResult, int]:
-        served = self._serve_request(source, command, params)
-        if served is not None:
-            return served, 0
         try:
             decoded = decode_command(command, params, stages=self._stages, instrument_count=self.options.instrument_count)
         except DecodeError as exc:

@@ -35,6 +35,7 @@ from labdrone.telemetry.snapshot import LabOrigin
 __all__ = [
     "FrdPose",
     "check_estimate",
+    "is_finite",
     "frd_pose",
     "body_rates_frd",
     "odometry_covariances",
@@ -60,16 +61,22 @@ _FLIP3 = np.diag([1.0, -1.0, -1.0])
 _FLIP6 = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
 
 
-def check_estimate(estimate: StateEstimate, *, where: str = "estimate") -> StateEstimate:
-    """Raise ``ValueError`` unless ``estimate.x`` is a finite (10,) and ``estimate.P`` a (10, 10)."""
+def check_estimate(estimate: StateEstimate, *, where: str = "estimate", require_finite: bool = True) -> StateEstimate:
+    """Raise ``ValueError`` unless ``estimate.x`` is a (10,) and ``estimate.P`` a (10, 10) array
+    (and, with ``require_finite``, both finite)."""
     x, p = estimate.x, estimate.P
     if getattr(x, "shape", None) != (10,):
         raise ValueError(f"{where}.x: expected an array of shape (10,); got {getattr(x, 'shape', type(x))}")
     if getattr(p, "shape", None) != (10, 10):
         raise ValueError(f"{where}.P: expected an array of shape (10, 10); got {getattr(p, 'shape', type(p))}")
-    if not np.isfinite(x).all():
-        raise ValueError(f"{where}.x: expected finite values; got {x.tolist()}")
+    if require_finite and not is_finite(estimate):
+        raise ValueError(f"{where}: expected finite x and P; got x = {np.asarray(x).tolist()}")
     return estimate
+
+
+def is_finite(estimate: StateEstimate) -> bool:
+    """True when every entry of ``x`` and ``P`` is finite."""
+    return bool(np.isfinite(estimate.x).all() and np.isfinite(estimate.P).all())
 
 
 @dataclass(frozen=True)

@@ -128,3 +128,50 @@ def test_available_modes_and_autopilot_version_on_request(harness):
     ver = h.of_type("AUTOPILOT_VERSION")[-1]
     assert ver.capabilities & 8192 and ver.capabilities & 131072
     assert [a.result for a in h.command(512, 24)] == [3]  # GPS_RAW_INT: UNSUPPORTED
+
+
+def test_a_diverged_estimate_pauses_pose_streams_but_not_telemetry(harness):
+    """NaN in the state: an ERROR STATUSTEXT, no ATTITUDE/ODOMETRY, HEARTBEAT and SYS_STATUS continue."""
+    h = harness()
+    h.fly(Stage(3, "INSPECT"))
+    h.tick(3)
+    h.x = np.full(10, np.nan)
+    start = len(h.received)
+    h.tick(60)
+    kinds = [m.get_type() for _, m in h.received[start:]]
+    assert "ATTITUDE" not in kinds and "ODOMETRY" not in kinds and "GLOBAL_POSITION_INT" not in kinds
+    assert kinds.count("HEARTBEAT") == 2 and kinds.count("SYS_STATUS") == 2
+    assert h.of_type("SYS_STATUS")[-1].onboard_control_sensors_health & 2097152 == 0  # AHRS unhealthy
+    assert h.texts().count("Estimate not finite: pose streams paused") == 1
+    h.x = np.zeros(10)
+    h.tick(4)
+    assert "Estimate finite again" in h.texts() and h.of_type("ATTITUDE")
+
+
+def test_request_message_retries_are_served_again(harness):
+    """A REQUEST_MESSAGE resent with confirmation 1 (the answer was lost) gets the message again."""
+    h = harness()
+    h.tick()
+    h.command(512, 148)
+    h.command(512, 148, confirmation=1)
+    assert len(h.of_type("AUTOPILOT_VERSION")) == 2
+
+
+def test_sys_status_health_bits_follow_the_snapshot(harness):
+    """navdata lost clears the IMU/flow/ultrasound health bits; a lost tracker in use clears its bit."""
+    from labdrone.telemetry import Health
+
+    h = harness()
+    h.fly(Stage(3, "INSPECT"))
+    h.extra = {"health": Health(navdata=False, vision=True, tracker=False, tracker_enabled=True)}
+    h.tick()
+    st = h.of_type("SYS_STATUS")[-1]
+    gyro, flow, sonar, vision, xy = 1, 64, 256, 128, 16384
+    assert st.onboard_control_sensors_present & (gyro | flow | sonar | vision | xy) == gyro | flow | sonar | vision | xy
+    assert st.onboard_control_sensors_health & (gyro | flow | sonar) == 0
+    assert st.onboard_control_sensors_health & vision == vision
+    assert st.onboard_control_sensors_enabled & xy == xy and st.onboard_control_sensors_health & xy == 0
+    assert "navdata lost" not in h.texts()  # first snapshot: nothing to compare with
+    h.extra = {}
+    h.tick(31)
+    assert "navdata back" in h.texts()
