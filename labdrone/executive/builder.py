@@ -164,7 +164,8 @@ class _Builder:
             return self.unknown(el, node_id, declared_kind, name, attrs, children, conditions, scope, skip)
         self._reject_reserved(el, attrs, f"<{el.tag}>")
         if declared_kind is not None and declared_kind != decl.kind:
-            self.fail(el, f"<{declared_kind} ID={node_id!r}>: {node_id} is registered as a {decl.kind}")
+            article = "an" if decl.kind[0] in "AEIOU" else "a"
+            self.fail(el, f"<{declared_kind} ID={node_id!r}>: {node_id} is registered as {article} {decl.kind}")
         n = len(children)
         if n < decl.min_children or (decl.max_children >= 0 and n > decl.max_children):
             if decl.max_children == decl.min_children:

@@ -116,7 +116,7 @@ def test_child_counts_and_kinds(build):
     assert "at least 1" in error_of(build, "<Sequence/>").message
     assert "2 to 3" in error_of(build, "<IfThenElse><AlwaysSuccess/></IfThenElse>").message
     assert "takes exactly 0" in error_of(build, "<AlwaysSuccess><AlwaysSuccess/></AlwaysSuccess>").message
-    assert "registered as a Action" in error_of(build, '<Condition ID="TakeOff"/>').message
+    assert "registered as an Action" in error_of(build, '<Condition ID="TakeOff"/>').message
 
 
 def test_missing_service_fails_to_build(tmp_path, registry):
