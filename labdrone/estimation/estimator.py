@@ -182,6 +182,8 @@ class Estimator:
             self.alignment.reset()
             self.map_scale.reset()
             self._world_fused = False
+            self._map_id = 0
+            self.map_resets = 0
 
     def _checkpoint(self) -> tuple:
         # DroneEkf never mutates x or P in place (every step assigns new arrays): no copies needed.
@@ -265,9 +267,18 @@ class Estimator:
         """A pose of the world visual source (map frame, up to scale).
 
         It builds the map alignment (first frames), feeds the scale estimator, and once the map is
-        aligned and the scale good (or known) corrects the filter at its capture time.
+        aligned and the scale good (or known) corrects the filter at its capture time. A pose in a
+        new map (``pose.map_id`` changed: the source re-initialised) starts the alignment and the
+        scale estimation again (a ``known_map_scale`` is kept: it is the source's promise).
         """
         t = pose.t_capture
+        map_id = getattr(pose, "map_id", 0)
+        if map_id != self._map_id:
+            self._map_id = map_id
+            self.alignment.reset()
+            self.map_scale.reset()
+            self._world_fused = False
+            self.map_resets += 1
         x_then = self._state_near(t)
         body_to_world = pose_to_transform(x_then[0:3], x_then[ROLL], x_then[PITCH], x_then[YAW])
         scale = self.known_map_scale if self.known_map_scale is not None else self.map_scale.scale

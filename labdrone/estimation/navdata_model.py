@@ -11,7 +11,10 @@ of the state once expressed in the world frame):
   is ``yaw_filter(anchor) + (yaw_nav - yaw_nav(anchor))``; an innovation over 10 deg re-anchors
   instead of observing (tum);
 - altitude as increments against an anchor, ``z = z_anchor + (alt - alt_anchor)``, with the
-  floor-step / vertical-kick discrimination of `AltitudeObserver`.
+  floor-step / vertical-kick discrimination of `AltitudeObserver`;
+- on the ground (control state not airborne: landed, init, default) the drone does not move
+  vertically: ``vz = 0`` is observed, and ``z`` = the anchored floor height when the ultrasound
+  gives nothing (it reads 0 below its minimum range).
 
 Departure from tum: while PTAM tracks, tum moves both anchors to the filter's own estimate on every
 packet. That observes the filter's past estimate as if it were exact, 200 times a second, and makes
@@ -38,6 +41,7 @@ from .noise import MeasurementNoise
 __all__ = ["GRAVITY", "AltitudeDecision", "AltitudeObserver", "NavMeasurement", "NavdataObserver"]
 
 GRAVITY = 9.81  # m/s^2, the rest reading of NavdataSample.az
+_LANDED_VZ_STD = 0.05  # m/s, vertical velocity of a drone standing on the floor
 _TWO_PI = 2.0 * math.pi
 
 
@@ -131,6 +135,10 @@ class AltitudeObserver:
         if not math.isnan(self.alt_prev):
             self.alt_ref = self.alt_prev
             self.z_ref = z_filter
+
+    def floor_height(self) -> float:
+        """World height (m) of the floor under the anchor, or nan before the first reading."""
+        return self.z_ref - self.alt_ref
 
     def height(self) -> float:
         """The height (m, world) the ultrasound implies at its newest reading, or nan."""
@@ -247,8 +255,8 @@ class NavdataObserver:
                 self.yaw_nav_ref, self.yaw_filter_ref = self._yaw_nav_last, yaw_filter
                 self.reanchors_by_pose += 1
 
-    def _layout(self, tracking: bool, has_yaw: bool, has_z: bool):
-        key = (tracking, has_yaw, has_z)
+    def _layout(self, tracking: bool, has_yaw: bool, has_z: bool, landed: bool):
+        key = (tracking, has_yaw, has_z, landed)
         layout = self._layouts.get(key)
         if layout is None:
             n = self.noise
@@ -263,6 +271,9 @@ class NavdataObserver:
             if has_z:
                 index.append(Z)
                 var.append(n.altitude**2)
+            if landed:
+                index.append(VZ)
+                var.append(_LANDED_VZ_STD**2)
             layout = (np.array(index, dtype=np.intp), np.diag(var), angle_rows)
             self._layouts[key] = layout
         return layout
@@ -292,8 +303,13 @@ class NavdataObserver:
         self._yaw_nav_last = sample.yaw
         decision, z_obs = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std)
         self.last_altitude_decision = decision
+        landed = not sample.control_state.airborne
+        if landed and math.isnan(z_obs):
+            z_obs = self.altitude.floor_height()
         has_z = not math.isnan(z_obs)
         if has_z:
             values.append(z_obs)
-        index, R, angle_rows = self._layout(tracking, has_yaw, has_z)
+        if landed:
+            values.append(0.0)
+        index, R, angle_rows = self._layout(tracking, has_yaw, has_z, landed)
         return NavMeasurement(np.array(values), index, R, angle_rows)

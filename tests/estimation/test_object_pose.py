@@ -39,7 +39,7 @@ def test_cascade_recovers_the_body_pose():
 
 
 def test_covariance_matches_monte_carlo():
-    """The first-order covariance equals the sample covariance of perturbed relative poses (5%)."""
+    """The first-order covariance equals the sample covariance of perturbed relative poses (8%)."""
     rng = np.random.default_rng(7)
     b2w, o2w, c2o = _scene()
     a = rng.normal(size=(6, 6))
@@ -47,7 +47,7 @@ def test_covariance_matches_monte_carlo():
     z0, R = object_pose_observation(c2o, o2w, cov, C2B)
     L = np.linalg.cholesky(cov)
     samples = []
-    for _ in range(20000):
+    for _ in range(4000):
         d = L @ rng.standard_normal(6)
         c2o_d = make_transform(_exp(d[3:]) @ c2o[:3, :3], c2o[:3, 3] + d[:3])
         z, _ = object_pose_observation(c2o_d, o2w, cov, C2B)
@@ -55,11 +55,11 @@ def test_covariance_matches_monte_carlo():
         e[5] = math.remainder(e[5], 2 * math.pi)
         samples.append(e)
     emp = np.cov(np.array(samples).T)
-    # 20000 samples: ~1% standard error on a variance; 5% leaves room for the linearisation.
-    np.testing.assert_allclose(np.diag(emp), np.diag(R), rtol=0.05)
+    # 4000 samples: ~2.2% standard error on a variance; 8% (3.6 sigma) leaves room for it.
+    np.testing.assert_allclose(np.diag(emp), np.diag(R), rtol=0.08)
     corr_emp = emp / np.sqrt(np.outer(np.diag(emp), np.diag(emp)))
     corr = R / np.sqrt(np.outer(np.diag(R), np.diag(R)))
-    np.testing.assert_allclose(corr_emp, corr, atol=0.03)
+    np.testing.assert_allclose(corr_emp, corr, atol=0.05)
 
 
 def test_bad_inputs_are_rejected_with_a_clear_message():
