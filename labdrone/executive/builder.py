@@ -227,6 +227,8 @@ class _Builder:
                 skip: Status) -> Behaviour:
         model: ModelEntry | None = self.doc.models.get(node_id)
         kind = declared_kind or (model.kind if model is not None else "")
+        if not kind and children:  # no model: the shape tells control from decorator
+            kind = "Control" if len(children) > 1 else "Decorator"
         if node_id in self.doc.trees:
             self.fail(el, f"{node_id!r} is a BehaviorTree: instantiate it with <SubTree ID=\"{node_id}\"/>")
         elif not self.stub_unknown:
@@ -314,8 +316,9 @@ def build_tree(document: Document, *, registry: NodeRegistry | None = None, serv
     tree = document.trees[chosen]
     root = builder.node(tree.root, scope, Status.SUCCESS, (chosen,), 0)
     if builder.errors:
-        first = builder.errors[0]
-        first.errors = tuple(builder.errors)
+        ordered = sorted(builder.errors, key=lambda e: (e.file != document.file, e.file, e.line))
+        first = ordered[0]
+        first.errors = tuple(ordered)
         raise first
     return BuiltTree(root, chosen, scope, document, builder.origins)
 

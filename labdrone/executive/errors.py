@@ -32,5 +32,5 @@ class TreeError(ValueError):
 
 def closest_names(name: str, known: Iterable[str], *, n: int = 3) -> str:
     """A "; closest known: A, B" suffix for error messages (empty when nothing is close)."""
-    matches = difflib.get_close_matches(name, list(known), n=n, cutoff=0.5)
+    matches = difflib.get_close_matches(name, list(known), n=n, cutoff=0.6)
     return f"; closest known: {', '.join(matches)}" if matches else ""

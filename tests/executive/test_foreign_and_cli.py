@@ -31,6 +31,10 @@ def test_unknown_leaves_reported_with_lines(services):
     assert (8, "RecoveryNode") in unknown and (9, "PipelineSequence") in unknown
     assert (13, "ComputePathToPose") in unknown and (11, "RateController") in unknown
     assert (29, "Spin") in unknown and len(unknown) == len(info.value.errors) == 17  # 19 elements, 2 of them ours
+    lines = [e.line for e in info.value.errors]
+    assert lines == sorted(lines)  # reported in file order
+    assert "unknown control node 'RecoveryNode'" in info.value.errors[0].message
+    assert any("unknown decorator 'RateController'" in e.message for e in info.value.errors)
 
 
 def test_stub_unknown_keeps_structure(services):
