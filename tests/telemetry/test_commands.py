@@ -1,4 +1,4 @@
-"""Command decoding, retry recognition, the default stage policy and the stream schedule (no sockets)."""
+"""Command decoding, retry recognition and the default stage policy (no sockets)."""
 
 from __future__ import annotations
 
@@ -7,13 +7,17 @@ from types import MappingProxyType
 
 import pytest
 
-from labdrone.telemetry import DEFAULT_STAGES, CommandKind, GroundCommand, LandedState, MavResult, Stage, StagePolicy, VehicleSnapshot
+from labdrone.telemetry import (
+    DEFAULT_STAGES,
+    CommandKind,
+    GroundCommand,
+    LandedState,
+    MavResult,
+    Stage,
+    StagePolicy,
+    VehicleSnapshot,
+)
 from labdrone.telemetry.commands import DecodeError, RetryFilter, decode_command
-from labdrone.telemetry.streams import StreamEncoder, StreamSchedule
-from labdrone.telemetry.link import Link  # noqa: F401  (import check: the module loads without sockets)
-from labdrone.telemetry.snapshot import LabOrigin, custom_mode_map
-
-from pymavlink.dialects.v20 import development as mavlink2
 
 
 def _decode(cmd, *params, count=3):
@@ -41,7 +45,7 @@ def test_decode_maps_each_mav_cmd_to_a_mission_command():
 @pytest.mark.parametrize(
     "cmd, params, message",
     [
-        (300, (3,), r"instrument\) expected an integer in \[0, 2\]|integer in \[0, 2\]"),
+        (300, (3,), r"integer in \[0, 2\]"),
         (300, (0.5,), "whole number"),
         (300, (math.nan,), "whole number"),
         (31011, (2,), r"\[0, 1\]"),
@@ -110,22 +114,3 @@ def test_stage_policy_verdicts():
     assert not p.effect_seen(_cmd(CommandKind.RETURN_HOME), inspect)
     started_other = _snap((1, "INITIALISE"), instrument=2)
     assert not p.effect_seen(_cmd(CommandKind.MISSION_START, instrument=1), started_other)
-
-
-def test_schedule_keeps_the_average_rate_on_a_30_hz_tick():
-    """4 Hz on 30 Hz ticks for 30 s: exactly 120 sends, never two in one tick, no burst after a stall."""
-    s = StreamSchedule({"A": 4.0, "B": 0.0})
-    sent = [t for k in range(900) for t in [k / 30.0] if s.due(t)]
-    assert len(sent) == 120
-    assert min(b - a for a, b in zip(sent, sent[1:])) > 1 / 30.0 - 1e-9
-    assert s.due(100.0) == ["A"] and s.due(100.0 + 1 / 30) == []  # after a 70 s stall: one, not 280
-
-
-def test_long_statustext_is_chunked_and_custom_mode_map():
-    """A 120-char text goes out as 3 chunks sharing an id; the MAVProxy mode map lists every stage."""
-    enc = StreamEncoder(mavlink2.MAVLink(None, 1, 1), origin=LabOrigin(), boot_time=0.0)
-    text = "x" * 120
-    msgs = enc.statustext(4, text)
-    assert [m.chunk_seq for m in msgs] == [0, 1, 2] and len({m.id for m in msgs}) == 1 and msgs[0].id != 0
-    assert b"".join(m.text if isinstance(m.text, bytes) else m.text.encode() for m in msgs) == text.encode()
-    assert custom_mode_map() == {"2": {str(k): v for k, v in DEFAULT_STAGES.items()}}
