@@ -98,6 +98,7 @@ class StubDrone:
         self._t = 0.0
         self._state = ControlState.LANDED
         self._t_state = 0.0
+        self._alt_state = 0.0
         self._emergency = False
         self._battery = battery
         self._command = Command.hover_command()
@@ -175,6 +176,7 @@ class StubDrone:
                          self._command)
 
     def _enter(self, state: ControlState) -> None:
+        self._alt_state = self._altitude(self._t)  # a landing starts from where the drone is
         self._state = state
         self._t_state = self._t
 
@@ -199,7 +201,7 @@ class StubDrone:
         if self._state == ControlState.TAKING_OFF:
             return self.hover_altitude * min(1.0, (t - self._t_state) / max(self.takeoff_duration, 1e-9))
         if self._state == ControlState.LANDING:
-            return self.hover_altitude * max(0.0, 1.0 - (t - self._t_state) / max(self.land_duration, 1e-9))
+            return self._alt_state * max(0.0, 1.0 - (t - self._t_state) / max(self.land_duration, 1e-9))
         if self._state in (ControlState.HOVERING, ControlState.FLYING):
             return self.hover_altitude
         return 0.0

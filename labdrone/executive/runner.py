@@ -106,6 +106,8 @@ class Runner:
         self.after_tick = list(after_tick)
         self.record = record
         self._stop_reason: str | None = None
+        # decided once: a runtime-checkable Protocol isinstance test is too slow for every tick
+        self._stepped = isinstance(services.drone, SteppedDrone)
 
     def request_stop(self, why: str) -> None:
         """Ask the loop to stop before its next tick (safe to call from a signal handler)."""
@@ -114,7 +116,7 @@ class Runner:
 
     def _tick(self, t: float) -> None:
         drone = self.services.drone
-        if isinstance(drone, SteppedDrone):
+        if self._stepped:
             drone.step_to(t)
         if self.services.navdata is not None and drone is not None:
             self.services.navdata.drain(drone, t)

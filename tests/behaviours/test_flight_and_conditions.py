@@ -141,3 +141,21 @@ def test_port_values_convert_blackboard_strings():
     bb.set("d", "soon")
     with pytest.raises(PortError, match="expects a duration"):
         values.get("duration")
+
+
+def test_stub_state_machine_and_altitude():
+    """Take-off climbs linearly to hover altitude in takeoff_duration; a landing begun mid-climb
+    descends from the altitude reached; events are recorded with their times."""
+    drone = StubDrone(takeoff_duration=2.0, land_duration=1.0, hover_altitude=1.2)
+    drone.step_to(0.5)
+    drone.takeoff()
+    drone.step_to(1.5)
+    assert drone.state().control_state == ControlState.TAKING_OFF
+    assert drone.state().altitude == pytest.approx(1.2 * 0.5)
+    drone.land()
+    drone.step_to(2.0)
+    assert drone.state().control_state == ControlState.LANDING
+    assert drone.state().altitude == pytest.approx(0.6 * 0.5)
+    drone.step_to(2.6)
+    assert drone.state().control_state == ControlState.LANDED and drone.state().altitude == 0.0
+    assert [(e.kind, e.t) for e in drone.events] == [("takeoff", 0.5), ("land", 1.5)]
