@@ -328,6 +328,8 @@ class MavlinkBridge:
         if old is None or old.stage != new.stage:
             self.status_text(Severity.INFO, f"Stage {new.stage.name} ({new.stage.id})")
             self._send(self._encoder.current_mode(new, self._intended_stage()))
+        if old is not None and old.home_world != new.home_world:
+            self._send(self._encoder.home_position(new))  # maps move the home marker at once
         if new.failsafe and (old is None or old.failsafe != new.failsafe):
             self.status_text(Severity.CRITICAL, f"Failsafe: {new.failsafe}")
         if new.battery_low and (old is None or not old.battery_low):

@@ -44,6 +44,9 @@ def test_every_stream_arrives_at_its_rate_within_20_percent(harness):
         if name == "CURRENT_MODE":
             n -= 1
         assert n == pytest.approx(rate * duration, rel=0.2), f"{name}: {n} in {duration} s, expected {rate} Hz"
+    # The stamps are the executive clock's: ATTITUDE every 100 ms (the 30 Hz tick quantises to 33 ms).
+    stamps = np.array([m.time_boot_ms for m in h.of_type("ATTITUDE")])
+    assert np.all(np.abs(np.diff(stamps) - 100) <= 34) and np.mean(np.diff(stamps)) == pytest.approx(100, abs=1)
 
 
 def test_set_message_interval_changes_and_stops_a_stream(harness):
@@ -175,3 +178,14 @@ def test_sys_status_health_bits_follow_the_snapshot(harness):
     h.extra = {}
     h.tick(31)
     assert "navdata back" in h.texts()
+
+
+def test_home_position_goes_out_when_the_pad_moves(harness):
+    """A new home in the snapshot is sent at once, in local FRD and geodetic coordinates."""
+    h = harness()
+    h.tick()
+    h.extra = {"home_world": (2.0, 1.0, 0.0)}
+    start = len(h.received)
+    h.tick()
+    homes = [m for _, m in h.received[start:] if m.get_type() == "HOME_POSITION"]
+    assert len(homes) == 1 and (homes[0].x, homes[0].y, homes[0].z) == pytest.approx((2.0, -1.0, 0.0))
