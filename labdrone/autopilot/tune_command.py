@@ -29,8 +29,9 @@ __all__ = ["add_arguments", "run", "main", "parse_gain_override", "REQUIRED_PM_D
 REQUIRED_PM_DEG = 45.0
 REQUIRED_GM_DB = 6.0
 
-# Step sizes for --simulate: small enough to stay mostly linear, large enough to saturate a bit.
-_SIM_STEPS = {"x": 1.0, "y": 1.0, "z": 0.5, "yaw": math.radians(90.0)}
+# Step sizes for --simulate: a goto (beyond the integral zone, saturating a little) and a small
+# correction inside the integral zone.
+_SIM_STEPS = {"x": (1.0, 0.15), "y": (1.0, 0.15), "z": (0.5, 0.15), "yaw": (math.radians(90.0), math.radians(10.0))}
 
 
 def parse_gain_override(text: str) -> tuple[str, str, float]:
@@ -79,18 +80,18 @@ def _gains(args: argparse.Namespace) -> AutopilotGains:
 
 
 def _simulate_step(
-    axis: str, gains: AutopilotGains, delay_s: float, rate_hz: float, params: PredictionParams
+    axis: str, step: float, gains: AutopilotGains, delay_s: float, rate_hz: float, params: PredictionParams
 ) -> dict[str, float]:
     ap = Autopilot(gains=gains, params=params)
     x0 = np.zeros(10)
     x0[2] = 1.0
     index = {"x": 0, "y": 1, "z": 2, "yaw": 8}[axis]
     goal = x0.copy()
-    goal[index] += _SIM_STEPS[axis]
+    goal[index] += step
     ap.set_target(Setpoint(goal[0], goal[1], goal[2], goal[8]))
     run_ = simulate_closed_loop(ap, x0, duration_s=30.0, delay_s=delay_s, rate_hz=rate_hz, params=params)
     figures = step_figures(run_.t, run_.x[:, index], start=x0[index], goal=goal[index])
-    figures["step"] = _SIM_STEPS[axis]
+    figures["step"] = step
     figures["reached_s"] = run_.first_reached_s
     return figures
 
@@ -131,7 +132,8 @@ def run(args: argparse.Namespace) -> int:
     except ValueError as exc:
         print(f"labdrone tune: {exc}", file=sys.stderr)
         return 2
-    sims = {axis: _simulate_step(axis, gains, delay_s, args.rate_hz if args.rate_hz > 0 else 30.0, params)
+    sim_rate = args.rate_hz if args.rate_hz > 0 else 30.0
+    sims = {axis: [_simulate_step(axis, step, gains, delay_s, sim_rate, params) for step in _SIM_STEPS[axis]]
             for axis in AXES} if args.simulate else {}
     problems = _check(results, worst, max_delay_s)
     if args.json:
@@ -148,7 +150,8 @@ def run(args: argparse.Namespace) -> int:
                     f"stable_at_{args.max_delay_ms:g}ms": worst[axis].stable,
                     f"phase_margin_deg_at_{args.max_delay_ms:g}ms": _finite_or_none(worst[axis].phase_margin_deg),
                     f"gain_margin_db_at_{args.max_delay_ms:g}ms": _finite_or_none(worst[axis].gain_margin_db),
-                    **({"simulated_step": {k: _finite_or_none(v) for k, v in sims[axis].items()}} if sims else {}),
+                    **({"simulated_steps": [{k: _finite_or_none(v) for k, v in sim.items()} for sim in sims[axis]]}
+                       if sims else {}),
                 }
                 for axis, r in results.items()
             },
@@ -170,14 +173,18 @@ def run(args: argparse.Namespace) -> int:
                   f"{r.gain_crossover_rad_s:10.2f}{r.max_stable_delay_s * 1e3:14.0f}{r.rise_time_s:8.2f}"
                   f"{r.overshoot_pct:7.1f}{r.settling_time_s:10.2f}"
                   f"{(w.phase_margin_deg if w.stable else float('nan')):12.1f}")
+        print("step figures: the linear loop with its integral always on (rise 10-90 %, settling 2 %);"
+              " --simulate for the controller itself")
         if sims:
-            print("closed-loop simulation on the nonlinear model (saturations, true delay):")
-            for axis, s in sims.items():
-                unit = "deg" if axis == "yaw" else "m"
-                step = math.degrees(s["step"]) if axis == "yaw" else s["step"]
-                print(f"  {axis:<4} step {step:g} {unit}: rise {s['rise_time_s']:.2f} s, overshoot "
-                      f"{s['overshoot_pct']:.1f} %, settling {s['settling_time_s']:.2f} s, "
-                      f"reached (0.2 m/5 deg then 2 s) at {s['reached_s']:.2f} s")
+            print("closed-loop simulation of the controller on the nonlinear model (saturations, integral zone,"
+                  " true delay):")
+            for axis, runs in sims.items():
+                for s in runs:
+                    unit = "deg" if axis == "yaw" else "m"
+                    step = math.degrees(s["step"]) if axis == "yaw" else s["step"]
+                    print(f"  {axis:<4} step {step:g} {unit}: rise {s['rise_time_s']:.2f} s, overshoot "
+                          f"{s['overshoot_pct']:.1f} %, settling {s['settling_time_s']:.2f} s, "
+                          f"reached (0.2 m/5 deg then 2 s) at {s['reached_s']:.2f} s")
         print("requirements met" if not problems else "requirements NOT met: " + "; ".join(problems))
     return 1 if (args.check and problems) else 0
 
