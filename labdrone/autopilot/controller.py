@@ -20,8 +20,17 @@ Per tick:
    nose down = accelerate +x body); left error -> minus roll (positive roll accelerates -y);
    height error -> gaz (descending commands divided by the model's descend gain 2); yaw error ->
    yaw (positive = turn left).
-4. ``factor`` = ``lost_factor`` (0.75) while the localisation source is lost, times the map-scale
-   accuracy floored at ``min_scale_factor`` (tum multiplies by the accuracy without a floor).
+4. ``factor`` = ``lost_factor`` (0.75) while the localisation source is lost, times a factor from
+   the map scale's relative error: 1 while it is good (<= 3 %), down to ``min_scale_factor``
+   (0.5) when poor or unknown (tum multiplies by its scale accuracy in [0, 1], without a floor).
+
+Use, each tick at clock time ``t``::
+
+    autopilot.set_target(Setpoint(x, y, z, yaw))          # or landmark_setpoint(...).setpoint
+    state = estimator.predict(t + control_delay_s)        # delay-compensated estimate
+    command = autopilot.update(state, t, scale_error=estimator.map_scale.accuracy)  # None if metric
+    drone.send(command); estimator.add_command(t, command)
+    done = autopilot.reached(t)                           # poll from a behaviour
 """
 
 from __future__ import annotations
@@ -67,7 +76,7 @@ class AutopilotStatus:
     distance : float
         Norm of ``error_world`` (m); nan when not active.
     factor : float
-        Gain factor applied (lost localisation, scale accuracy).
+        Gain factor applied (lost localisation, map-scale error).
     terms : dict
         "x", "y", "z", "yaw" -> `PidTerms` of the last active update.
     command : Command
@@ -217,14 +226,14 @@ class Autopilot:
         return self._status
 
     # ------------------------------------------------------------------ control
-    def gain_factor(self, *, lost: bool, scale_accuracy: float | None) -> float:
-        """The factor on every loop: ``lost_factor`` if lost, times the floored scale accuracy."""
+    def gain_factor(self, *, lost: bool, scale_error: float | None) -> float:
+        """The factor on every loop: ``lost_factor`` if lost, times ``gains.scale_factor(scale_error)``."""
         f = self.gains.lost_factor if lost else 1.0
-        if scale_accuracy is not None:
-            acc = float(scale_accuracy)
-            if not math.isfinite(acc):
-                raise ValueError(f"scale_accuracy must be finite in [0, 1]; got {scale_accuracy!r}")
-            f *= min(1.0, max(self.gains.min_scale_factor, acc))
+        if scale_error is not None:
+            e = float(scale_error)
+            if e < 0.0:
+                raise ValueError(f"scale_error is a relative standard error >= 0 (inf: unknown); got {scale_error!r}")
+            f *= self.gains.scale_factor(e)
         return f
 
     def _idle_status(self, t: float, reason: str, mode: str = "idle") -> AutopilotStatus:
@@ -266,7 +275,7 @@ class Autopilot:
         t: float,
         *,
         lost: bool | None = None,
-        scale_accuracy: float | None = None,
+        scale_error: float | None = None,
     ) -> Command:
         """The command for clock time ``t`` (s) from ``state`` (the estimate at now + delay).
 
@@ -279,8 +288,9 @@ class Autopilot:
         lost : bool, optional
             True while the localisation source is lost (gains x ``lost_factor``). Default: lost
             when ``state.source`` is "none" (no source has corrected the pose).
-        scale_accuracy : float, optional
-            Map-scale accuracy in [0, 1] from the estimator; None: no scale factor.
+        scale_error : float, optional
+            Relative standard error of the map scale (the estimator's ``map_scale.accuracy``;
+            inf while unknown). None: the source is metric, no scale factor.
         """
         t = _finite_time(t)
         if self._target is None:
@@ -298,7 +308,7 @@ class Autopilot:
         v_body = world_to_level @ x[3:6]
         e_yaw = angle_diff(target.yaw, yaw)
         is_lost = (state.source in LOST_SOURCES) if lost is None else bool(lost)
-        factor = self.gain_factor(lost=is_lost, scale_accuracy=scale_accuracy)
+        factor = self.gain_factor(lost=is_lost, scale_error=scale_error)
         dt = 0.0 if self._last_active_t is None else t - self._last_active_t
         self._last_active_t = t
         forward = self._pid["x"].update(e_body[0], v_body[0], dt, factor=factor)

@@ -134,7 +134,9 @@ PARAMETER_TABLE: dict[str, tuple[str | None, str, float, float, str, str]] = {
 }
 PARAMETER_TABLE.update({
     "AP_LOST_FACTOR": (None, "lost_factor", 0.1, 1.0, "", "gain factor while localisation is lost"),
-    "AP_MIN_SCALE_F": (None, "min_scale_factor", 0.1, 1.0, "", "floor of the scale-accuracy factor"),
+    "AP_MIN_SCALE_F": (None, "min_scale_factor", 0.1, 1.0, "", "gain factor at a poor map scale"),
+    "AP_SCALE_GOOD": (None, "scale_error_good", 0.0, 1.0, "", "scale rel. error with full gains"),
+    "AP_SCALE_POOR": (None, "scale_error_poor", 0.001, 10.0, "", "scale rel. error with min gains"),
     "AP_UNWIND": (None, "unwind_rate", 1.0, 10.0, "", "integral unwind speed-up on sign change"),
 })
 
@@ -155,8 +157,12 @@ class AutopilotGains:
         Factor on every loop's output while the localisation source is lost (tum: 0.75, thesis
         §3.4.4 "reducing all the PID parameters by a factor").
     min_scale_factor : float
-        Floor of the map-scale-accuracy factor (tum multiplies by the accuracy without a floor;
-        a factor near 0 would leave the drone uncontrolled, so we stop at this fraction).
+        Gain factor when the map scale is poor. tum multiplies by its scale accuracy in [0, 1]
+        without a floor; a factor near 0 would leave the drone uncontrolled, so we stop here.
+    scale_error_good, scale_error_poor : float
+        The map scale's relative standard error (the estimator's ``map_scale.accuracy``) at or
+        below which the gains are full, and at or above which (or unknown: inf, nan) they are
+        ``min_scale_factor``; linear in between. 0.03 is the estimator's "scale good" threshold.
     unwind_rate : float
         How much faster the integral decays when the error has the opposite sign (tum: 2.5).
     """
@@ -167,6 +173,8 @@ class AutopilotGains:
     yaw: AxisGains = field(default_factory=_yaw)
     lost_factor: float = 0.75
     min_scale_factor: float = 0.5
+    scale_error_good: float = 0.03
+    scale_error_poor: float = 0.3
     unwind_rate: float = 2.5
 
     def __post_init__(self) -> None:
@@ -175,6 +183,22 @@ class AutopilotGains:
             if not 0.0 < v <= 1.0:
                 raise ValueError(f"AutopilotGains.{name} must be in (0, 1]; got {v!r}")
         _check_finite("AutopilotGains.unwind_rate", self.unwind_rate, minimum=1.0)
+        good = _check_finite("AutopilotGains.scale_error_good", self.scale_error_good, minimum=0.0)
+        poor = _check_finite("AutopilotGains.scale_error_poor", self.scale_error_poor, minimum=0.0)
+        if not poor > good:
+            raise ValueError(
+                f"AutopilotGains.scale_error_poor must exceed scale_error_good; got {poor!r} <= {good!r}"
+            )
+
+    def scale_factor(self, scale_error: float) -> float:
+        """Gain factor for a map scale of relative standard error ``scale_error`` (see attributes)."""
+        e = float(scale_error)
+        if not math.isfinite(e) or e >= self.scale_error_poor:
+            return self.min_scale_factor
+        if e <= self.scale_error_good:
+            return 1.0
+        w = (e - self.scale_error_good) / (self.scale_error_poor - self.scale_error_good)
+        return 1.0 - w * (1.0 - self.min_scale_factor)
 
     def axis(self, name: str) -> AxisGains:
         """The gains of loop ``name`` ("x", "y", "z" or "yaw")."""

@@ -140,7 +140,7 @@ class PidAxis:
         dt : float
             Time since the previous update (s); 0 on the first one.
         factor : float
-            Gain factor in (0, 1] (lost localisation, scale accuracy).
+            Gain factor in (0, 1] (lost localisation, map-scale error).
         """
         e, v = float(error), float(rate)
         if not (math.isfinite(e) and math.isfinite(v)):

@@ -145,15 +145,19 @@ def test_gains_reduced_while_lost():
     assert not_lost.pitch == pytest.approx(G.x.kp * 0.3, rel=1e-12)
 
 
-def test_scale_accuracy_factor_is_floored():
-    """Scale accuracy 0.8 scales by 0.8; 0.1 is floored at min_scale_factor (0.5)."""
+def test_scale_error_factor():
+    """Scale error <= 3 %: full gains; 16.5 % (midway to 30 %): 0.75; >= 30 % or unknown: 0.5."""
     target = Setpoint(0.3, 0.0, 1.0, 0.0)
     base = command_for(target, state()).pitch
-    assert command_for(target, state(), scale_accuracy=0.8).pitch == pytest.approx(0.8 * base, rel=1e-12)
-    assert command_for(target, state(), scale_accuracy=0.1).pitch == pytest.approx(
-        G.min_scale_factor * base, rel=1e-12)
-    assert command_for(target, state(source="none"), scale_accuracy=0.8).pitch == pytest.approx(
-        0.75 * 0.8 * base, rel=1e-12)
+    assert command_for(target, state(), scale_error=0.02).pitch == pytest.approx(base, rel=1e-12)
+    assert command_for(target, state(), scale_error=0.165).pitch == pytest.approx(0.75 * base, rel=1e-12)
+    for poor in (0.3, 2.0, math.inf, math.nan):
+        assert command_for(target, state(), scale_error=poor).pitch == pytest.approx(
+            G.min_scale_factor * base, rel=1e-12)
+    assert command_for(target, state(source="none"), scale_error=0.165).pitch == pytest.approx(
+        0.75 * 0.75 * base, rel=1e-12)
+    with pytest.raises(ValueError, match="scale_error"):
+        command_for(target, state(), scale_error=-0.1)
 
 
 def test_hover_without_target_or_fresh_state():

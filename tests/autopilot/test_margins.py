@@ -43,7 +43,7 @@ def test_shipped_gains_stay_stable_up_to_200ms(axis):
 
 @pytest.mark.parametrize("factor", [0.75, 0.375])
 def test_margins_hold_with_reduced_gains(factor):
-    """Lost (x0.75) and lost with the scale-accuracy floor (x0.375) keep 45 deg / 6 dB."""
+    """Lost (x0.75) and lost with a poor map scale (x0.375) keep 45 deg / 6 dB."""
     for axis, r in analyse_gains(factor=factor).items():
         assert r.stable and r.phase_margin_deg >= 45.0 and r.gain_margin_db >= 6.0, axis
 
