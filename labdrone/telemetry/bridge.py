@@ -238,7 +238,7 @@ class MavlinkBridge:
         now = self._clock.now()
         self._in_tick = True
         try:
-            self._publish(self._usable(snapshot), now)
+            self._publish(snapshot, now)
         finally:
             self._in_tick = False
             self.link.flush()
@@ -270,13 +270,15 @@ class MavlinkBridge:
         self._resolve_pending(snapshot, now)
         due = self._schedule.due(now)
         if due:
+            # Checked when something is due (>= 10 Hz by default), not every tick: it costs.
+            snapshot = self._usable(snapshot)
             prev = self._prev_estimate(snapshot.estimate) if snapshot.estimate is not None else None
             intended = self._intended_stage()
             for name in due:
                 for msg in self._encoder.encode(name, snapshot, prev=prev, intended=intended):
                     self._send(msg)
-        if snapshot.estimate is not None:
-            self._history.append(snapshot.estimate)
+            if snapshot.estimate is not None:
+                self._history.append(snapshot.estimate)  # finite ones only, for the rate differences
 
     def poll_commands(self) -> list[GroundCommand]:
         """Commands queued since the last call, oldest first (handles pending input first)."""
@@ -521,8 +523,9 @@ class MavlinkBridge:
             return None
         if self._snapshot is None:
             return []
-        prev = self._prev_estimate(self._snapshot.estimate) if self._snapshot.estimate is not None else None
-        return self._encoder.encode(name, self._snapshot, prev=prev, intended=self._intended_stage())
+        snapshot = self._usable(self._snapshot)
+        prev = self._prev_estimate(snapshot.estimate) if snapshot.estimate is not None else None
+        return self._encoder.encode(name, snapshot, prev=prev, intended=self._intended_stage())
 
     def _autopilot_version(self) -> mavlink2.MAVLink_message:
         parts = [int(p) if p.isdigit() else 0 for p in (__version__.split(".") + ["0", "0"])[:3]]

@@ -17,11 +17,11 @@ from __future__ import annotations
 
 import ipaddress
 import os
-import queue
 import select
 import socket
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass
 from typing import Callable
 
@@ -167,7 +167,9 @@ class Link:
         self._max_datagram = int(max_datagram_bytes)
         self._signed = signing_key is not None
         self._counters = _Counters()
-        self._inbox: queue.Queue = queue.Queue(maxsize=queue_size)
+        # deque append/popleft are atomic: the hand-over needs no lock, and an empty check is cheap
+        # (the tick thread looks every tick). maxlen drops the oldest when the tick falls behind.
+        self._inbox: deque = deque(maxlen=int(queue_size))
         self._stop = threading.Event()
         self._peers_lock = threading.Lock()
         self._udp_peers: list[tuple[str, int]] = []
@@ -298,15 +300,9 @@ class Link:
                 continue
             if self._tlog is not None:
                 self._tlog.write(m.get_msgbuf(), unix_time=now)
-            try:
-                self._inbox.put_nowait(m)
-            except queue.Full:
-                try:
-                    self._inbox.get_nowait()
-                except queue.Empty:
-                    pass
+            if len(self._inbox) == self._inbox.maxlen:
                 self._counters.add("rx_queue_dropped")
-                self._inbox.put_nowait(m)
+            self._inbox.append(m)
             self._counters.add("rx_packets")
         if peer is not None and msgs and self.endpoint.kind == "udpin":
             with self._peers_lock:
@@ -377,11 +373,9 @@ class Link:
     def receive(self, *, limit: int = 500) -> list[mavlink2.MAVLink_message]:
         """Up to ``limit`` messages received since the last call (never blocks)."""
         out = []
-        for _ in range(limit):
-            try:
-                out.append(self._inbox.get_nowait())
-            except queue.Empty:
-                break
+        inbox = self._inbox
+        while inbox and len(out) < limit:
+            out.append(inbox.popleft())
         return out
 
     @property

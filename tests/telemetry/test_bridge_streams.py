@@ -146,6 +146,7 @@ def test_a_diverged_estimate_pauses_pose_streams_but_not_telemetry(harness):
     assert kinds.count("HEARTBEAT") == 2 and kinds.count("SYS_STATUS") == 2
     assert h.of_type("SYS_STATUS")[-1].onboard_control_sensors_health & 2097152 == 0  # AHRS unhealthy
     assert h.texts().count("Estimate not finite: pose streams paused") == 1
+    assert [a.result for a in h.command(512, 33)] == [1]  # GLOBAL_POSITION_INT: not now (no pose)
     h.x = np.zeros(10)
     h.tick(4)
     assert "Estimate finite again" in h.texts() and h.of_type("ATTITUDE")
