@@ -4,7 +4,9 @@ Figures (medians over repeated batches, same process, same machine):
 - ``tick_xml_ms``: one tick of the tree loaded by ``labdrone.executive`` from XML;
 - ``tick_direct_ms``: one tick of the same structure built directly from py_trees classes;
 - ``tick_ratio``: the two above (target <= 1.3);
-- ``load_xml_ms``: reading and building the 60-node XML file.
+- ``load_xml_ms``: reading and building the 60-node XML file;
+- ``runner_cycle_ms``: one cycle of the `Runner` (simulated clock, flight record scanning all 60
+  nodes) around the XML tree: what the executive itself adds per tick.
 
 The tree is memory-less (ReactiveSequence/ReactiveFallback) so every node is ticked on every
 tick, and returns SUCCESS each time. Run: ``python benchmarks/bench_tree.py [--json]``.
@@ -24,7 +26,10 @@ import cv2
 import py_trees
 
 from labdrone.executive.builder import load_tree
-from labdrone.executive.registry import NodeRegistry
+from labdrone.executive.clock import SimClock
+from labdrone.executive.record import FlightRecord
+from labdrone.executive.registry import NodeRegistry, Services
+from labdrone.executive.runner import Runner
 
 N_NODES = 60
 
@@ -117,12 +122,24 @@ def main(argv: list[str] | None = None) -> int:
         direct_ms.append(per_tick_ms(direct, ticks=args.ticks, batches=args.batches))
     if loaded.root.status != py_trees.common.Status.SUCCESS or direct.status != py_trees.common.Status.SUCCESS:
         raise SystemExit("bench: the trees did not succeed; the spec is wrong")
+    cycles = []
+    for _ in range(args.batches):
+        forever = py_trees.decorators.SuccessIsRunning("forever", loaded.root)  # keep the runner going
+        services = Services(clock=SimClock())
+        record = FlightRecord(forever, keep=False)
+        runner = Runner(forever, services=services, max_time=(args.ticks - 1) / 30.0, record=record)
+        t0 = time.perf_counter()
+        result = runner.run()
+        cycles.append((time.perf_counter() - t0) / result.ticks * 1e3)
+        forever.children.clear()
+        loaded.root.parent = None
     figures = {
         "nodes": n,
         "tick_xml_ms": statistics.median(xml_ms),
         "tick_direct_ms": statistics.median(direct_ms),
         "tick_ratio": statistics.median(xml_ms) / statistics.median(direct_ms),
         "load_xml_ms": statistics.median(loads),
+        "runner_cycle_ms": statistics.median(cycles),
     }
     if args.json:
         print(json.dumps(figures))
@@ -132,6 +149,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  tick, built in py_trees: {figures['tick_direct_ms']:.4f} ms (median)")
         print(f"  ratio XML / direct     : {figures['tick_ratio']:.3f}  (target <= 1.3)")
         print(f"  XML load + build       : {figures['load_xml_ms']:.3f} ms (median of 30)")
+        print(f"  runner cycle (tick + record of 60 nodes): {figures['runner_cycle_ms']:.4f} ms (median)")
     return 0
 
 
