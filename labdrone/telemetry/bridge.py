@@ -152,11 +152,12 @@ class MavlinkBridge:
         self,
         clock: Clock,
         *,
-        options: BridgeOptions = BridgeOptions(),
+        options: BridgeOptions | None = None,
         params: ParameterStore | None = None,
         policy: CommandPolicy | None = None,
         wall_time: Callable[[], float] = time.time,
     ) -> None:
+        options = options if options is not None else BridgeOptions()
         self._clock = clock
         self.options = options
         self._stages = MappingProxyType(check_stage_map(options.stages))
@@ -216,8 +217,9 @@ class MavlinkBridge:
     def _ack(self, command: int, result: MavResult, source: tuple[int, int], progress: int = 0) -> None:
         self._send(self.link.mav.command_ack_encode(command, int(result), progress, 0, source[0], source[1]))
 
-    def _prev_estimate(self, cur: StateEstimate, *, min_dt: float = 0.1) -> StateEstimate | None:
-        # Differencing over >= 0.1 s keeps the finite-difference roll/pitch rates from being noise.
+    def _prev_estimate(self, cur: StateEstimate, *, min_dt: float = 0.09) -> StateEstimate | None:
+        # Differencing over ~0.1 s (three 30 Hz ticks, whose sum may round just below 0.1) keeps
+        # the finite-difference roll/pitch rates from being noise.
         for e in reversed(self._history):
             if cur.t - e.t >= min_dt:
                 return e
