@@ -126,3 +126,26 @@ def test_groot_model_round_trip(tmp_path):
     assert hover.kind == "Action" and [(p.name, p.type_name, p.default) for p in hover.ports] == [
         ("duration", "double", "3")]
     assert doc.models["BatteryAbove"].kind == "Condition" and "Sequence" not in doc.models
+
+
+def test_cli_imports_only_the_chosen_command(capsys):
+    """Subcommands are imported lazily: `validate` does not import `run`'s or `tune`'s modules."""
+    import subprocess
+    import sys
+
+    code = ("import sys; from labdrone.executive.cli import main; "
+            f"rc = main(['validate', {DEMO!r}]); "
+            "print(rc, 'labdrone.executive.run_command' in sys.modules, 'labdrone.autopilot.tune_command' in sys.modules)")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout
+    assert out.strip().splitlines()[-1] == "0 False False"
+
+
+def test_cli_nodes_lists_ports_and_help_lists_commands(capsys):
+    """`nodes` prints each node with typed ports; bare `labdrone` lists the command table and exits 2."""
+    assert main(["nodes", "--kind", "Action"]) == 0
+    out = capsys.readouterr().out
+    assert "TakeOff (Action)  [needs drone, clock, navdata]" in out and "input timeout: duration = 8" in out
+    assert "Sequence" not in out
+    assert main([]) == 2
+    err = capsys.readouterr().err
+    assert all(name in err for name in ("run", "validate", "show", "nodes"))
