@@ -95,6 +95,13 @@ class AutopilotStatus:
     command: Command
 
 
+def _check_positive(name: str, value: float) -> float:
+    v = float(value)
+    if not (math.isfinite(v) and v > 0.0):
+        raise ValueError(f"Autopilot: {name} must be a positive finite number; got {value!r}")
+    return v
+
+
 def _finite_time(t: float) -> float:
     v = float(t)
     if not math.isfinite(v):
@@ -142,11 +149,11 @@ class Autopilot:
         self.gains = gains
         self.criteria = criteria
         self.params = params
-        self.max_state_age_s = float(max_state_age_s)
-        self.max_state_lead_s = float(max_state_lead_s)
-        self.max_position_std_m = float(max_position_std_m)
-        self.retarget_distance = float(retarget_distance)
-        self.retarget_angle = float(retarget_angle)
+        self.max_state_age_s = _check_positive("max_state_age_s", max_state_age_s)
+        self.max_state_lead_s = _check_positive("max_state_lead_s", max_state_lead_s)
+        self.max_position_std_m = _check_positive("max_position_std_m", max_position_std_m)
+        self.retarget_distance = _check_positive("retarget_distance", retarget_distance)
+        self.retarget_angle = _check_positive("retarget_angle", retarget_angle)
         self._pid = {
             "x": PidAxis(gains.x, unwind_rate=gains.unwind_rate),
             "y": PidAxis(gains.y, unwind_rate=gains.unwind_rate),
@@ -178,17 +185,19 @@ class Autopilot:
         """How many distinct (non-refining) targets have been set; lets a behaviour see a change."""
         return self._target_set_count
 
-    def set_target(self, setpoint: Setpoint) -> bool:
+    def set_target(self, setpoint: Setpoint, *, force_new: bool = False) -> bool:
         """Fly to ``setpoint``. Returns True if it counted as a new target (state reset).
 
         A setpoint within ``retarget_distance`` / ``retarget_angle`` of the current one only
-        refines it (False): integrators, hold and reached state are kept.
+        refines it (False): integrators, hold and reached state are kept (a landmark whose pose
+        is re-estimated every frame moves its setpoint by millimetres). ``force_new`` resets even
+        then (e.g. a new inspection at the same place restarts the hold).
         """
         if not isinstance(setpoint, Setpoint):
             raise TypeError(f"Autopilot.set_target expects a Setpoint; got {type(setpoint).__name__}")
         old = self._target
         self._target = setpoint
-        if old is not None:
+        if old is not None and not force_new:
             moved = float(np.linalg.norm(setpoint.position - old.position))
             turned = abs(angle_diff(setpoint.yaw, old.yaw))
             if moved <= self.retarget_distance and turned <= self.retarget_angle:

@@ -194,6 +194,8 @@ def test_set_target_refines_or_resets():
     # the old integral is gone: only this step's 0.1 m * 1/30 s is in it
     assert ap.status.terms["z"].i == pytest.approx(G.z.ki * 0.1 / 30, rel=1e-9)
     assert ap.target_count == 2
+    assert ap.set_target(Setpoint(0.0, 0.0, 1.1, 0.0), force_new=True) is True
+    assert ap.target_count == 3
 
 
 def test_bad_inputs_raise_clear_errors():
@@ -205,3 +207,5 @@ def test_bad_inputs_raise_clear_errors():
         ap.set_target((1.0, 2.0, 3.0, 0.0))
     with pytest.raises(ValueError, match="clock time"):
         ap.update(state(), math.inf)
+    with pytest.raises(ValueError, match="max_state_age_s"):
+        Autopilot(max_state_age_s=0.0)
