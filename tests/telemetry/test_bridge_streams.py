@@ -190,3 +190,18 @@ def test_home_position_goes_out_when_the_pad_moves(harness):
     h.tick()
     homes = [m for _, m in h.received[start:] if m.get_type() == "HOME_POSITION"]
     assert len(homes) == 1 and (homes[0].x, homes[0].y, homes[0].z) == pytest.approx((2.0, -1.0, 0.0))
+
+
+def test_attitude_rates_track_a_constant_roll_rate(harness):
+    """Roll growing at 0.3 rad/s (level otherwise): ATTITUDE rollspeed 0.3 once a 0.1 s history exists."""
+    h = harness()
+    h.fly(Stage(3, "INSPECT"))
+    for _ in range(30):
+        h.x = h.x.copy()
+        h.x[6] = 0.3 * (h.clock.now() + 1 / 30 - 1000.0)  # roll at the next tick's time
+        h.tick()
+    att = h.of_type("ATTITUDE")
+    assert math.isnan(att[0].rollspeed)  # first sample: no history to difference
+    for m in att[2:]:
+        assert m.rollspeed == pytest.approx(0.3, abs=1e-4)  # float32 angles over 0.1 s
+        assert m.yawspeed == pytest.approx(0.0, abs=1e-6)
