@@ -183,7 +183,7 @@ def check_port_value(spec: PortSpec, value: Any) -> Any:
                 return value
             if kind == "int" and isinstance(value, float) and value.is_integer():
                 return int(value)
-            if kind == "msec" and isinstance(value, (int, float)) and value >= 0:
+            if kind == "msec" and isinstance(value, (int, float)) and math.isfinite(value) and value >= 0:
                 return float(value) * 1e-3
         raise ValueError
     except (ValueError, OverflowError):

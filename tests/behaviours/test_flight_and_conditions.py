@@ -159,3 +159,22 @@ def test_stub_state_machine_and_altitude():
     drone.step_to(2.6)
     assert drone.state().control_state == ControlState.LANDED and drone.state().altitude == 0.0
     assert [(e.kind, e.t) for e in drone.events] == [("takeoff", 0.5), ("land", 1.5)]
+
+
+@pytest.mark.parametrize("kind, text, expected", [
+    ("float", " 2.5 ", 2.5), ("int", "-1", -1), ("bool", "TRUE", True), ("bool", "0", False),
+    ("duration", "1.5", 1.5), ("duration", "250ms", 0.25), ("duration", "3s", 3.0), ("msec", "1500", 1.5),
+])
+def test_port_literals_convert(kind, text, expected):
+    """XML literals convert to the port type (durations and msec to seconds)."""
+    assert check_port_value(PortSpec("p", kind), text) == pytest.approx(expected)
+
+
+@pytest.mark.parametrize("kind, value", [
+    ("float", "nan"), ("float", "1e999"), ("int", "2.5"), ("bool", "yes"), ("duration", "-1"),
+    ("duration", "5min"), ("msec", "-3"), ("msec", float("inf")), ("str", 3), ("float", True),
+])
+def test_port_values_rejected(kind, value):
+    """Values outside the port type are PortErrors naming the port and the value."""
+    with pytest.raises(PortError, match=r"port 'p' expects"):
+        check_port_value(PortSpec("p", kind), value)
