@@ -49,6 +49,14 @@ class Repeat(py_trees.decorators.Decorator):
         self.num_cycles = self.ports.get("num_cycles")
         self.successes = 0
 
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING and self.ports.get("num_cycles") == 0:
+            self.feedback_message = "num_cycles=0: nothing to repeat"  # BT.CPP does not tick the child
+            self.stop(Status.SUCCESS)
+            yield self
+            return
+        yield from super().tick()
+
     def update(self) -> Status:
         status = self.decorated.status
         if status == Status.FAILURE:
@@ -77,6 +85,14 @@ class Retry(py_trees.decorators.Decorator):
     def initialise(self) -> None:
         self.num_attempts = self.ports.get("num_attempts")
         self.failures = 0
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING and self.ports.get("num_attempts") == 0:
+            self.feedback_message = "num_attempts=0: no attempt allowed"  # BT.CPP does not tick the child
+            self.stop(Status.FAILURE)
+            yield self
+            return
+        yield from super().tick()
 
     def update(self) -> Status:
         status = self.decorated.status

@@ -111,6 +111,10 @@ def test_repeat_and_retry_count_one_run_per_tick(build, helpers):
     assert all(helpers.tick(t) == R for _ in range(50))
     t = build('<RetryUntilSuccessful num_attempts="2"><Scripted name="x" plan="F"/></RetryUntilSuccessful>')
     assert [helpers.tick(t) for _ in range(2)] == [R, F]
+    t = build('<Repeat num_cycles="0"><Scripted name="x" plan="F"/></Repeat>')
+    assert helpers.tick(t) == S and helpers.find(t, "x").ticks == 0
+    t = build('<RetryUntilSuccessful num_attempts="0"><Scripted name="x" plan="S"/></RetryUntilSuccessful>')
+    assert helpers.tick(t) == F and helpers.find(t, "x").ticks == 0
     t = build('<RetryUntilSuccessful num_attempts="{n}"><AlwaysSuccess/></RetryUntilSuccessful>')
     t.blackboard.set("n", "4")
     assert helpers.tick(t) == S
