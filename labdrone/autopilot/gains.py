@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, fields, replace
+from types import MappingProxyType
 from typing import Mapping
 
 __all__ = ["AxisGains", "AutopilotGains", "AXES", "PARAMETER_TABLE", "check_axis"]
@@ -127,12 +128,12 @@ _AXIS_FIELDS = (
     ("MAX", "output_max", 0.0, 1.0, ("", ""), "highest command"),
     ("IZONE", "integral_zone", 0.01, 100.0, ("m", "rad"), "error below which the integral runs"),
 )
-PARAMETER_TABLE: dict[str, tuple[str | None, str, float, float, str, str]] = {
-    f"PID_{axis.upper()}_{suffix}": (axis, name, lo, hi, units[axis == "yaw"], f"{axis} loop {text}")
-    for axis in AXES
-    for suffix, name, lo, hi, units, text in _AXIS_FIELDS
-}
-PARAMETER_TABLE.update({
+PARAMETER_TABLE: Mapping[str, tuple[str | None, str, float, float, str, str]] = MappingProxyType({
+    **{
+        f"PID_{axis.upper()}_{suffix}": (axis, name, lo, hi, units[axis == "yaw"], f"{axis} loop {text}")
+        for axis in AXES
+        for suffix, name, lo, hi, units, text in _AXIS_FIELDS
+    },
     "AP_LOST_FACTOR": (None, "lost_factor", 0.1, 1.0, "", "gain factor while localisation is lost"),
     "AP_MIN_SCALE_F": (None, "min_scale_factor", 0.1, 1.0, "", "gain factor at a poor map scale"),
     "AP_SCALE_GOOD": (None, "scale_error_good", 0.0, 1.0, "", "scale rel. error with full gains"),

@@ -14,6 +14,7 @@ import argparse
 import json
 import math
 import sys
+from types import MappingProxyType
 
 import numpy as np
 
@@ -31,7 +32,9 @@ REQUIRED_GM_DB = 6.0
 
 # Step sizes for --simulate: a goto (beyond the integral zone, saturating a little) and a small
 # correction inside the integral zone.
-_SIM_STEPS = {"x": (1.0, 0.15), "y": (1.0, 0.15), "z": (0.5, 0.15), "yaw": (math.radians(90.0), math.radians(10.0))}
+_SIM_STEPS = MappingProxyType(
+    {"x": (1.0, 0.15), "y": (1.0, 0.15), "z": (0.5, 0.15), "yaw": (math.radians(90.0), math.radians(10.0))}
+)
 
 
 def parse_gain_override(text: str) -> tuple[str, str, float]:
