@@ -114,10 +114,9 @@ class CameraPipeline:
         img = self._blur(img, ticket.omega_camera)
         bank, dy, dx = ticket.noise_pick
         noise = self._noise[bank][dy:dy + cam.height, dx:dx + cam.width]
-        # gain then noise, saturating in int16 (cv2 arithmetic is much faster than numpy here)
+        # gain, then noise added in int16 and saturated back to uint8 (cv2 arithmetic: fast)
         scaled = cv2.convertScaleAbs(img, alpha=ticket.gain)
-        out = cv2.add(scaled.astype(np.int16), noise, dtype=cv2.CV_16S)
-        img = np.clip(out, 0, 255).astype(np.uint8)
+        img = cv2.add(scaled.astype(np.int16), noise, dtype=cv2.CV_8U)
         if ticket.corrupt_row is not None:
             img = self._corrupt(img, ticket.corrupt_row, ticket.corrupt_shift)
         return Frame(t_capture=ticket.t_capture, t_received=ticket.t_received, camera=ticket.camera,

@@ -45,6 +45,7 @@ PCMD_PERIOD_S = 1.0 / 30.0  # the driver's AT*PCMD repeat period
 SLAM_PROCESSING_S = 0.02  # PTAM-like tracking time per frame on the ground station
 _THUMBNAIL_SCALE = 0.2  # front-view thumbnail the SLAM sensor model judges texture on
 _CAMERA_SWITCH_S = 0.1  # encoder restart after video:video_channel changes
+_SLAM_VIEW_EVERY = 3  # front frames between two judgements of the view's texture (10 Hz at 30 fps)
 
 
 class SimDrone:
@@ -117,7 +118,8 @@ class SimDrone:
         self._kicks = list(sim.kicks)
         self._closed = False
         self._newest_ticket: FrameTicket | None = None
-        self._poses_out: list[VisualPose] = []
+        self._slam_frames = 0
+        self._slam_thumbnail = None
         self.truth.record_state(self.plant.state, self.firmware.control_state, self.firmware.battery)
 
     # -- the Drone interface -------------------------------------------------------------------
@@ -317,14 +319,18 @@ class SimDrone:
             return
         self._video_link.push(arrival, ticket)
         if cam == CameraId.FRONT:
-            thumb = self.renderer.render("front", camera_to_world, t=t, scale=_THUMBNAIL_SCALE)
-            pose = self.slam.observe(t, camera_to_world, yaw_rate=state.yaw_rate, thumbnail=thumb)
+            # the view's texture is judged on every few frames (it changes slowly); the pose on all
+            self._slam_frames += 1
+            if self._slam_thumbnail is None or self._slam_frames % _SLAM_VIEW_EVERY == 0:
+                self._slam_thumbnail = self.renderer.render("front", camera_to_world, t=t, scale=_THUMBNAIL_SCALE)
+            pose = self.slam.observe(t, camera_to_world, yaw_rate=state.yaw_rate, thumbnail=self._slam_thumbnail)
             pose_arrival = arrival + SLAM_PROCESSING_S
             self.truth.visual_poses_sent.append((pose, pose_arrival))
             self._pose_link.push(pose_arrival, pose)
             if len(self.slam.maps) != len(self.truth.events_of("slam_map")) + 1:
                 self.truth.record_event(t, "slam_map", f"map {self.slam.map.map_id} scale {self.slam.map.scale:.3f}")
         else:
+            self._slam_thumbnail = None
             self.slam.observe(t, camera_to_world, yaw_rate=state.yaw_rate, thumbnail=None)
 
     @staticmethod

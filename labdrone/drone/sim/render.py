@@ -32,20 +32,22 @@ __all__ = ["Renderer"]
 
 _NEAR_M = 0.03  # near clipping plane (m in front of the optical centre)
 _MAX_LEVELS = 5
+_LIVE_CACHE = 16  # live-texture entries kept (frames in flight between capture and development)
 
 
 def _clip_near(points_cam: NDArray[np.float64], near: float) -> NDArray[np.float64]:
     """Sutherland-Hodgman clip of a convex polygon (N, 3) to z >= near; may return < 3 points."""
     out = []
-    n = len(points_cam)
-    for i in range(n):
-        a, b = points_cam[i], points_cam[(i + 1) % n]
-        a_in, b_in = a[2] >= near, b[2] >= near
-        if a_in:
-            out.append(a)
-        if a_in != b_in:
-            s = (near - a[2]) / (b[2] - a[2])
-            out.append(a + s * (b - a))
+    pts = points_cam.tolist()
+    prev = pts[-1]
+    for cur in pts:
+        prev_in, cur_in = prev[2] >= near, cur[2] >= near
+        if prev_in != cur_in:
+            s = (near - prev[2]) / (cur[2] - prev[2])
+            out.append([prev[0] + s * (cur[0] - prev[0]), prev[1] + s * (cur[1] - prev[1]), near])
+        if cur_in:
+            out.append(cur)
+        prev = cur
     return np.array(out) if out else np.zeros((0, 3))
 
 
@@ -101,6 +103,8 @@ class Renderer:
         for i in range(n):
             self._set_geometry(i, 0.0)
         self._room_first = sorted(range(n), key=lambda i: not self._planes[i].room)
+        # live textures by (plane, t): a frame's SLAM thumbnail and its later development share them
+        self._live: dict[tuple[str, float], list[NDArray[np.uint8]]] = {}
 
     def _set_geometry(self, i: int, t: float) -> None:
         plane = self._planes[i]
@@ -178,16 +182,17 @@ class Renderer:
         objects = [i for i in range(len(self._planes)) if keep[i] and not self._planes[i].room]
         dist = np.linalg.norm(self._centres - cam_pos, axis=1)
         objects.sort(key=lambda i: -dist[i])
+        projection = k @ world_to_camera[:3, :]  # K [R | t], (3, 4)
         for i in room + objects:
             if all_front[i]:
-                poly = np.stack([u[i], v[i]], axis=1)
+                poly = np.column_stack((u[i], v[i]))
             else:
                 clipped = _clip_near(pc[i], _NEAR_M)
                 if len(clipped) < 3:
                     continue
                 uvw = clipped @ k.T
                 poly = uvw[:, :2] / uvw[:, 2:3]
-            self._draw(image, i, poly, k, world_to_camera, t)
+            self._draw(image, i, poly, projection, t)
         if distort if distort is not None else cam.render_distortion:
             mx, my = self._distortion_maps(cam)
             image = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
@@ -226,8 +231,8 @@ class Renderer:
         uvw = clipped @ k.T
         return uvw[:, :2] / uvw[:, 2:3]
 
-    def _draw(self, image: NDArray[np.uint8], i: int, poly: NDArray[np.float64], k: NDArray[np.float64],
-              world_to_camera: NDArray[np.float64], t: float) -> None:
+    def _draw(self, image: NDArray[np.uint8], i: int, poly: NDArray[np.float64], projection: NDArray[np.float64],
+              t: float) -> None:
         """Warp plane ``i`` into ``image`` inside its (near-clipped) image polygon ``poly``."""
         h_img, w_img = image.shape
         plane = self._planes[i]
@@ -242,9 +247,9 @@ class Renderer:
         y0 = max(int(math.floor(lo[1])), 0)
         x1 = min(int(math.ceil(hi[0])) + 1, w_img)
         y1 = min(int(math.ceil(hi[1])) + 1, h_img)
-        if x1 <= x0 or y1 <= y0:
-            return
-        h = k @ world_to_camera[:3, :] @ self._pix2world[i]  # H = K [R | t] M
+        if x1 - x0 < 2 or y1 - y0 < 2:
+            return  # nothing of it would survive the resampling
+        h = projection @ self._pix2world[i]  # H = K [R | t] M
         level, src = self._texture_level(plane, h, 0.5 * (lo + hi), t)
         if level > 0:
             # cv2.pyrDown keeps the even pixels: level-L pixel (uL, vL) is level-0 (2^L uL, 2^L vL)
@@ -278,13 +283,18 @@ class Renderer:
         p0, px, py = back(cx, cy), back(cx + 1.0, cy), back(cx, cy + 1.0)
         texels_per_pixel = math.sqrt(abs((px[0] - p0[0]) * (py[1] - p0[1]) - (px[1] - p0[1]) * (py[0] - p0[0])))
         level = int(math.floor(math.log2(texels_per_pixel))) if texels_per_pixel > 1.0 else 0
-        if plane.screen_px is not None:  # live texture: build the levels it needs now
-            src = plane.texture_at(t)
-            done = 0
-            while done < min(level, _MAX_LEVELS - 1) and min(src.shape[:2]) >= 16:
-                src = cv2.pyrDown(src)
-                done += 1
-            return done, src
+        if plane.screen_px is not None:  # live texture: its levels for this time, built once per t
+            key = (plane.name, t)
+            levels = self._live.get(key)
+            if levels is None:
+                levels = [plane.texture_at(t)]
+                self._live[key] = levels
+                if len(self._live) > _LIVE_CACHE:
+                    del self._live[next(iter(self._live))]  # oldest first (insertion order)
+            while len(levels) <= min(level, _MAX_LEVELS - 1) and min(levels[-1].shape[:2]) >= 16:
+                levels.append(cv2.pyrDown(levels[-1]))
+            level = min(level, len(levels) - 1)
+            return level, levels[level]
         pyr = self._pyramids[plane.name]
         level = min(level, len(pyr) - 1)
         return level, pyr[level]

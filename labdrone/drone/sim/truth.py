@@ -9,6 +9,7 @@ handed it (they see only the `Drone` interface).
 
 from __future__ import annotations
 
+import bisect
 from dataclasses import dataclass
 
 import numpy as np
@@ -108,10 +109,10 @@ class GroundTruth:
     def at(self, t: float) -> TruthSample:
         """The true state at ``t`` (s): linear between records (yaw the short way), discrete
         values from the record at or before ``t``."""
-        times = self.t
-        if len(times) == 0:
+        times = self._t
+        if not times:
             raise ValueError("GroundTruth.at: nothing recorded yet")
-        i = int(np.searchsorted(times, t, side="right")) - 1
+        i = bisect.bisect_right(times, t) - 1
         i = min(max(i, 0), len(times) - 1)
         x = np.asarray(self._x[i], dtype=float)
         if i + 1 < len(times) and times[i] <= t:
