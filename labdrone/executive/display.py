@@ -8,7 +8,7 @@ for ``dot -Tpng`` where Graphviz is installed.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from xml.sax.saxutils import escape, quoteattr
+from xml.sax.saxutils import escape
 
 from py_trees.behaviour import Behaviour
 
@@ -59,16 +59,20 @@ def text_tree(tree: BuiltTree, *, with_location: bool = True) -> str:
     return "\n".join(lines) + "\n"
 
 
+def _dot_string(text: str) -> str:
+    return '"' + text.replace("\\", "\\\\").replace('"', '\\"').replace("\n", "\\n") + '"'
+
+
 def dot_tree(tree: BuiltTree, *, kinds: dict[str, str]) -> str:
     """Graphviz dot source of the tree (``kinds``: node ID -> registry kind, for shapes)."""
-    out = [f"digraph {quoteattr(tree.tree_id)} {{", "  node [fontname=\"Helvetica\", style=filled];"]
+    out = [f"digraph {_dot_string(tree.tree_id)} {{", "  node [fontname=\"Helvetica\", style=filled];"]
     index: dict[object, int] = {}
     for i, node in enumerate(n for n in _preorder(tree.root)):
         index[node.id] = i
         origin = tree.origins.get(node.id)
         kind = _kind(node, origin, kinds)
         shape = _SHAPES.get(kind, "box")
-        out.append(f"  n{i} [label={quoteattr(_label(node, origin))}, shape={shape}, fillcolor=\"{_COLOURS[kind]}\"];")
+        out.append(f"  n{i} [label={_dot_string(_label(node, origin))}, shape={shape}, fillcolor=\"{_COLOURS[kind]}\"];")
     for node in _preorder(tree.root):
         for child in node.children:
             out.append(f"  n{index[node.id]} -> n{index[child.id]};")

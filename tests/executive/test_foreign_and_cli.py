@@ -113,6 +113,11 @@ def test_cli_validate_stub_unknown_and_show_svg(tmp_path, capsys):
     assert main(["show", DEMO, "--svg", str(svg), "--dot", str(dot)]) == 0
     expat.ParserCreate().Parse(svg.read_bytes(), True)
     assert dot.read_text().startswith("digraph") and "TakeOff" in capsys.readouterr().out
+    import pydot  # a py_trees dependency: an independent dot parser
+
+    graph = pydot.graph_from_dot_data(dot.read_text())[0]
+    assert len([n for n in graph.get_nodes() if n.get_name().startswith("n")]) == 16  # demo.xml's nodes
+    assert len(graph.get_edges()) == 15
 
 
 def test_groot_model_round_trip(tmp_path):
