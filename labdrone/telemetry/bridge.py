@@ -410,6 +410,10 @@ class MavlinkBridge:
                 self._param_value(name)
         elif kind == "PARAM_SET":
             self._param_set(_param_id(msg.param_id), msg.param_value)
+        elif kind == "TIMESYNC" and msg.tc1 == 0:
+            # A request: mirror ts1, answer with our clock (ns since boot) so the ground can
+            # estimate the offset and the link latency.
+            self._send(self.link.mav.timesync_encode(int((now - self._boot) * 1e9), msg.ts1))
         elif kind == "MISSION_REQUEST_LIST":
             # No waypoint missions: say so at once so ground stations do not time out.
             self._send(self.link.mav.mission_count_encode(source[0], source[1], 0, msg.mission_type))

@@ -169,3 +169,17 @@ def test_tlog_records_sent_and_received_and_reads_back_with_mavlogdump(harness, 
     assert dump.count("HEARTBEAT {type : 2") == 3  # t = 0, 1, 2 s
     assert dump.count("COMMAND_LONG {target_system : 1, target_component : 1, command : 21") == 1
     assert dump.count("COMMAND_ACK {command : 21, result : 5") == 1
+
+
+def test_timesync_requests_are_answered_with_the_executive_clock(harness):
+    """TIMESYNC tc1=0 gets tc1 = ns since boot on the executive clock and ts1 mirrored."""
+    h = harness()
+    h.tick(30)
+    before = h.rx_count()
+    h.gcs.mav.timesync_send(0, 123456789)
+    h.wait_delivered(before)
+    start = len(h.received)
+    h.tick()
+    replies = [m for _, m in h.received[start:] if m.get_type() == "TIMESYNC"]
+    assert len(replies) == 1 and replies[0].ts1 == 123456789
+    assert replies[0].tc1 == pytest.approx(31 / 30 * 1e9, abs=1e3)  # 31 ticks after boot
