@@ -116,7 +116,7 @@ def test_cli_validate_stub_unknown_and_show_svg(tmp_path, capsys):
     import pydot  # a py_trees dependency: an independent dot parser
 
     graph = pydot.graph_from_dot_data(dot.read_text())[0]
-    assert len([n for n in graph.get_nodes() if n.get_name().startswith("n")]) == 16  # demo.xml's nodes
+    assert len([n for n in graph.get_nodes() if n.get_name()[1:].isdigit()]) == 16  # demo.xml has 16 nodes
     assert len(graph.get_edges()) == 15
 
 
