@@ -347,6 +347,8 @@ class MavlinkBridge:
         lost = self.ground_link_lost(now)
         if lost and not self._announced_lost:
             self.status_text(Severity.CRITICAL, "Ground link lost")
+        elif self._announced_lost and not lost:
+            self.status_text(Severity.INFO, "Ground link back")
         self._announced_lost = lost
         refused = self.link.unsigned_refused
         if refused > self._refused_reported and now - self._refused_report_t >= 5.0:
@@ -370,7 +372,8 @@ class MavlinkBridge:
                 continue
             del self._pending[cid]
             self._retry.update_ack(cid, result)
-            self._ack(p.command.mav_cmd, result, p.command.source, 100)
+            # progress is only meaningful with IN_PROGRESS (else it is result_param1): 0.
+            self._ack(p.command.mav_cmd, result, p.command.source)
 
     # -- input ------------------------------------------------------------------------------
     def _service(self, now: float) -> None:

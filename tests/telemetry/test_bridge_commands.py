@@ -16,7 +16,7 @@ def results(acks):
 
 
 def test_mission_start_in_progress_then_accepted_when_the_tree_acts(harness):
-    """MISSION_START 1 on the pad: IN_PROGRESS, queued once; ACCEPTED (100%) when the stage leaves IDLE."""
+    """MISSION_START 1 on the pad: IN_PROGRESS, queued once; final ACCEPTED when the stage leaves IDLE."""
     h = harness(instrument_count=3)
     h.tick()
     assert results(h.command(300, 1)) == [(IN_PROGRESS, 0)]
@@ -28,7 +28,7 @@ def test_mission_start_in_progress_then_accepted_when_the_tree_acts(harness):
     start = len(h.received)
     h.tick()
     final = [m for _, m in h.received[start:] if m.get_type() == "COMMAND_ACK"]
-    assert results(final) == [(ACCEPTED, 100)]
+    assert results(final) == [(ACCEPTED, 0)]
     assert h.bridge.poll_commands() == []
 
 
@@ -71,7 +71,7 @@ def test_land_and_return_home_acks_depend_on_the_flight_state(harness):
     h.tick()
     assert results(h.command(21)) == [(IN_PROGRESS, 0)]
     h.landed = LandedState.LANDING
-    assert results(h.acks_after_tick(21)) == [(ACCEPTED, 100)]
+    assert results(h.acks_after_tick(21)) == [(ACCEPTED, 0)]
     h.landed = LandedState.IN_AIR
     assert results(h.command(20)) == [(IN_PROGRESS, 0)]
     h.tick(int(2.0 * 30) - 2)  # the tree never switches to GO_HOME
@@ -105,7 +105,7 @@ def test_set_mode_user_commands_and_unknown_ids(harness):
     h.tick()
     assert results(h.command(176, 1, 4)) == [(IN_PROGRESS, 0)]  # GO_HOME
     h.stage = Stage(4, "GO_HOME")
-    assert results(h.acks_after_tick(176)) == [(ACCEPTED, 100)]
+    assert results(h.acks_after_tick(176)) == [(ACCEPTED, 0)]
     assert results(h.command(176, 1, 42)) == [DENIED]  # not a stage
     before = h.rx_count()
     h.gcs.mav.set_mode_send(1, 1, 6)  # the deprecated SET_MODE message: LAND

@@ -140,6 +140,7 @@ def test_ground_link_lost_only_after_a_ground_station_was_seen(harness):
     h.heartbeat()
     h.tick()
     assert not h.bridge.ground_link_lost(h.clock.now())
+    assert h.texts()[-1] == "Ground link back"
 
 
 def _mavlogdump() -> list[str]:
