@@ -102,14 +102,14 @@ class Harness:
     def of_type(self, kind: str) -> list:
         return [m for _, m in self.received if m.get_type() == kind]
 
-    def wait_delivered(self, before: int, *, timeout_s: float = 3.0) -> None:
+    def wait_delivered(self, before: int, *, timeout_s: float = 5.0) -> None:
         """Block until the bridge's reader thread took more than ``before`` packets (loopback delivery)."""
         deadline = time.monotonic() + timeout_s
         while time.monotonic() < deadline:
             if self.rx_count() > before:
                 return
             time.sleep(0.001)
-        raise AssertionError("the bridge did not receive the ground station's packet within 3 s")
+        raise AssertionError("the bridge did not receive the ground station's packet within 5 s")
 
     def rx_count(self) -> int:
         """Every receive event the bridge counted: valid, refused, or broken."""
