@@ -499,6 +499,14 @@ class MavlinkBridge:
                 result = MavResult.DENIED
             self._ack(command, result, source)
             return result
+        if command == MavCmd.GET_MESSAGE_INTERVAL:
+            msg_id = int(params[0]) if math.isfinite(params[0]) else -1
+            name = _MSG_NAME.get(msg_id)
+            rate = self._schedule.rate(name) if name is not None else 0.0
+            self._ack(command, MavResult.ACCEPTED, source)
+            # MESSAGE_INTERVAL: -1 = not streamed (off, or not a stream of ours).
+            self._send(self.link.mav.message_interval_encode(max(0, msg_id), int(round(1e6 / rate)) if rate > 0 else -1))
+            return MavResult.ACCEPTED
         if command == MavCmd.REQUEST_MESSAGE:
             msgs = self._requested(int(params[0]) if math.isfinite(params[0]) else -1, params[1])
             if msgs is None:

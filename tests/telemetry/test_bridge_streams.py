@@ -63,7 +63,11 @@ def test_set_message_interval_changes_and_stops_a_stream(harness):
     start = len(h.of_type("ATTITUDE"))
     h.tick(60)
     assert len(h.of_type("ATTITUDE")) == start
+    assert [a.result for a in h.command(510, att)] == [0]
+    assert h.of_type("MESSAGE_INTERVAL")[-1].interval_us == -1  # stopped
     assert [a.result for a in h.command(511, att, 0)] == [0]
+    h.command(510, att)
+    assert (h.of_type("MESSAGE_INTERVAL")[-1].message_id, h.of_type("MESSAGE_INTERVAL")[-1].interval_us) == (att, 100_000)
     assert h.bridge.stream_rate("ATTITUDE") == DEFAULT_RATES_HZ["ATTITUDE"]
     assert [a.result for a in h.command(511, att, 1000)] == [2]  # 1 kHz > the 30 Hz tick
     assert [a.result for a in h.command(511, 24, 100_000)] == [2]  # GPS_RAW_INT: not a stream of ours
