@@ -251,3 +251,48 @@ def test_battery_drains_over_the_configured_flight_time(make_drone, flight):
     low = [n.t_capture for n in f.navdata if n.low_battery]
     # 0.005 of charge lasts 4.5 s
     assert low and low[0] - flying == pytest.approx(4.5, abs=0.05)
+
+
+def test_hard_downward_kick_crashes_and_gentle_descent_touches_down(make_drone, flight):
+    """Hitting the floor faster than crash_vz_m_s is an emergency; a gaz = -1 descent (0.7 m/s) just lands."""
+    from labdrone.drone.sim.config import KickConfig
+
+    gentle = make_drone(seed=13)
+    f = flight(gentle)
+    f.takeoff(4.0)
+    f.run(7.0, Command(gaz=-1.0))
+    assert gentle.truth.at(7.0).control_state == ControlState.LANDED and not f.navdata[-1].emergency
+
+    # the climb loop brakes a kick over tau: -6 m/s from 0.9 m still meets the floor at ~3.4 m/s
+    hard = make_drone(seed=13, kicks=(KickConfig(t_s=5.0, axis="z", delta=-6.0),))
+    f = flight(hard)
+    f.takeoff(4.0)
+    f.run(6.0, Command.hover_command())
+    assert f.navdata[-1].emergency
+    assert any("crash" in e.detail for e in hard.truth.events_of("state"))
+
+
+def test_close_stops_the_link_and_the_drone_lands_by_itself(make_drone, flight):
+    """After close() no command reaches the drone: com watchdog, then the firmware lands it."""
+    drone = make_drone(seed=14)
+    f = flight(drone)
+    f.takeoff(5.0)
+    drone.close()
+    f.run(10.0)
+    assert drone.truth.at(10.0).control_state == ControlState.LANDED
+    assert any("com lost" in e.detail for e in drone.truth.events_of("state"))
+
+
+def test_ground_truth_interpolates_between_records(make_drone, flight):
+    """GroundTruth.at is linear between the 5 ms records and takes yaw the short way round."""
+    from labdrone.drone.sim.dynamics import PlantState
+    from labdrone.drone.sim.truth import GroundTruth
+
+    truth = GroundTruth()
+    for t, x, yaw in ((0.0, 0.0, 3.1), (0.01, 1.0, -3.1)):
+        truth.record_state(PlantState(t, np.array([x, 0, 1.0]), np.zeros(3), 0.0, 0.0, yaw, 0.0, np.zeros(3)),
+                           ControlState.FLYING, 0.5)
+    s = truth.at(0.005)
+    assert s.position[0] == pytest.approx(0.5)
+    assert abs(angle_diff(s.yaw, math.pi)) < 1e-9  # through +-pi, not through 0
+    assert truth.at(-1.0).position[0] == 0.0 and truth.at(5.0).position[0] == 1.0

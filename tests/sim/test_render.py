@@ -158,3 +158,35 @@ def test_shipped_assets_are_regenerable():
     from labdrone.drone.sim.assets import generate_assets
 
     assert generate_assets(check=True) == []
+
+
+def test_instrument_carried_along_its_path_is_rendered_where_it_is(tmp_path):
+    """An instrument with a path is drawn at its interpolated pose: H at t matches the image at t."""
+    import tomllib
+    from dataclasses import replace
+
+    from labdrone.lab import PoseKeyframe
+
+    lab = load_lab(default_lab_path())
+    inst = lab.instrument("oscilloscope")
+    moved = replace(inst, path=(PoseKeyframe(0.0, (5.55, 0.9, 1.05), 180.0), PoseKeyframe(20.0, (4.0, -1.0, 1.2), 150.0)))
+    lab2 = replace(lab, instruments=(moved,) + lab.instruments[1:])
+    r = Renderer(lab2)
+    assert r.scene.plane("oscilloscope").moving
+    # at t = 10 s it is half way: centre (4.775, -0.05, 1.125), facing 165 deg; look at it from 1.5 m
+    facing = math.radians(165.0)
+    normal = np.array([math.cos(facing), math.sin(facing), 0.0])
+    cam = np.array([4.775, -0.05, 1.125]) + 1.5 * normal
+    yaw = facing - math.pi
+    c2w = _front_at(r, cam - 0.2 * np.array([math.cos(yaw), math.sin(yaw), 0.0]), yaw)
+    np.testing.assert_allclose(c2w[:3, 3], cam, atol=1e-12)
+    tex = r.texture("oscilloscope", t=10.0)
+    th, tw = tex.shape
+    errors = {}
+    for t_render in (10.0, 0.0):
+        img = r.render("front", c2w, t=t_render)
+        h = r.plane_homography("oscilloscope", "front", c2w, t=10.0)
+        back = cv2.warpPerspective(img, np.linalg.inv(h), (tw, th))
+        ref = cv2.GaussianBlur(tex, (0, 0), 0.8)  # the 2.3x minified render is a little blurred
+        errors[t_render] = float(np.mean(np.abs(back[20:-20, 20:-20].astype(float) - ref[20:-20, 20:-20])))
+    assert errors[10.0] < 8.0 and errors[0.0] > 25.0, errors

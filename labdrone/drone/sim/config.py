@@ -229,7 +229,7 @@ def parse_sim_config(r: "TableReader") -> SimConfig:
     kicks = []
     for k in r.tables("kicks"):
         axis = k.str("axis", choices=KICK_AXES)
-        limit = 180.0 if axis == "yaw" else 3.0
+        limit = 360.0 if axis == "yaw" else 10.0
         kicks.append(KickConfig(t_s=k.float("t_s", lo=0.0), axis=axis, delta=k.float("delta", lo=-limit, hi=limit)))
         k.finish()
 
