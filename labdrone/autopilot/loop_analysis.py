@@ -287,11 +287,13 @@ def analyse_axis(
     params: PredictionParams = PredictionParams(),
     pade_order: int = 4,
     factor: float = 1.0,
+    step: bool = True,
 ) -> LoopAnalysis:
     """Margins and unit-step figures of one axis at a command delay (s) and control rate (Hz).
 
     ``factor`` scales the loop as the in-flight gain reduction does (e.g. 0.75 when lost).
-    Rise time is 10-90 %, settling to within 2 %, overshoot in % of the step.
+    Rise time is 10-90 %, settling to within 2 %, overshoot in % of the step; ``step=False``
+    skips the step response (its figures are then nan), e.g. for delay sweeps.
     """
     check_axis(axis)
     if pade_order < 1:
@@ -306,7 +308,7 @@ def analyse_axis(
     stable = bool(np.all(poles.real < 0.0))
     gm, pm, _, wpc, wgc, _ = ct.stability_margins(L)
     exact = exact_margins(plant, g, delay_s=tau, factor=factor)
-    if stable:
+    if stable and step:
         slowest = float(np.min(np.abs(poles.real)))
         t_final = min(max(10.0 / slowest, 5.0), 120.0)
         t = np.linspace(0.0, t_final, 6000)
@@ -350,10 +352,11 @@ def analyse_gains(
     params: PredictionParams = PredictionParams(),
     pade_order: int = 4,
     factor: float = 1.0,
+    step: bool = True,
 ) -> dict[str, LoopAnalysis]:
     """`analyse_axis` for x, y, z and yaw."""
     return {
         axis: analyse_axis(axis, gains, delay_s=delay_s, rate_hz=rate_hz, params=params,
-                           pade_order=pade_order, factor=factor)
+                           pade_order=pade_order, factor=factor, step=step)
         for axis in AXES
     }

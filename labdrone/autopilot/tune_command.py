@@ -131,7 +131,7 @@ def run(args: argparse.Namespace) -> int:
         results = analyse_gains(gains, delay_s=delay_s, rate_hz=rate, pade_order=args.pade_order,
                                 factor=args.factor, params=params)
         worst = analyse_gains(gains, delay_s=max_delay_s, rate_hz=rate, pade_order=args.pade_order,
-                              factor=args.factor, params=params)
+                              factor=args.factor, params=params, step=False)
     except ValueError as exc:
         print(f"labdrone tune: {exc}", file=sys.stderr)
         return 2

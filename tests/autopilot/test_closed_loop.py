@@ -57,7 +57,7 @@ def test_delay_compensation_makes_the_response_delay_independent():
     def figures(delay, predict):
         ap = Autopilot()
         ap.set_target(Setpoint(1.0, 0.0, 1.0, 0.0))
-        run = simulate_closed_loop(ap, start(), duration_s=20.0, delay_s=delay, predict_delay=predict)
+        run = simulate_closed_loop(ap, start(), duration_s=10.0, delay_s=delay, predict_delay=predict)
         return step_figures(run.t, run.x[:, 0], start=0.0, goal=1.0)
 
     compensated = [figures(d, True) for d in (0.1, 0.2, 0.3)]

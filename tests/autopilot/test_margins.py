@@ -35,7 +35,7 @@ def test_shipped_gains_have_45deg_and_6db_at_100ms(axis):
 def test_shipped_gains_stay_stable_up_to_200ms(axis):
     """Closed-loop poles in the left half plane and positive margins for every delay 0..200 ms."""
     for delay_ms in range(0, 201, 20):
-        r = analyse_axis(axis, delay_s=delay_ms / 1e3, rate_hz=30.0)
+        r = analyse_axis(axis, delay_s=delay_ms / 1e3, rate_hz=30.0, step=False)
         assert r.stable, f"{axis} unstable at {delay_ms} ms"
         assert r.phase_margin_deg > 30.0 and r.gain_margin_db > 3.0, f"{axis} at {delay_ms} ms"
     assert analyse_axis(axis).max_stable_delay_s > 0.25  # with room to spare past 200 ms
@@ -56,7 +56,7 @@ def test_margins_hold_on_the_firmware_scaled_plant(axis):
     assert params.c4 == pytest.approx(math.degrees(0.21)) and params.c1 == PredictionParams().c1
     r = analyse_axis(axis, delay_s=0.1, params=params)
     assert r.stable and r.phase_margin_deg >= 45.0 and r.gain_margin_db >= 6.0
-    assert analyse_axis(axis, delay_s=0.2, params=params).stable
+    assert analyse_axis(axis, delay_s=0.2, params=params, step=False).stable
 
 
 def test_tum_reference_gains_fall_short_on_x():

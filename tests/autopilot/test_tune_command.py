@@ -44,13 +44,21 @@ def test_overrides_and_bad_input(capsys):
     assert exc.value.code == 2
 
 
-def test_runs_standalone_with_simulation():
-    """``python -m labdrone.autopilot.tune_command --simulate --delay-ms 150 --plant firmware`` runs."""
+def test_simulated_steps_in_json(capsys):
+    """--simulate adds the controller's own steps: the 1 m x goto overshoots < 2 % and completes."""
+    assert main(["--json", "--simulate"]) == 0
+    steps = json.loads(capsys.readouterr().out)["axes"]["x"]["simulated_steps"]
+    goto = next(s for s in steps if s["step"] == 1.0)
+    assert goto["overshoot_pct"] < 2.0 and goto["reached_s"] < 6.0
+
+
+def test_runs_standalone():
+    """``python -m labdrone.autopilot.tune_command --delay-ms 150 --plant firmware --check`` runs."""
     proc = subprocess.run(
-        [sys.executable, "-m", "labdrone.autopilot.tune_command", "--simulate", "--delay-ms", "150",
+        [sys.executable, "-m", "labdrone.autopilot.tune_command", "--delay-ms", "150",
          "--plant", "firmware", "--check"],
         capture_output=True, text=True, timeout=120, check=False,
     )
     assert proc.returncode == 0, proc.stderr
-    assert "firmware plant, command delay 150 ms" in proc.stdout and "closed-loop simulation" in proc.stdout
+    assert "firmware plant, command delay 150 ms" in proc.stdout
     assert "requirements met" in proc.stdout
