@@ -105,6 +105,7 @@ def test_cli_errors_exit_2_without_traceback(argv, capsys):
     assert "Traceback" not in err and ":" in err.splitlines()[0]
 
 
+@pytest.mark.filterwarnings("ignore:.*deprecated")  # pydot's parser uses old pyparsing names
 def test_cli_validate_stub_unknown_and_show_svg(tmp_path, capsys):
     """validate --stub-unknown passes foreign files; show writes well-formed SVG and dot."""
     assert main(["validate", "--stub-unknown", os.path.join(DATA, "nav2_replanning.xml")]) == 0
