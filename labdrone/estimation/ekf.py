@@ -20,7 +20,7 @@ arithmetic at 200 Hz). ``x`` is a 1-D array (10,) here; filterpy's methods accep
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
@@ -40,9 +40,8 @@ def gate_threshold(dof: int, probability: float) -> float:
     return float(chi2.ppf(probability, dof))
 
 
-@dataclass(frozen=True)
-class CorrectionResult:
-    """Outcome of one `DroneEkf.correct` call.
+class CorrectionResult(NamedTuple):
+    """Outcome of one `DroneEkf.correct` call (a NamedTuple: made at every update, 200 Hz).
 
     Attributes
     ----------
@@ -139,7 +138,8 @@ class DroneEkf(ExtendedKalmanFilter):
 
     def correct_selected(self, z: NDArray[np.float64], index: NDArray[np.intp], R: NDArray[np.float64],
                          *, angle_rows: tuple[int, ...] = (), gate: bool = True) -> CorrectionResult:
-        """`correct` for a measurement of state components directly: ``h(x) = x[index]``.
+        """`correct` for a measurement ``z`` (m,) float array of state components directly:
+        ``h(x) = x[index]``.
 
         Every observation model of this filter is of this form once expressed in the world frame
         (navdata velocities rotated with the filter yaw, poses as position and Euler angles), and
@@ -147,7 +147,7 @@ class DroneEkf(ExtendedKalmanFilter):
         equations at about half the cost of the general path.
         """
         x, P = self.x, self.P
-        y = np.asarray(z, dtype=float) - x[index]
+        y = z - x[index]
         for i in angle_rows:
             y[i] = math.remainder(y[i], _TWO_PI)
         PHT = P[:, index]

@@ -6,15 +6,18 @@ are sent. The estimator keeps, for the last ``horizon_s`` seconds, every measure
 of the filter after it. A measurement that arrives late (a visual pose is ~75 ms old, navdata
 ~40 ms) is inserted at its capture time: the filter is restored from the checkpoint before it and
 the later measurements are re-filtered (the thesis' "reapplying the Kalman prediction and
-observation step", tum's equivalent of running the main filter behind real time). Between
+observation step", tum's equivalent of running the main filter behind real time). Measurements
+are applied lazily, when the state is asked for (`state`, `predict`, the statistics): the packets
+that arrived in a tick are then filtered once, after that tick's visual pose is in place, and
+only those already applied at an earlier tick are filtered again. Between
 measurements the filter predicts with the commands that were in effect, in steps of at most
 ``max_step_s`` (tum: 10 ms). `predict` then gives the state at "now + command delay" for the
 autopilot by pure prediction from the newest measurement, without touching the filter.
 
 Defined behaviour at the limits:
 - buffers are bounded: measurements older than ``horizon_s`` before the newest are forgotten (their
-  checkpoint becomes the base); a measurement older than the base is dropped and counted
-  (``late_dropped``);
+  checkpoint becomes the base); a measurement arriving more than ``horizon_s`` older than the
+  newest one (or older than the base) is dropped and counted (``late_dropped``);
 - if `predict` is asked for a time more than ``max_lag_s`` beyond the filter (navdata stopped, or
   the caller fell behind), the filter itself is pushed forward by prediction to that time minus
   the command delay, and everything before is dropped (tum pushes its filter forward past 500 ms);
@@ -65,13 +68,14 @@ class EstimatorConfig:
 
     control_delay_s: float = 0.1  # tum default; command sent -> command acting on the drone
     max_step_s: float = 0.01  # longest prediction step between measurements (tum: 10 ms)
-    lookahead_step_s: float = 0.025  # longest step of the blind look-ahead in `Estimator.predict`
+    lookahead_step_s: float = 0.05  # longest step of the blind look-ahead in `Estimator.predict`
     horizon_s: float = 0.5  # how late a measurement may arrive and still be applied
     max_lag_s: float = 0.5  # filter pushed forward when `predict` asks further ahead than this
     tracking_timeout_s: float = 0.5  # a pose source "tracks" while it corrected within this
     relock_after: int = 5  # consecutive gated poses of one source -> next one accepted ungated
     gate_probability: float = 0.9999
     max_commands: int = 512
+    max_pending: int = 400  # measurements held unapplied before the filter catches up anyway
 
 
 @dataclass(frozen=True)
@@ -168,12 +172,13 @@ class Estimator:
         self._aux = (-math.inf, "none", "", 0)  # last pose t, its source, gated-streak source, count
         self._events: list[list] = []  # [t, kind, payload, checkpoint, outcome]
         self._times: list[float] = []
+        self._n_applied = 0  # events[:n] are applied (have checkpoints), the rest are pending
         self._base = self._checkpoint()
         self._commands_t: list[float] = []
         self._commands_u: list = []
         self.corrections: deque[Correction] = deque(maxlen=2000)
-        self.accepted: dict[str, int] = {}
-        self.gated: dict[str, int] = {}
+        self._accepted: dict[str, int] = {}
+        self._gated: dict[str, int] = {}
         self.late_dropped = 0
         self.pushed_forward = 0
         self.relocks = 0
@@ -196,25 +201,42 @@ class Estimator:
     @property
     def active_source(self) -> str:
         """Source of the newest accepted pose if it is younger than ``tracking_timeout_s``."""
+        self._catch_up()
         t_pose, source = self._aux[0], self._aux[1]
         return source if self.t_filter - t_pose <= self.config.tracking_timeout_s else "none"
 
     @property
+    def accepted(self) -> dict[str, int]:
+        """Measurements applied, per source ("navdata", "world", "object", ...)."""
+        self._catch_up()
+        return self._accepted
+
+    @property
+    def gated(self) -> dict[str, int]:
+        """Measurements rejected by the Mahalanobis gate, per source."""
+        self._catch_up()
+        return self._gated
+
+    @property
     def floor_steps(self) -> int:
+        self._catch_up()
         return self.navdata_observer.altitude.floor_steps
 
     @property
     def kicks(self) -> int:
+        self._catch_up()
         return self.navdata_observer.altitude.kicks
 
     def state(self) -> StateEstimate:
         """The filter's latest estimate (at the capture time of the newest measurement)."""
+        self._catch_up()
         return StateEstimate(self.t_filter, self.ekf.x.copy(), self.ekf.P.copy(), self.active_source)
 
     def predict(self, t: float) -> StateEstimate:
         """The state at ``t`` (s; the autopilot asks for now + ``control_delay_s``) by prediction
         with the commands sent, from the newest measurement. The filter is not changed, unless it
         is more than ``max_lag_s`` behind ``t`` (then it is pushed forward, see the module doc)."""
+        self._catch_up()
         if t - self.t_filter > self.config.max_lag_s:
             self._push_forward(t - self.config.control_delay_s)
         cp = self._checkpoint()
@@ -230,6 +252,7 @@ class Estimator:
         self._advance(t)
         self._events.clear()
         self._times.clear()
+        self._n_applied = 0
         self._base = self._checkpoint()
         self.pushed_forward += 1
 
@@ -244,14 +267,13 @@ class Estimator:
         excess = len(self._commands_t) - self.config.max_commands
         if excess > 0:
             del self._commands_t[:excess], self._commands_u[:excess]
-        if t_eff < self.t_filter and self._events:
-            # A command acting in the already-filtered past (only with a control delay shorter
-            # than the navdata delay): re-filter from the measurement before it.
-            self._refilter_from(bisect.bisect_right(self._times, t_eff))
+        # A command acting in the already-filtered past (only with a control delay shorter than
+        # the navdata delay): the measurements after it are re-filtered.
+        self._n_applied = min(self._n_applied, bisect.bisect_right(self._times, t_eff))
 
     def add_navdata(self, sample: NavdataSample) -> None:
         """One navdata packet (capture time ``sample.t_capture``)."""
-        if self._z_from_altitude and sample.altitude > 0.0:
+        if self._z_from_altitude and sample.altitude > 0.0 and not self._events:
             x = self.ekf.x.copy()
             x[Z] = sample.altitude
             self.ekf.x = x
@@ -328,39 +350,51 @@ class Estimator:
 
     # ------------------------------------------------------------------ delayed fusion
     def _state_near(self, t: float) -> NDArray[np.float64]:
-        i = bisect.bisect_right(self._times, t)
+        """The state after the newest applied measurement at or before ``t`` (10,)."""
+        i = min(bisect.bisect_right(self._times, t), self._n_applied)
         if i == 0:
             return self._base[1]
         return self._events[i - 1][3][1]
 
     def _insert(self, event: list) -> None:
-        t = event[0]
-        if t >= self.t_filter:
-            self._events.append(event)
-            self._times.append(t)
-            self._apply(event)
-        else:
-            i = bisect.bisect_right(self._times, t)
-            if i == 0 and t < self._base[0]:
-                self.late_dropped += 1
-                return
-            self._events.insert(i, event)
-            self._times.insert(i, t)
-            self._refilter_from(i)
-        self._trim()
+        """Insert a measurement at its capture time; it is applied lazily by `_catch_up`.
 
-    def _refilter_from(self, i: int) -> None:
-        """Restore the checkpoint before event ``i`` and re-apply events ``i..``."""
-        self._restore(self._events[i - 1][3] if i > 0 else self._base)
-        for event in self._events[i:]:
+        Applying lazily (when the state is asked for) means a packet that arrived before an
+        older visual pose is usually filtered once, after the pose is in place, instead of
+        once on arrival and again in the re-filtering.
+        """
+        t = event[0]
+        newest = self._times[-1] if self._times else self._base[0]
+        if t < self._base[0] or t < newest - self.config.horizon_s:
+            self.late_dropped += 1
+            return
+        i = bisect.bisect_right(self._times, t)
+        self._events.insert(i, event)
+        self._times.insert(i, t)
+        if i < self._n_applied:
+            self._n_applied = i
+        if len(self._events) - self._n_applied > self.config.max_pending:
+            self._catch_up()
+
+    def _catch_up(self) -> None:
+        """Apply the pending measurements: restore the checkpoint before the first of them and
+        filter forward (re-filtering whatever an out-of-order measurement invalidated)."""
+        n = self._n_applied
+        if n == len(self._events):
+            return
+        self._restore(self._events[n - 1][3] if n > 0 else self._base)
+        for event in self._events[n:]:
             self._apply(event)
+        self._n_applied = len(self._events)
+        self._trim()
 
     def _trim(self) -> None:
         limit = self.t_filter - self.config.horizon_s
-        n = bisect.bisect_left(self._times, limit)
+        n = min(bisect.bisect_left(self._times, limit), self._n_applied)
         if n > 0:
             self._base = self._events[n - 1][3]
             del self._events[:n], self._times[:n]
+            self._n_applied -= n
             keep_from = bisect.bisect_right(self._commands_t, self._base[0]) - 1
             if keep_from > 0:
                 del self._commands_t[:keep_from], self._commands_u[:keep_from]
@@ -371,6 +405,14 @@ class Estimator:
         max_step = max_step or self.config.max_step_s
         times, commands = self._commands_t, self._commands_u
         t_now = self.t_filter
+        propagate = self.ekf.propagate
+        # Fast path (most navdata packets): one step, no command change inside it.
+        if t_now < t <= t_now + max_step:
+            i = bisect.bisect_right(times, t_now) - 1
+            if (i + 1 >= len(times) or times[i + 1] >= t) and (i < 0 or t <= times[i] + max_age):
+                propagate(commands[i] if i >= 0 else None, t - t_now)
+                self.t_filter = t
+                return
         while t_now < t - 1e-9:
             i = bisect.bisect_right(times, t_now) - 1
             seg_end = t
@@ -385,7 +427,7 @@ class Estimator:
             n = max(1, math.ceil((seg_end - t_now) / max_step - 1e-9))
             dt = (seg_end - t_now) / n
             for _ in range(n):
-                self.ekf.propagate(u, dt)
+                propagate(u, dt)
             t_now = seg_end
         self.t_filter = max(self.t_filter, t)
 
@@ -394,9 +436,9 @@ class Estimator:
         if old == outcome:
             return
         if old is not None:
-            table = self.accepted if old == "accepted" else self.gated
+            table = self._accepted if old == "accepted" else self._gated
             table[source] -= 1
-        table = self.accepted if outcome == "accepted" else self.gated
+        table = self._accepted if outcome == "accepted" else self._gated
         table[source] = table.get(source, 0) + 1
         event[4] = outcome
 
