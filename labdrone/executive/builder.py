@@ -266,6 +266,14 @@ class _Builder:
             chain = " -> ".join(stack + (tree_id,))
             self.fail(el, f"SubTree cycle: {chain}")
             return self._placeholder(el, f"SubTree:{tree_id}", "Action", name, attrs, [], conditions, scope, skip)
+        model = self.doc.models.get(tree_id)
+        if model is not None and model.kind == "SubTree":
+            declared = {p.name for p in model.ports}
+            for port in attrs:
+                if port not in declared:
+                    self.fail(el, f"SubTree {tree_id!r} has no port {port!r} in its TreeNodesModel at "
+                                  f"{model.file}:{model.line} (its ports: {', '.join(sorted(declared)) or 'none'})"
+                                  f"{closest_names(port, declared)}")
         remap: dict[str, str] = {}
         literals: dict[str, str] = {}
         for port, text in attrs.items():

@@ -2,6 +2,7 @@
 
 import json
 import os
+import shutil
 from xml.parsers import expat
 
 import pytest
@@ -49,7 +50,7 @@ def test_stub_unknown_keeps_structure(services):
     assert len(tree.placeholders) == 17
 
 
-def test_groot_project_uses_models_includes_and_subtrees(services):
+def test_groot_project_uses_models_includes_and_subtrees(services, tmp_path):
     """The Groot2 project needs --tree; models give placeholder kinds and check attributes."""
     path = os.path.join(DATA, "groot2_project.xml")
     with pytest.raises(TreeError, match="choose one with --tree"):
@@ -57,15 +58,15 @@ def test_groot_project_uses_models_includes_and_subtrees(services):
     tree = load_tree(path, services=services, stub_unknown=True, tree_id="MainTree")
     ids = {o.node_id for o in tree.placeholders}
     assert ids == {"IsGripperReady", "DetectPart", "MoveArm", "CloseGripper", "OpenGripper"}
-    bad = open(path).read().replace('speed="0.4"', 'sped="0.4"')
-    other = os.path.join(os.path.dirname(path), "_tmp_groot_bad.xml")
-    try:
-        with open(other, "w") as fh:
-            fh.write(bad)
-        with pytest.raises(TreeError, match="'sped' is not a port of MoveArm"):
-            load_tree(other, services=services, stub_unknown=True, tree_id="MainTree")
-    finally:
-        os.remove(other)
+    for wrong, message in (('speed="0.4"', "'sped' is not a port of MoveArm"),
+                           ('grasp_force="12.5"', "SubTree 'PickPart' has no port 'grasp_forse'")):
+        copy = tmp_path / wrong.split("=")[0]
+        shutil.copytree(DATA, copy)  # the include is relative: keep lib/ beside the edited file
+        edited = copy / "groot2_project.xml"
+        edited.write_text(edited.read_text().replace(
+            wrong, wrong.replace("speed", "sped").replace("grasp_force", "grasp_forse")))
+        with pytest.raises(TreeError, match=message):
+            load_tree(edited, services=services, stub_unknown=True, tree_id="MainTree")
 
 
 def test_crossdoor_conditions_and_root_reference(services):
