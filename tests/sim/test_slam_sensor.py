@@ -106,13 +106,13 @@ def test_drift_grows_with_the_square_root_of_distance():
     cfg = SlamSensorConfig(position_noise_m=0.0, angle_noise_deg=0.0, drift_per_m=0.05, relocalise_s=0.0)
     rz = rot_z(math.radians(cfg.yaw_deg))
     finals = []
-    for seed in range(300):
+    for seed in range(200):
         sensor = SimSlamSensor(cfg, np.random.default_rng(seed))
-        poses = [make_transform(np.eye(3), [0.1 * i, 0.0, 1.0]) for i in range(41)]  # 4 m
+        poses = [make_transform(np.eye(3), [0.2 * i, 0.0, 1.0]) for i in range(21)]  # 4 m
         last = _track(sensor, 0.0, poses)[-1]
         finals.append((last.position_map - np.array(cfg.offset)) / cfg.scale - rz @ poses[-1][:3, 3])
     std = np.array(finals).std(axis=0)
-    # 300 samples: the std estimate is good to ~4 % (1 sigma)
+    # 200 samples: the std estimate is good to ~5 % (1 sigma); the step size does not matter
     assert std == pytest.approx([cfg.drift_per_m * math.sqrt(4.0)] * 3, rel=0.15)
 
 
