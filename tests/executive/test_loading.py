@@ -2,7 +2,7 @@
 
 import pytest
 
-from labdrone.executive.builder import build_tree, load_tree
+from labdrone.executive.builder import load_tree
 from labdrone.executive.errors import TreeError
 from labdrone.executive.registry import Services
 from labdrone.executive.xmldoc import load_document
