@@ -7,6 +7,7 @@ This is the one wall-clock test: MAVProxy runs in real time.
 
 from __future__ import annotations
 
+import hashlib
 import os
 import shutil
 import socket
@@ -112,3 +113,53 @@ def test_mavproxy_detects_the_vehicle_and_prints_stage_statustexts(tmp_path):
     assert "Mode IDLE" in text and ("DETECT>" in text or "Mode DETECT" in text), text[-2000:]
     assert "STABILIZE" not in text and "ALT_HOLD" not in text
     assert "fence breach" not in text
+
+
+@pytest.mark.parametrize("mavproxy_signs", [True, False])
+def test_mavproxy_and_a_signing_vehicle(tmp_path, mavproxy_signs):
+    """Signing key on: MAVProxy with ``signing setup <pass>`` is heard; one without is refused,
+    and in both cases it still receives the (signed) telemetry and detects the vehicle."""
+    exe = find_mavproxy()
+    if exe is None:
+        pytest.skip("MAVProxy not found ($LABDRONE_MAVPROXY, /work/mavproxy-venv, PATH); see docs/mavlink.md")
+    passphrase = "labdrone-lab-key"  # one word: MAVProxy takes the first argument
+    home = tmp_path / "home"
+    install_custom_mode_map(home / ".pymavlink")
+    port = _free_udp_port()
+    argv = [exe, f"--master=udpin:127.0.0.1:{port}", "--daemon", "--non-interactive", f"--state-basedir={tmp_path}"]
+    if mavproxy_signs:
+        argv.append(f"--cmd=signing setup {passphrase}")
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                            text=True, env={**os.environ, "HOME": str(home)}, cwd=tmp_path)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    clock = MonotonicClock()
+    key = hashlib.sha256(passphrase.encode()).digest()  # MAVProxy's key derivation
+    bridge = MavlinkBridge(clock, options=BridgeOptions(url=f"udpout:127.0.0.1:{port}", signing_key=key))
+    try:
+        deadline = time.monotonic() + 40.0
+        while time.monotonic() < deadline:
+            st = bridge.stats()
+            heard = st.rx_packets > 0 or st.rx_unsigned_refused > 0
+            if "Detected vehicle 1:1" in "".join(lines) and heard and st.rx_packets + st.rx_unsigned_refused >= 3:
+                break
+            t = clock.now()
+            bridge.publish(VehicleSnapshot(t=t, estimate=StateEstimate(t, np.zeros(10), np.eye(10) * 0.01, "world"),
+                                           stage=Stage(0, "IDLE")))
+            bridge.poll_commands()
+            time.sleep(1 / 30)
+        st = bridge.stats()
+    finally:
+        bridge.close()
+        proc.terminate()
+        try:
+            proc.wait(timeout=10)
+        except subprocess.TimeoutExpired:
+            proc.kill()
+        reader.join(timeout=5)
+    assert "Detected vehicle 1:1" in "".join(lines)  # our signed frames reach it either way
+    if mavproxy_signs:
+        assert st.rx_packets >= 3 and st.rx_unsigned_refused == 0
+    else:
+        assert st.rx_packets == 0 and st.rx_unsigned_refused >= 3
