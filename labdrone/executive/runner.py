@@ -187,10 +187,13 @@ class Runner:
             airborne = latest is None or (latest.control_state.airborne
                                           and latest.control_state != ControlState.LANDING)
             if airborne:
-                drone.land()
-                landed = True
+                try:
+                    drone.land()
+                    landed = True
+                except Exception as exc:  # noqa: BLE001 - report it; an emergency cut-out would drop the drone
+                    reason = f"{reason}; failsafe land() failed: {type(exc).__name__}: {exc}"
                 if self.record is not None:
-                    self.record.event(t, "failsafe", action="land", reason=reason)
+                    self.record.event(t, "failsafe", action="land", reason=reason, ok=landed)
         if self.record is not None:
             self.record.event(t, "stop", reason=reason, status=status.name, ticks=ticks, overruns=overruns)
         return RunResult(status, reason, ticks, t, landed, overruns)

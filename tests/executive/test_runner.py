@@ -126,3 +126,16 @@ def test_wall_clock_runner_skips_missed_slots(build):
     assert all(g == pytest.approx(0.1) or g > 0.2 for g in gaps)  # on the 0.1 s grid, or a skip
     assert all(abs(t / 0.1 - round(t / 0.1)) < 1e-6 for t in times)  # every tick on a slot
     assert result.ticks == len(times) < 21  # slots skipped, not burst through
+
+
+def test_failing_land_call_is_reported_not_raised(build, services):
+    """If the failsafe's land() itself raises (link down), the run still ends with a result saying so."""
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>')
+    drone = services.drone
+
+    def broken_land():
+        raise ConnectionError("link down")
+    drone.land = broken_land
+    result = Runner(tree.root, services=services, max_time=4.0).run()
+    assert not result.landed_by_failsafe
+    assert result.reason == "max_time; failsafe land() failed: ConnectionError: link down"
