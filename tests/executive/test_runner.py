@@ -7,7 +7,8 @@ import pytest
 from py_trees.common import Status
 
 from labdrone.behaviours.navdata import NavdataCache
-from labdrone.executive.clock import WallClock
+from labdrone.drone.stub import StubDrone
+from labdrone.executive.clock import SimClock, WallClock
 from labdrone.executive.record import FlightRecord
 from labdrone.executive.registry import Services
 from labdrone.executive.run_command import _run_with_signals
@@ -45,13 +46,15 @@ def test_request_stop_and_hook_exception_end_in_landing(build, services):
     runner.before_tick.append(lambda t: runner.request_stop("SIGINT") if t >= 3.0 else None)
     result = runner.run()
     assert result.reason == "stopped: SIGINT" and result.landed_by_failsafe
-    tree = build('<Hover duration="60"/>')
+    fresh = Services(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=fresh)
 
     def boom(t):
-        if t > 0.5:
+        if t >= 3.0:
             raise RuntimeError("estimator diverged")
-    result = Runner(tree.root, services=services, before_tick=[boom]).run()
+    result = Runner(tree.root, services=fresh, before_tick=[boom]).run()
     assert result.reason == "exception: RuntimeError: estimator diverged" and result.landed_by_failsafe
+    assert result.t_end == pytest.approx(3.0, abs=1 / 30 + 1e-9) and fresh.drone.calls("land")
 
 
 def test_landed_drone_is_not_told_to_land_again(build, services):
