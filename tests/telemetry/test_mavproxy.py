@@ -163,3 +163,54 @@ def test_mavproxy_and_a_signing_vehicle(tmp_path, mavproxy_signs):
         assert st.rx_packets >= 3 and st.rx_unsigned_refused == 0
     else:
         assert st.rx_packets == 0 and st.rx_unsigned_refused >= 3
+
+
+def test_a_command_typed_in_mavproxy_reaches_the_mission_and_is_acknowledged(tmp_path):
+    """``long MISSION_START 1`` at MAVProxy's prompt: poll_commands yields it; MAVProxy prints
+    IN_PROGRESS, then ACCEPTED once the snapshot shows the tree took off for instrument 1."""
+    exe = find_mavproxy()
+    if exe is None:
+        pytest.skip("MAVProxy not found ($LABDRONE_MAVPROXY, /work/mavproxy-venv, PATH); see docs/mavlink.md")
+    home = tmp_path / "home"
+    install_custom_mode_map(home / ".pymavlink")
+    port = _free_udp_port()
+    # Interactive (no --daemon): MAVProxy reads its commands from our pipe.
+    proc = subprocess.Popen([exe, f"--master=udpin:127.0.0.1:{port}", f"--state-basedir={tmp_path}"],
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, stdin=subprocess.PIPE, text=True,
+                            env={**os.environ, "HOME": str(home)}, cwd=tmp_path)
+    lines: list[str] = []
+    reader = threading.Thread(target=lambda: lines.extend(iter(proc.stdout.readline, "")), daemon=True)
+    reader.start()
+    clock = MonotonicClock()
+    bridge = MavlinkBridge(clock, options=BridgeOptions(url=f"udpout:127.0.0.1:{port}"))
+    stage, landed, instrument = Stage(0, "IDLE"), LandedState.ON_GROUND, -1
+    received = []
+    detected_at, typed = None, False
+    try:
+        deadline = time.monotonic() + 40.0
+        while time.monotonic() < deadline and "MISSION_START: ACCEPTED" not in "".join(lines):
+            t = clock.now()
+            bridge.publish(VehicleSnapshot(t=t, estimate=StateEstimate(t, np.zeros(10), np.eye(10) * 0.01, "world"),
+                                           stage=stage, landed=landed, instrument=instrument))
+            for command in bridge.poll_commands():  # the executive's side: into the blackboard...
+                received.append(command)
+                # ...and the tree acts on it a few ticks later.
+                stage, landed, instrument = Stage(1, "INITIALISE"), LandedState.TAKEOFF, command.params["instrument"]
+            if detected_at is None and "Detected vehicle 1:1" in "".join(lines):
+                detected_at = t
+            if not typed and detected_at is not None and t - detected_at > 0.5:  # MAVProxy knows our address
+                proc.stdin.write("long MISSION_START 1\n")
+                proc.stdin.flush()
+                typed = True
+            time.sleep(1 / 30)
+    finally:
+        bridge.close()
+        proc.kill()  # interactive MAVProxy ignores SIGTERM
+        proc.wait(timeout=10)
+        reader.join(timeout=5)
+    text = "".join(lines)
+    assert [(c.kind.value, dict(c.params)) for c in received] == [("mission_start", {"instrument": 1})], text[-2000:]
+    assert "Got COMMAND_ACK: MISSION_START: IN_PROGRESS" in text, text[-2000:]
+    assert "Got COMMAND_ACK: MISSION_START: ACCEPTED" in text, text[-2000:]
+    assert text.index("MISSION_START: IN_PROGRESS") < text.index("AP: Stage INITIALISE (1)") < text.index(
+        "MISSION_START: ACCEPTED")
