@@ -138,6 +138,7 @@ class CommandLinkConfig:
     jitter_s: float = 0.01
     loss: float = 0.02
     watchdog_s: float = 0.05  # no command for longer sets the com-watchdog bit
+    hover_after_s: float = 0.25  # silence after which the firmware stops obeying the last PCMD: hover
     lost_s: float = 2.0  # then the drone counts the link lost and lands
     outages: tuple[OutageConfig, ...] = ()
 
@@ -288,6 +289,7 @@ def parse_sim_config(r: "TableReader") -> SimConfig:
         jitter_s=_nonneg(c, "jitter_s", cd.jitter_s, 0.5),
         loss=_prob(c, "loss", cd.loss),
         watchdog_s=_pos(c, "watchdog_s", cd.watchdog_s, 1.0),
+        hover_after_s=_pos(c, "hover_after_s", cd.hover_after_s, 10.0),
         lost_s=_pos(c, "lost_s", cd.lost_s, 60.0),
         outages=tuple(outages),
     )

@@ -4,8 +4,9 @@ the hover velocity hold, take-off/landing sequences, com watchdog, battery and e
 States follow ``ctrl_state`` of the real firmware (reference/ardrone2-protocol.md): LANDED,
 TAKING_OFF, HOVERING (PCMD hover flag), FLYING (progressive PCMD), LANDING; an emergency cuts the
 motors from any state, the body falls and ends LANDED with the EMERGENCY bit set until
-`Firmware.reset_emergency`. The com watchdog (no command for ``watchdog_s``) makes the drone hover
-and sets COM_WATCHDOG; after ``lost_s`` it sets COM_LOST and lands, as the real one does.
+`Firmware.reset_emergency`. The com watchdog: no command for ``watchdog_s`` sets COM_WATCHDOG (a
+single lost 30 Hz packet can flicker it, as on the real drone); after ``hover_after_s`` the drone
+stops obeying the last PCMD and hovers; after ``lost_s`` it sets COM_LOST and lands.
 
 What it does not model: the firmware's ultrasound altitude hold (gaz = 0 holds the climb rate at
 zero, it does not follow the floor), flips, magnetometer modes.
@@ -154,7 +155,7 @@ class Firmware:
             self.last_event = "battery empty: landing"
             return self._hold(velocity_estimate, vz=-self.dyn.landing_descent_m_s)
         cmd = self.command
-        if cmd.hover or silent > self.link.watchdog_s:
+        if cmd.hover or silent > self.link.hover_after_s:
             return self._hold(velocity_estimate, vz=0.0)
         lim = self.limits
         roll, pitch = cmd.roll * lim.euler_angle_max, cmd.pitch * lim.euler_angle_max

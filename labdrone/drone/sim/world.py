@@ -236,7 +236,9 @@ class Scene:
         if top is not None:
             return self._top_contrast[top.name]
         pad = self.lab.pad
-        if abs(x - pad.center_m[0]) < pad.size_m / 2 and abs(y - pad.center_m[1]) < pad.size_m / 2:
+        c, s = math.cos(math.radians(pad.yaw_deg)), math.sin(math.radians(pad.yaw_deg))
+        dx, dy = x - pad.center_m[0], y - pad.center_m[1]
+        if abs(c * dx + s * dy) < pad.size_m / 2 and abs(-s * dx + c * dy) < pad.size_m / 2:
             return self._pad_contrast
         x0 = self.lab.room.x_range_m[0]
         y1 = self.lab.room.y_range_m[1]
