@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import os
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from py_trees.behaviour import Behaviour
@@ -35,8 +36,8 @@ EXPLICIT_KINDS = ("Action", "Condition", "Control", "Decorator")
 CONDITION_ATTRS = PRE_CONDITIONS + POST_CONDITIONS
 _FALLBACKS = ("Fallback", "ReactiveFallback")
 _MAX_DEPTH = 200
-_FIELD = {"_failureIf": "failure_if", "_successIf": "success_if", "_skipIf": "skip_if", "_while": "while_",
-          "_onSuccess": "on_success", "_onFailure": "on_failure", "_onHalted": "on_halted", "_post": "post"}
+_FIELD = MappingProxyType({"_failureIf": "failure_if", "_successIf": "success_if", "_skipIf": "skip_if", "_while": "while_",
+                           "_onSuccess": "on_success", "_onFailure": "on_failure", "_onHalted": "on_halted", "_post": "post"})
 
 
 @dataclass(frozen=True)

@@ -13,17 +13,19 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
+from collections.abc import Mapping
+from types import MappingProxyType
 
 __all__ = ["COMMANDS", "main"]
 
 # name -> (module, one-line help)
-COMMANDS: dict[str, tuple[str, str]] = {
+COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "run": ("labdrone.executive.run_command", "fly a mission tree (stub drone by default)"),
     "validate": ("labdrone.executive.validate_command", "check tree files without running them"),
     "show": ("labdrone.executive.show_command", "print a tree; write it as dot or SVG"),
     "nodes": ("labdrone.executive.nodes_command", "list the registered nodes; write a Groot2 TreeNodesModel"),
     "tune": ("labdrone.autopilot.tune_command", "analyse and check the autopilot loops"),
-}
+})
 
 
 def _parser() -> argparse.ArgumentParser:

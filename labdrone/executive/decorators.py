@@ -21,6 +21,7 @@ cannot use):
 from __future__ import annotations
 
 import typing
+from types import MappingProxyType
 
 import py_trees
 from py_trees.behaviour import Behaviour
@@ -200,7 +201,7 @@ class Precondition(py_trees.decorators.Decorator):
     """BT.CPP ``Precondition``: when the node starts, tick the child if the script ``if`` is true,
     else return ``else`` (FAILURE by default) without ticking it; a running child is not re-checked."""
 
-    _ELSE = {"SUCCESS": Status.SUCCESS, "FAILURE": Status.FAILURE, "RUNNING": Status.RUNNING}
+    _ELSE = MappingProxyType({"SUCCESS": Status.SUCCESS, "FAILURE": Status.FAILURE, "RUNNING": Status.RUNNING})
 
     def __init__(self, name: str, child: Behaviour, *, ports: PortValues, skip: Status):
         super().__init__(name=name, child=child)

@@ -6,6 +6,8 @@ Groot2 and left out. Port types are written with the C++ names Groot2 displays.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+from types import MappingProxyType
 from xml.sax.saxutils import escape, quoteattr
 
 from .leaves import BUILTIN_LEAVES
@@ -13,7 +15,7 @@ from .registry import NodeRegistry
 
 __all__ = ["BTCPP_TYPE_NAMES", "tree_nodes_model_xml"]
 
-BTCPP_TYPE_NAMES: dict[str, str] = {
+BTCPP_TYPE_NAMES: Mapping[str, str] = MappingProxyType({
     "float": "double",
     "int": "int",
     "bool": "bool",
@@ -22,9 +24,9 @@ BTCPP_TYPE_NAMES: dict[str, str] = {
     "duration": "double",
     "msec": "unsigned int",
     "any": "AnyTypeAllowed",
-}
+})
 
-_TAGS = {"input": "input_port", "output": "output_port", "inout": "inout_port"}
+_TAGS = MappingProxyType({"input": "input_port", "output": "output_port", "inout": "inout_port"})
 
 
 def tree_nodes_model_xml(registry: NodeRegistry) -> str:

@@ -12,8 +12,9 @@ per-tick work to ``before_tick`` / ``after_tick`` (the runner drains navdata its
 from __future__ import annotations
 
 import importlib
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
+from types import MappingProxyType
 from typing import Any
 
 from labdrone.behaviours.navdata import NavdataCache
@@ -60,11 +61,11 @@ class DroneChoice:
     needs_lab: bool
 
 
-DRONES: dict[str, DroneChoice] = {
+DRONES: Mapping[str, DroneChoice] = MappingProxyType({
     "stub": DroneChoice(_stub, simulated=True, needs_lab=False),
     "sim": DroneChoice(_sim, simulated=True, needs_lab=True),
     "ardrone": DroneChoice(_ardrone, simulated=False, needs_lab=True),
-}
+})
 DEFAULT_DRONE = "stub"
 
 
