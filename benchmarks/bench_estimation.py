@@ -9,7 +9,11 @@ Usage: ``python benchmarks/bench_estimation.py [--json] [--minutes M]``
   newest navdata, i.e. re-filtering 30 buffered 200 Hz packets, median.
 - ``replay_realtime_factor``: a synthetic flight (200 Hz navdata, 30 Hz world visual poses, 30 Hz
   commands, tum delays, map scale estimated on the fly) fed in arrival order with a 30 Hz
-  ``predict(now + control delay)``: flight seconds per wall-clock second.
+  ``predict(now + control delay)``: flight seconds per second of CPU time of this process.
+
+Times are CPU time of this process (``time.process_time``), not wall time: the development
+machine is shared, and wall time there measures the neighbours. The wall time of the replay is
+printed too.
 """
 
 from __future__ import annotations
@@ -38,10 +42,10 @@ Q_TRUTH = ProcessNoise(accel_xy=0.1, accel_z=0.1, tilt=0.01, yaw_accel=0.1)
 def _median_us(fn, *, repeats: int, number: int) -> float:
     samples = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(number):
             fn()
-        samples.append((time.perf_counter() - t0) / number * 1e6)
+        samples.append((time.process_time() - t0) / number * 1e6)
     return statistics.median(samples)
 
 
@@ -100,12 +104,13 @@ def bench_delayed_visual() -> tuple[float, int]:
     est.state()  # everything buffered is applied: the pose below forces a re-filter
     n_buffered = sum(1 for tt in est._times if tt > late.t_capture)
     samples = []
-    for _ in range(40):
-        trial = copy.deepcopy(est)
-        t0 = time.perf_counter()
-        trial.add_visual_pose(late)
-        trial.state()
-        samples.append((time.perf_counter() - t0) * 1e6)
+    trials = [copy.deepcopy(est) for _ in range(60)]
+    for i in range(0, 60, 10):  # 10 updates per CPU-time sample (the clock's resolution)
+        t0 = time.process_time()
+        for trial in trials[i:i + 10]:
+            trial.add_visual_pose(late)
+            trial.state()
+        samples.append((time.process_time() - t0) / 10 * 1e6)
     if trial.accepted.get("world", 0) != est.accepted.get("world", 0) + 1:
         raise RuntimeError("bench_delayed_visual: the delayed pose was not applied")
     return statistics.median(samples), n_buffered
@@ -128,16 +133,16 @@ def bench_replay(minutes: float) -> tuple[float, float, dict]:
     t_gen = time.perf_counter() - t0
     est = Estimator(noise=fl.sensor_noise.measurement_noise(), process_noise=Q_TRUTH, frames_to_align=10)
     est.reset(position=np.array(script.start[:3]), yaw=script.start[3])
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     res = replay(fl, est)
-    wall = time.perf_counter() - t0
+    wall, cpu = time.perf_counter() - t0, time.process_time() - c0
     truth = np.array([fl.truth_at(tt + 0.1) for tt in res.t])
     err = np.linalg.norm(res.predicted[:, :3] - truth[:, :3], axis=1)
     info = {"scale_rel_error": est.map_scale.scale / script.map_scale - 1.0,
             "position_rmse_m": float(np.sqrt(np.mean(err[res.t > 30.0] ** 2))),
             "world_poses_accepted": est.accepted.get("world", 0),
-            "navdata_accepted": est.accepted.get("navdata", 0), "generation_s": t_gen}
-    return duration / wall, wall, info
+            "navdata_accepted": est.accepted.get("navdata", 0), "generation_s": t_gen, "wall_s": wall}
+    return duration / cpu, cpu, info
 
 
 def main() -> None:
@@ -147,7 +152,7 @@ def main() -> None:
     args = parser.parse_args()
     step_us, filterpy_us = bench_step()
     delayed_us, n_buffered = bench_delayed_visual()
-    factor, wall, info = bench_replay(args.minutes)
+    factor, cpu, info = bench_replay(args.minutes)
     figures = {
         "step_us": round(step_us, 2),
         "filterpy_step_us": round(filterpy_us, 2),
@@ -155,7 +160,8 @@ def main() -> None:
         "delayed_visual_update_us": round(delayed_us, 1),
         "delayed_visual_refiltered_packets": n_buffered,
         "replay_minutes": args.minutes,
-        "replay_wall_s": round(wall, 2),
+        "replay_cpu_s": round(cpu, 2),
+        "replay_wall_s": round(info["wall_s"], 2),
         "replay_realtime_factor": round(factor, 1),
         "replay_position_rmse_m": round(info["position_rmse_m"], 4),
         "replay_scale_rel_error": round(info["scale_rel_error"], 5),
@@ -163,12 +169,12 @@ def main() -> None:
     if args.json:
         print(json.dumps(figures))
         return
-    print(f"EKF navdata step (predict + 6-row gated Joseph update): {step_us:8.1f} us (median)")
-    print(f"filterpy ExtendedKalmanFilter predict + update (10x6):  {filterpy_us:8.1f} us (median)")
+    print(f"EKF navdata step (predict + 6-row gated Joseph update): {step_us:8.1f} us CPU (median)")
+    print(f"filterpy ExtendedKalmanFilter predict + update (10x6):  {filterpy_us:8.1f} us CPU (median)")
     print(f"delayed visual update, 150 ms of 200 Hz navdata ({n_buffered} packets) re-filtered: "
-          f"{delayed_us:8.1f} us (median)")
-    print(f"replay of a {args.minutes:g}-minute flight: {wall:.2f} s wall = {factor:.1f}x real time "
-          f"(generation {info['generation_s']:.1f} s, not counted)")
+          f"{delayed_us:8.1f} us CPU (median)")
+    print(f"replay of a {args.minutes:g}-minute flight: {cpu:.2f} s CPU = {factor:.1f}x real time "
+          f"({info['wall_s']:.2f} s wall; generation {info['generation_s']:.1f} s, not counted)")
     print(f"  position RMSE {info['position_rmse_m']:.3f} m, map scale error {100 * info['scale_rel_error']:+.2f} %, "
           f"{info['world_poses_accepted']} world poses, {info['navdata_accepted']} navdata packets")
 

@@ -34,6 +34,16 @@ __all__ = ["CorrectionResult", "DroneEkf", "gate_threshold"]
 
 _TWO_PI = 2.0 * math.pi
 
+try:  # numpy's own inverse gufunc, without np.linalg.inv's per-call wrapping (~4 us of 8 here)
+    from numpy.linalg import _umath_linalg
+
+    def _inv_spd(S: NDArray[np.float64]) -> NDArray[np.float64]:
+        # S = H P H' + R is SPD; a numerically singular S gives non-finite entries, which the
+        # gate (`not d2 <= threshold`) rejects.
+        return _umath_linalg.inv(S, signature="d->d")
+except ImportError:  # pragma: no cover - other numpy layouts
+    _inv_spd = np.linalg.inv
+
 
 def gate_threshold(dof: int, probability: float) -> float:
     """Squared Mahalanobis distance below which a ``dof``-dimensional innovation is accepted."""
@@ -154,10 +164,10 @@ class DroneEkf(ExtendedKalmanFilter):
         S = PHT[index] + R
         # S is small (m <= 6) and SPD: its explicit inverse is cheaper here than a solve and
         # as accurate (numpy.linalg.solve costs ~10 us of call overhead per use).
-        S_inv = np.linalg.inv(S)
+        S_inv = _inv_spd(S)
         d2 = float(y.dot(S_inv).dot(y))
         dof = y.shape[0]
-        if gate and not d2 <= self._gates[dof - 1]:
+        if not math.isfinite(d2) or (gate and not d2 <= self._gates[dof - 1]):
             return CorrectionResult(False, d2, dof)
         K = PHT.dot(S_inv)  # K = P H' S^-1
         self.y, self.S, self.K = y, S, K

@@ -34,6 +34,15 @@ import numpy as np
 __all__ = ["ScaleSample", "MapScaleEstimator", "closed_form_scale"]
 
 
+def _scale_from_sums(s_vv, s_mm, s_vm, sigma_v: float, sigma_m: float):
+    """eq. 3.11 from the three sums (scalars or arrays of them); nan where s_vm = 0."""
+    d = s_vv - s_mm
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # eq. 3.11 (with s_vv under the root, the thesis' s_xx being a typo)
+        return (d + np.copysign(np.sqrt(d * d + 4.0 * s_vm * s_vm), s_vm)) / (
+            2.0 * sigma_m / sigma_v * s_vm)
+
+
 def closed_form_scale(dz_v: np.ndarray, dz_m: np.ndarray, *, sigma_v: float, sigma_m: float) -> float:
     """Maximum-likelihood map scale (map units per metre) of paired displacements (thesis eq. 3.11).
 
@@ -56,10 +65,7 @@ def closed_form_scale(dz_v: np.ndarray, dz_m: np.ndarray, *, sigma_v: float, sig
     s_vm = sigma_m * sigma_v * float(dz_v @ dz_m)
     if s_vm == 0.0:
         return math.nan
-    d = s_vv - s_mm
-    # eq. 3.11 (with s_vv under the root, the thesis' s_xx being a typo)
-    return (d + math.copysign(math.sqrt(d * d + 4.0 * s_vm * s_vm), s_vm)) / (
-        2.0 * sigma_m / sigma_v * s_vm)
+    return float(_scale_from_sums(s_vv, s_mm, s_vm, sigma_v, sigma_m))
 
 
 @dataclass(frozen=True)
@@ -235,9 +241,10 @@ class MapScaleEstimator:
         if n < 3:
             self.accuracy = math.inf
             return
-        # Jackknife standard error of lam, relative.
-        loo = np.array([closed_form_scale(np.delete(dz_v, i), np.delete(dz_m, i),
-                                          sigma_v=self.sigma_visual, sigma_m=self.sigma_metric)
-                        for i in range(n)])
+        # Jackknife standard error of lam, relative; leave-one-out sums in one pass.
+        sv2, sm2, svm = self.sigma_metric**2, self.sigma_visual**2, self.sigma_metric * self.sigma_visual
+        t_vv, t_mm, t_vm = dz_v * dz_v, dz_m * dz_m, dz_v * dz_m
+        loo = _scale_from_sums(sv2 * (t_vv.sum() - t_vv), sm2 * (t_mm.sum() - t_mm),
+                               svm * (t_vm.sum() - t_vm), self.sigma_visual, self.sigma_metric)
         var = (n - 1) / n * float(np.sum((loo - loo.mean()) ** 2))
         self.accuracy = math.sqrt(var) / lam

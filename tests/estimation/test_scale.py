@@ -97,3 +97,17 @@ def test_tracking_loss_drops_the_interval():
     est.add_visual(10.0, math.nan, False)
     est.add_visual(10.05, 2.0, True)
     assert est.rejected["tracking"] == 1
+
+
+def test_accuracy_is_the_jackknife_of_the_closed_form():
+    """`accuracy` equals a brute-force leave-one-out jackknife of eq. 3.11, relative to lam."""
+    est = MapScaleEstimator()
+    _manoeuvre(est, 2.2, seconds=30.0)
+    dz_v = np.array([s.dz_visual for s in est.samples])
+    dz_m = np.array([s.dz_metric for s in est.samples])
+    n = len(dz_v)
+    loo = np.array([closed_form_scale(np.delete(dz_v, i), np.delete(dz_m, i), sigma_v=0.2, sigma_m=0.01)
+                    for i in range(n)])
+    jack = math.sqrt((n - 1) / n * np.sum((loo - loo.mean()) ** 2))
+    assert est.kept == n
+    assert est.accuracy == pytest.approx(jack / est.scale, rel=1e-9)
