@@ -11,7 +11,10 @@ what makes it fast and robust on a 640x360 frame:
   large displacements, the finest level gives the sub-pixel fit.
 
 Pixels of the object that fall outside the image are ignored (``findTransformECC`` warps the
-input's validity mask with the homography), so a partially visible object still aligns.
+input's validity mask with the homography), so a partially visible object still aligns. A
+template's dynamic regions (`Template.mask`: an instrument's screen) are left out of the fit
+(``cv2.findTransformECCWithMask``): a live trace the template does not show biases the fit by
+1-2 px otherwise.
 """
 
 from __future__ import annotations
@@ -54,12 +57,15 @@ class EccResult:
         Enhanced correlation coefficient of the finest level, in [-1, 1] (0 when not converged).
     reason : str
         Why it failed, empty on success.
+    inlier_fraction : float
+        Share of the template's fixed pixels kept by the robust refit (1 without it).
     """
 
     converged: bool
     homography: NDArray[np.float64]
     correlation: float
     reason: str = ""
+    inlier_fraction: float = 1.0
 
 
 class EccAligner:
@@ -83,6 +89,14 @@ class EccAligner:
         Image crop margin around the predicted quadrilateral, as a fraction of its size.
     min_level_width_px : int
         Narrowest template width at which a level is still run (px).
+    robust_below : float
+        In ``align(..., robust=True)``, the ECC correlation below which the outlier refit runs.
+    robust_min_correlation : float
+        ECC correlation (over the kept pixels) a robust refit needs, else alignment fails.
+    mask_min_width_px : int
+        The template's dynamic regions are masked out of the finest level only from this template
+        width up (px): on a small view the screen's bezel and grid carry more than its trace
+        biases (measured: 3 m error 16 cm masked, 12 cm unmasked for the oscilloscope).
     """
 
     def __init__(
@@ -95,6 +109,10 @@ class EccAligner:
         epsilon: float = 1e-4,
         margin: float = 0.25,
         min_level_width_px: int = 24,
+        robust_below: float = 0.85,
+        robust_min_correlation: float = 0.8,
+        mask_min_width_px: int = 120,
+        oversample: float = 1.5,
     ) -> None:
         if levels < 1 or len(iterations) < levels:
             raise ValueError(
@@ -113,54 +131,134 @@ class EccAligner:
         self.epsilon = float(epsilon)
         self.margin = float(margin)
         self.min_level_width_px = int(min_level_width_px)
+        self.robust_below = float(robust_below)
+        self.robust_min_correlation = float(robust_min_correlation)
+        self.mask_min_width_px = int(mask_min_width_px)
+        self.oversample = float(oversample)
         # Template copies by width, built on first use (a per-instance cache, not module state).
-        self._templates: dict[int, NDArray[np.uint8]] = {}
+        self._templates: dict[int, Template] = {}
+
+    def _level_template(self, width_px: int) -> Template:
+        width_px = int(min(width_px, self.template.width_px))
+        small = self._templates.get(width_px)
+        if small is None:
+            small = self.template if width_px == self.template.width_px else self.template.resized(width_px)
+            self._templates[width_px] = small
+        return small
 
     def _template_at(self, width_px: int) -> tuple[NDArray[np.uint8], NDArray[np.float64]]:
-        """(template image float32, map full-template px -> this copy's px)."""
-        width_px = int(min(width_px, self.template.width_px))
-        img = self._templates.get(width_px)
-        if img is None:
-            if width_px == self.template.width_px:
-                small = self.template.image
-            else:
-                h = max(8, int(round(width_px * self.template.height_px / self.template.width_px)))
-                small = cv2.resize(self.template.image, (width_px, h), interpolation=cv2.INTER_AREA)
-            img = np.ascontiguousarray(small)
-            self._templates[width_px] = img
-        sx = img.shape[1] / self.template.width_px
-        sy = img.shape[0] / self.template.height_px
-        return img, pixel_scaling(sx, sy)
+        """(template image, map full-template px -> this copy's px)."""
+        small = self._level_template(width_px)
+        sx = small.width_px / self.template.width_px
+        sy = small.height_px / self.template.height_px
+        return small.image, pixel_scaling(sx, sy)
 
-    def correlation(self, image: NDArray[np.uint8], h: NDArray[np.float64]) -> float:
-        """Normalised correlation (thesis eq. 3.13, means removed) of the template and the image
-        warped back by ``h``, at the resolution ECC's finest level uses, without ECC's smoothing;
-        only template pixels that fall inside the image count. In [-1, 1]; -1 when nothing is
-        visible. A stricter check than ECC's own value, which 8 free parameters can inflate on
-        clutter."""
-        h = np.asarray(h, dtype=float)
+    def _warp_back(self, image: NDArray[np.uint8], h: NDArray[np.float64]):
+        """(image warped into the template, template, pixels inside the image, the template's fixed
+        pixels) at the resolution the finest ECC level uses; None when the homography is unusable."""
         corners = cv2.perspectiveTransform(self.template.corners_px.reshape(-1, 1, 2), h).reshape(-1, 2)
         if not np.all(np.isfinite(corners)):
-            return -1.0
+            return None
         width = 0.5 * (np.linalg.norm(corners[1] - corners[0]) + np.linalg.norm(corners[2] - corners[3]))
-        tpl, s_tpl = self._template_at(int(max(self.min_level_width_px, min(self.max_template_width_px, round(width)))))
+        width_px = int(max(self.min_level_width_px, min(self.max_template_width_px, round(width))))
+        tpl, s_tpl = self._template_at(width_px)
+        tpl_mask = self._level_template(width_px).mask
         w = h @ np.linalg.inv(s_tpl)
         size = (tpl.shape[1], tpl.shape[0])
-        flags = cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP
-        warped = cv2.warpPerspective(image, w, size, flags=flags)
-        valid = cv2.warpPerspective(np.full(image.shape[:2], 255, np.uint8), w, size, flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
-        m = valid > 0
+        warped = cv2.warpPerspective(image, w, size, flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP)
+        valid = cv2.warpPerspective(np.full(image.shape[:2], 255, np.uint8), w, size,
+                                    flags=cv2.INTER_NEAREST | cv2.WARP_INVERSE_MAP)
+        fixed = (tpl_mask > 0) if tpl_mask is not None else np.ones(tpl.shape, bool)
+        return warped, tpl, valid > 0, fixed
+
+    def correlation(self, image: NDArray[np.uint8], h: NDArray[np.float64], *, robust: bool = False
+                    ) -> tuple[float, float]:
+        """(correlation, fraction of the template used) of the template and the image warped back
+        by ``h``, at the resolution of ECC's finest level, without ECC's smoothing.
+
+        The correlation is thesis eq. 3.13 with the means removed, over the template's fixed pixels
+        that fall inside the image; a stricter check than ECC's own value, which 8 free parameters
+        can inflate on clutter. With ``robust``, outlier pixels (an occluder) are left out too. The
+        fraction is of the template's fixed pixels. Returns (-1, 0) when too little is visible.
+        """
+        out = self._warp_back(image, np.asarray(h, dtype=float))
+        if out is None:
+            return -1.0, 0.0
+        warped, tpl, valid, fixed = out
+        m = valid & fixed
+        if robust:
+            m &= ~self._outliers(warped, tpl, m, m)
         if int(m.sum()) < 64:
-            return -1.0
+            return -1.0, 0.0
         a = warped[m].astype(np.float64)
         b = tpl[m].astype(np.float64)
         a -= a.mean()
         b -= b.mean()
         den = math.sqrt(float(a @ a) * float(b @ b))
-        return float(a @ b) / den if den > 0.0 else -1.0
+        return (float(a @ b) / den if den > 0.0 else -1.0), float(m.sum()) / max(int(fixed.sum()), 1)
 
-    def align(self, image: NDArray[np.uint8], h_init: NDArray[np.float64]) -> EccResult:
-        """Refine ``h_init`` (template px -> image px) on a grayscale uint8 image (H, W)."""
+    @staticmethod
+    def _outliers(warped: NDArray[np.uint8], tpl: NDArray[np.uint8], m: NDArray[np.bool_],
+                  evaluate: NDArray[np.bool_]) -> NDArray[np.bool_]:
+        """Pixels (bool image) that an occluder covers: the residual of ``warped ~ gain tpl + offset``
+        (ECC's photometric invariance) beyond ``max(3 sigma, 8)`` grey levels, sigma = 1.4826 MAD of
+        the residuals. Gain and offset by trimmed least squares (refit on the 75 % best pixels,
+        three times) on the pixels ``m``; outliers flagged among ``evaluate``. An occluder drags a
+        plain fit, not the trimmed one. Dilated by one pixel."""
+        if int(m.sum()) < 64:
+            return np.zeros(m.shape, bool)
+        a_img = warped.astype(np.float32)
+        b_img = tpl.astype(np.float32)
+        a, b = a_img[m], b_img[m]
+        gain, offset = np.polyfit(b, a, 1) if np.ptp(b) > 0 else (1.0, float(np.median(a) - np.median(b)))
+        spread = float(b.std())
+        for _ in range(3):
+            r = np.abs(a - (gain * b + offset))
+            sel = r <= np.percentile(r, 75.0)
+            # keep the fit two-sided: a trim that leaves only one grey level (a binary pattern like
+            # the pad) would make the gain arbitrary
+            if float(b[sel].std()) < 0.3 * spread:
+                break
+            gain, offset = np.polyfit(b[sel], a[sel], 1)
+        r_img = np.abs(a_img - (gain * b_img + offset))
+        sigma = 1.4826 * float(np.median(r_img[m]))
+        bad = evaluate & (r_img > max(3.0 * sigma, 8.0))
+        return cv2.dilate(bad.astype(np.uint8), np.ones((3, 3), np.uint8)).astype(bool)
+
+    def _refit(self, base, s_base, h_roi, fine_width, criteria, *, passes: int):
+        """(h, correlation, kept fraction) after ``passes`` refits of the finest level from
+        ``h_roi`` (template px -> ROI px) with the outlier pixels left out; None when it fails."""
+        tpl0, s_tpl = self._template_at(fine_width)
+        h = h_roi
+        rho, fraction = None, 0.0
+        for _ in range(passes):
+            back = self._warp_back(base, s_base @ h)
+            if back is None:
+                return None
+            warped, tpl_w, valid, fixed = back
+            if tpl_w.shape != tpl0.shape:
+                return None
+            m = valid & fixed
+            keep = m & ~self._outliers(warped, tpl_w, m, m)
+            fraction = float(keep.sum()) / max(int(fixed.sum()), 1)
+            if fraction < 0.2:
+                return None
+            w0 = s_base @ h @ np.linalg.inv(s_tpl)
+            try:
+                rho, w0 = cv2.findTransformECCWithMask(
+                    tpl0, base, keep.astype(np.uint8) * 255, None, (w0 / w0[2, 2]).astype(np.float32),
+                    cv2.MOTION_HOMOGRAPHY, criteria, 3)
+            except cv2.error:
+                return None
+            h = np.linalg.inv(s_base) @ w0.astype(np.float64) @ s_tpl
+        return h, float(rho), fraction
+
+    def align(self, image: NDArray[np.uint8], h_init: NDArray[np.float64], *, robust: bool = False) -> EccResult:
+        """Refine ``h_init`` (template px -> image px) on a grayscale uint8 image (H, W).
+
+        With ``robust`` and a final correlation below ``robust_below``, the finest level is refit
+        without the outlier pixels (an occluder), up to twice.
+        """
         h_init = np.asarray(h_init, dtype=float)
         corners = cv2.perspectiveTransform(self.template.corners_px.reshape(-1, 1, 2), h_init).reshape(-1, 2)
         if not np.all(np.isfinite(corners)):
@@ -182,7 +280,7 @@ class EccAligner:
             return EccResult(False, h_init, 0.0, "object outside the image")
         roi = image[y0:y1, x0:x1]
         # Finest level: template at the projected width (capped).
-        fine_width = int(min(self.max_template_width_px, round(projected_width)))
+        fine_width = int(min(self.max_template_width_px, round(self.oversample * projected_width)))
         n_levels = self.levels
         while n_levels > 1 and fine_width / 2 ** (n_levels - 1) < self.min_level_width_px:
             n_levels -= 1
@@ -208,25 +306,49 @@ class EccAligner:
         for k in range(n_levels - 1, -1, -1):
             # pyrDown samples dst(x) = src(2x): u' = u / 2 exactly, no half-pixel shift.
             s_img = np.diag([0.5**k, 0.5**k, 1.0]) @ s_base
-            tpl_k, s_tpl = self._template_at(max(8, int(round(fine_width / 2**k))))
+            width_k = max(8, int(round(fine_width / 2**k)))
+            tpl_k, s_tpl = self._template_at(width_k)
+            # Coarse levels ignore the dynamic regions' mask: findTransformECCWithMask has a much
+            # smaller capture range (it fails from a 5 px shift where the unmasked fit converges),
+            # and the bias a live screen causes is removed at the finest level anyway.
+            mask_k = self._level_template(width_k).mask if k == 0 and width_k >= self.mask_min_width_px else None
             w_k = s_img @ h @ np.linalg.inv(s_tpl)
             w_k = (w_k / w_k[2, 2]).astype(np.float32)
+            criteria = (criteria_base, iterations[n_levels - 1 - k], self.epsilon)
+            blur = 5 if k > 0 else 3
             try:
-                rho, w_k = cv2.findTransformECC(
-                    tpl_k,
-                    images[k],
-                    w_k,
-                    cv2.MOTION_HOMOGRAPHY,
-                    (criteria_base, iterations[n_levels - 1 - k], self.epsilon),
-                    None,
-                    5 if k > 0 else 3,
-                )
+                if mask_k is None:
+                    rho, w_k = cv2.findTransformECC(tpl_k, images[k], w_k, cv2.MOTION_HOMOGRAPHY, criteria, None, blur)
+                else:  # the template's live regions (screens) do not pull the fit
+                    rho, w_k = cv2.findTransformECCWithMask(tpl_k, images[k], mask_k, None, w_k,
+                                                            cv2.MOTION_HOMOGRAPHY, criteria, blur)
             except cv2.error as exc:
-                msg = str(exc).strip().splitlines()[-1] if str(exc).strip() else "cv2.error"
-                return EccResult(False, h_init, 0.0, f"ECC did not converge at level {k}: {msg}")
+                if k > 0:
+                    # A coarse level can fail where the finer one succeeds (an occluder fills a
+                    # coarse template); keep the estimate so far and let the finer level decide.
+                    continue
+                text = str(exc).strip()
+                msg = text.splitlines()[-1] if text else "cv2.error"
+                return EccResult(False, h_init, 0.0, f"ECC did not converge: {msg}")
             h = np.linalg.inv(s_img) @ w_k.astype(np.float64) @ s_tpl
+        inlier_fraction = 1.0
+        if robust and rho < self.robust_below:
+            # Occlusion: leave the outlier pixels out and refit the finest level (iteratively
+            # reweighted least squares with 0/1 weights), from the pyramid's answer and from the
+            # start (the coarse levels, not robust, may have been dragged off by the occluder).
+            best = None
+            for start in (h, h_roi):
+                fit = self._refit(base, s_base, start, fine_width, (criteria_base, 2 * iterations[-1], self.epsilon),
+                                  passes=2)
+                # more pixels explained beats a higher correlation on fewer (a wrong fit can
+                # reject what it does not explain): rank by correlation x fraction kept
+                if fit is not None and (best is None or fit[1] * fit[2] > best[1] * best[2]):
+                    best = fit
+            if best is None or best[1] < self.robust_min_correlation:
+                return EccResult(False, h_init, 0.0, "occluded: no robust fit")
+            h, rho, inlier_fraction = best
         h_full = _translation(x0, y0) @ h
         h_full /= h_full[2, 2]
         if not np.all(np.isfinite(h_full)):
             return EccResult(False, h_init, 0.0, "ECC diverged (non-finite homography)")
-        return EccResult(True, h_full, float(rho))
+        return EccResult(True, h_full, float(rho), "", inlier_fraction)

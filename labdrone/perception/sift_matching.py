@@ -91,7 +91,7 @@ class SiftMatcher:
         self._s_tpl = pixel_scaling(small.width_px / template.width_px, small.height_px / template.height_px)
         self._sift_template = cv2.SIFT_create()
         self._sift_image = cv2.SIFT_create(nfeatures=int(max_image_features))
-        kp, desc = self._sift_template.detectAndCompute(small.image, None)
+        kp, desc = self._sift_template.detectAndCompute(small.image, small.mask)
         self.template_keypoints = len(kp)
         if desc is None or len(kp) < min_inliers:
             raise ValueError(
@@ -109,6 +109,13 @@ class SiftMatcher:
             return SiftMatch(False, None, 0, 0, float("inf"))
         pairs = self._matcher.knnMatch(self._tpl_desc, desc, k=2)
         good = [p[0] for p in pairs if len(p) == 2 and p[0].distance < self.ratio * p[1].distance]
+        # One template keypoint per image keypoint (the best): many template points sent to one
+        # image point make a degenerate homography (everything to a point) with many "inliers".
+        best: dict[int, cv2.DMatch] = {}
+        for m in good:
+            if m.trainIdx not in best or m.distance < best[m.trainIdx].distance:
+                best[m.trainIdx] = m
+        good = list(best.values())
         if len(good) < max(4, self.min_inliers):
             return SiftMatch(False, None, 0, len(good), float("inf"))
         src = self._tpl_pts[[m.queryIdx for m in good]]

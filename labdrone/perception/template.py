@@ -76,11 +76,16 @@ class Template:
         (width, height) of the object (m), matching the image's full extent.
     name : str
         The object's name (instrument, "landing_pad"), for messages.
+    mask : ndarray (h_px, w_px) uint8 or None
+        Where the object's appearance is fixed (non-zero) and where it changes (0): an
+        instrument's screen, a display. ECC, the verification correlation and SIFT ignore the
+        masked-out pixels. None: every pixel is fixed.
     """
 
     image: NDArray[np.uint8] = field(repr=False)
     size_m: tuple[float, float]
     name: str = "object"
+    mask: NDArray[np.uint8] | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         gray = np.ascontiguousarray(to_gray(self.image, name=f"Template({self.name}).image"))
@@ -89,6 +94,23 @@ class Template:
         gray.setflags(write=False)
         object.__setattr__(self, "image", gray)
         object.__setattr__(self, "size_m", _check_size_m(self.size_m))
+        if self.mask is not None:
+            m = np.asarray(self.mask)
+            if m.shape != gray.shape:
+                raise ValueError(
+                    f"Template({self.name}).mask must have the image's shape {gray.shape}; got {m.shape}"
+                )
+            m = np.where(m > 0, 255, 0).astype(np.uint8)
+            if m.mean() < 255 * 0.3:
+                raise ValueError(f"Template({self.name}).mask keeps less than 30 % of the template")
+            m.setflags(write=False)
+            object.__setattr__(self, "mask", m)
+
+    def with_dynamic_region(self, u0: int, v0: int, u1: int, v1: int) -> "Template":
+        """A copy whose rectangle [u0, u1) x [v0, v1) (template px) is masked out (a screen)."""
+        m = np.full(self.image.shape, 255, np.uint8) if self.mask is None else self.mask.copy()
+        m[max(0, v0) : max(0, v1), max(0, u0) : max(0, u1)] = 0
+        return Template(self.image, self.size_m, self.name, m)
 
     @property
     def width_px(self) -> int:
@@ -143,7 +165,11 @@ class Template:
             raise ValueError(f"Template.resized: width_px must be >= 8; got {width_px}")
         interp = cv2.INTER_AREA if width_px < self.width_px else cv2.INTER_LINEAR
         img = cv2.resize(self.image, (width_px, height_px), interpolation=interp)
-        return Template(img, self.size_m, self.name)
+        mask = None
+        if self.mask is not None:
+            mask = cv2.resize(self.mask, (width_px, height_px), interpolation=cv2.INTER_AREA)
+            mask = np.where(mask == 255, 255, 0).astype(np.uint8)  # a pixel touching the region is out
+        return Template(img, self.size_m, self.name, mask)
 
 
 def make_template(
@@ -252,7 +278,8 @@ def load_template(path: str | Path, *, size_m: Any = None, name: str | None = No
 
 def template_from_config(cfg: Any) -> Template:
     """The template of a lab description object: an instrument (``template``, ``width_m``,
-    ``height_m``, ``name``) or the landing pad (``template``, square ``size_m``)."""
+    ``height_m``, ``name``, optional ``screen_px`` (u0, v0, u1, v1) masked out as a live display)
+    or the landing pad (``template``, square ``size_m``)."""
     path = getattr(cfg, "template", None)
     if path is None:
         raise ValueError(f"template_from_config: {type(cfg).__name__} has no 'template' image path")
@@ -267,4 +294,8 @@ def template_from_config(cfg: Any) -> Template:
         raise ValueError(
             f"template_from_config: {type(cfg).__name__} has neither width_m/height_m nor size_m"
         )
-    return load_template(path, size_m=size, name=name)
+    template = load_template(path, size_m=size, name=name)
+    screen = getattr(cfg, "screen_px", None)
+    if screen is not None:
+        template = template.with_dynamic_region(*(int(v) for v in screen))
+    return template

@@ -138,7 +138,7 @@ class TrackerParams:
         the full rotation angle, which bounds each of the roll, pitch, yaw differences).
     min_track_correlation : float
         Lowest verification correlation (`EccAligner.correlation`: template vs. the image warped
-        back, unsmoothed) accepted while tracking; low enough for a partly occluded object.
+        back, unsmoothed, occluded pixels left out) accepted while tracking.
     min_detect_correlation : float
         The same, to confirm a new detection: high, because a false detection is worse than a
         late one (8 free ECC parameters fit clutter up to about 0.84 on our cluttered frames).
@@ -148,6 +148,12 @@ class TrackerParams:
         Lowe ratio (thesis 0.8).
     sift_min_inliers : int
         SIFT inliers needed (thesis N = 8).
+    sift_confident_inliers : int
+        With this many inliers a SIFT detection is confirmed at ``min_track_correlation`` instead
+        of ``min_detect_correlation`` (clutter gave at most 14 spread inliers in our tests).
+    min_inlier_fraction : float
+        While tracking, the share of the template's fixed pixels that must still match after
+        occluded pixels are rejected.
     max_candidates : int
         Template candidates verified by ECC per frame.
     corner_sigma_px : float
@@ -166,6 +172,8 @@ class TrackerParams:
     template_threshold: float = 0.8
     sift_ratio: float = 0.8
     sift_min_inliers: int = 8
+    sift_confident_inliers: int = 30
+    min_inlier_fraction: float = 0.6
     max_candidates: int = 3
     corner_sigma_px: float = 0.5
     ecc_max_template_width_px: int = 160
@@ -249,21 +257,30 @@ class PlanarTracker:
             gray = cv2.remap(gray, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
         return gray
 
-    def _verify(self, gray: NDArray[np.uint8], h_init: NDArray[np.float64], min_corr: float
-                ) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, float, str]:
+    def _verify(self, gray: NDArray[np.uint8], h_init: NDArray[np.float64], min_corr: float, *,
+                robust: bool = False) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, float, str]:
         """ECC-refine, check correlation and plausibility, compute the pose:
-        (h, pose, ECC rho, verification correlation, reason)."""
-        res = self.ecc.align(gray, h_init)
+        (h, pose, ECC rho, verification correlation, reason). ``robust`` (tracking): occluded
+        pixels are left out of the fit and of the correlation, and at least
+        ``min_inlier_fraction`` of the template must remain."""
+        res = self.ecc.align(gray, h_init, robust=robust)
         if not res.converged:
             return None, None, 0.0, 0.0, res.reason
-        corr = self.ecc.correlation(gray, res.homography)
+        # Only when ECC had to reject occluded pixels (its robust refit ran) are they left out of
+        # the verification too, and enough of the template must remain.
+        occluded = robust and res.inlier_fraction < 1.0
+        corr, used = self.ecc.correlation(gray, res.homography, robust=occluded)
         if corr < min_corr:
             return None, None, res.correlation, corr, f"correlation {corr:.2f} < {min_corr:.2f}"
+        if occluded and used < self.params.min_inlier_fraction:
+            return None, None, res.correlation, corr, (
+                f"only {100 * used:.0f} % of the template matches (< {100 * self.params.min_inlier_fraction:.0f} %)"
+            )
         why = check_homography_geometry(res.homography, self.template, self.model, self.params.limits)
         if why:
             return None, None, res.correlation, corr, why
         pose = pose_from_homography(res.homography, self.template, self.model,
-                                    corner_sigma_px=self.params.corner_sigma_px)
+                                    corner_sigma_px=self.params.corner_sigma_px / math.sqrt(max(used, 0.25)))
         why = check_pose_geometry(pose, self.params.limits)
         if why:
             return None, None, res.correlation, corr, why
@@ -303,8 +320,14 @@ class PlanarTracker:
     def _try_sift(self, gray):
         m = self.sift.match(gray)
         if not m.found:
+            if m.inliers >= self.params.sift_min_inliers:
+                return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers, but bunched or a degenerate homography"
             return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers < {self.params.sift_min_inliers}"
-        h, pose, _, corr, why = self._verify(gray, m.homography, self.params.min_detect_correlation)
+        # Many well-spread inliers are evidence on their own: then the tracking correlation suffices
+        # (a partly occluded object is recovered), otherwise the strict detection one applies.
+        confident = m.inliers >= self.params.sift_confident_inliers
+        min_corr = self.params.min_track_correlation if confident else self.params.min_detect_correlation
+        h, pose, _, corr, why = self._verify(gray, m.homography, min_corr, robust=confident)
         if h is None:
             return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers but {why}"
         return h, pose, float(m.inliers), corr, ""
@@ -340,7 +363,7 @@ class PlanarTracker:
             ref_pose = self._pose
             if predicted_homography is not None:
                 ref_pose = pose_from_homography(h_start, self.template, self.model, refine=False)
-            h, pose, rho, corr, why = self._verify(gray, h_start, p.min_track_correlation)
+            h, pose, rho, corr, why = self._verify(gray, h_start, p.min_track_correlation, robust=True)
             if h is not None and ref_pose is not None:
                 dt, da = pose_difference(pose.camera_to_object, ref_pose.camera_to_object)
                 if dt > p.jump_distance_m or da > math.radians(p.jump_angle_deg):

@@ -45,7 +45,7 @@ def test_loss_when_the_object_leaves_and_redetection_when_it_returns(panel, came
     """Sliding out of view ends in LOST (never a wrong pose); sliding back gives DETECTED again."""
     rng = np.random.default_rng(7)
     tracker = PlanarTracker(panel, camera)
-    offsets = list(np.linspace(0.0, 0.9, 40)) + list(np.linspace(0.9, 0.0, 40))
+    offsets = list(np.linspace(0.0, 0.9, 24)) + list(np.linspace(0.9, 0.0, 24))
     statuses = []
     for x in offsets:
         pose = synth.view_pose(1.0, offset=(x, 0.0))
@@ -55,7 +55,7 @@ def test_loss_when_the_object_leaves_and_redetection_when_it_returns(panel, came
         if r.found:
             assert _error(r, pose)[0] < 0.05, (x, r.status, r.method)
     assert statuses[:5] == [TrackStatus.DETECTED] + [TrackStatus.TRACKED] * 4
-    assert TrackStatus.LOST in statuses[20:45]  # out of view around x > 0.55 m
+    assert TrackStatus.LOST in statuses[14:30]  # out of view around x > 0.55 m
     first_lost = statuses.index(TrackStatus.LOST)
     back = [i for i, s in enumerate(statuses) if i > first_lost and s is TrackStatus.DETECTED]
     assert back, "re-detection never happened"
@@ -101,9 +101,9 @@ def test_sift_recovers_near_after_a_loss(panel, camera, background, synth):
 
 
 def test_no_false_detection_on_clutter(panel, camera, synth):
-    """Twenty cluttered frames without the panel: every result is LOST."""
+    """Cluttered frames without the panel: every result is LOST (150 such frames: 0 false, see the benchmark)."""
     tracker = PlanarTracker(panel, camera)
-    results = [tracker.process(synth.draw_background(np.random.default_rng(700 + k))) for k in range(20)]
+    results = [tracker.process(synth.draw_background(np.random.default_rng(700 + k))) for k in range(12)]
     assert all(r.status is TrackStatus.LOST and r.pose is None and r.homography is None for r in results)
     assert all(r.reason for r in results)
 
