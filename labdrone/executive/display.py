@@ -72,7 +72,8 @@ def dot_tree(tree: BuiltTree, *, kinds: dict[str, str]) -> str:
         origin = tree.origins.get(node.id)
         kind = _kind(node, origin, kinds)
         shape = _SHAPES.get(kind, "box")
-        out.append(f"  n{i} [label={_dot_string(_label(node, origin))}, shape={shape}, fillcolor=\"{_COLOURS[kind]}\"];")
+        label = _dot_string(_label(node, origin))
+        out.append(f"  n{i} [label={label}, shape={shape}, fillcolor=\"{_COLOURS[kind]}\"];")
     for node in _preorder(tree.root):
         for child in node.children:
             out.append(f"  n{index[node.id]} -> n{index[child.id]};")

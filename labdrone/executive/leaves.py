@@ -171,7 +171,8 @@ class _Placeholder:
     attributes: dict[str, str]
 
     def _refuse(self) -> Status:
-        self.feedback_message = f"placeholder for the unknown node '{self.node_id}': cannot run"  # type: ignore[attr-defined]
+        message = f"placeholder for the unknown node '{self.node_id}': cannot run"
+        self.feedback_message = message  # type: ignore[attr-defined]
         return Status.FAILURE
 
 

@@ -13,11 +13,14 @@ __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--groot", metavar="FILE", help="write a Groot2 TreeNodesModel of our leaves to FILE ('-': stdout)")
+    """Options of ``labdrone nodes``."""
+    parser.add_argument("--groot", metavar="FILE",
+                        help="write a Groot2 TreeNodesModel of our leaves to FILE ('-': stdout)")
     parser.add_argument("--kind", choices=("Action", "Condition", "Control", "Decorator"), help="list only this kind")
 
 
 def run(args: argparse.Namespace) -> int:
+    """List the registry, or write the Groot2 model; exit status 0, or 2 if FILE cannot be written."""
     registry = NodeRegistry.default()
     if args.groot:
         text = tree_nodes_model_xml(registry)

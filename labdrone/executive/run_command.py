@@ -48,6 +48,7 @@ def _entry(text: str) -> tuple[str, str]:
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``labdrone run``."""
     parser.add_argument("tree", help="BehaviorTree.CPP v4 XML file")
     parser.add_argument("--tree", dest="tree_id", metavar="ID", help="which <BehaviorTree> to run")
     parser.add_argument("--drone", choices=sorted(DRONES), default=DEFAULT_DRONE,
@@ -65,6 +66,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Fly the tree; exit status 0 success, 1 mission failed or stopped by max-time, 2 bad input, 130 signal."""
     try:
         session = open_session(args.drone, seed=args.seed, lab_path=args.lab)
     except DroneUnavailable as exc:

@@ -16,6 +16,7 @@ __all__ = ["add_arguments", "run"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``labdrone show``."""
     parser.add_argument("tree", help="BehaviorTree.CPP v4 XML file")
     parser.add_argument("--tree", dest="tree_id", metavar="ID", help="which <BehaviorTree> to show")
     parser.add_argument("--stub-unknown", action="store_true",
@@ -25,6 +26,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Print the tree and write the drawings asked for; exit status 0, or 2 on tree/file errors."""
     try:
         session = open_session(DEFAULT_DRONE)
     except DroneUnavailable as exc:

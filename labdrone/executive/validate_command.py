@@ -21,6 +21,7 @@ __all__ = ["add_arguments", "run", "validate_file"]
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
+    """Options of ``labdrone validate``."""
     parser.add_argument("trees", nargs="+", metavar="TREE", help="BehaviorTree.CPP v4 XML files")
     parser.add_argument("--tree", dest="tree_id", metavar="ID",
                         help="check only this <BehaviorTree> (default: every tree of each file)")
@@ -55,6 +56,7 @@ def validate_file(path: str, *, registry: NodeRegistry, tree_id: str | None, stu
 
 
 def run(args: argparse.Namespace) -> int:
+    """Validate every file; exit status 0 if all are fine, 2 if any has a problem."""
     registry = NodeRegistry.default()
     status = 0
     for path in args.trees:
