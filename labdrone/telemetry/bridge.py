@@ -40,7 +40,7 @@ from labdrone.telemetry.export import check_estimate, is_finite
 from labdrone.telemetry.ground_watch import MAV_TYPE_GCS, GroundLinkWatch
 from labdrone.telemetry.link import Link, LinkStats, parse_endpoint
 from labdrone.telemetry.params import ParameterStore, ParamSpec, ParamType
-from labdrone.telemetry.snapshot import DEFAULT_STAGES, LabOrigin, VehicleSnapshot, check_stage_map
+from labdrone.telemetry.snapshot import DEFAULT_STAGES, STANDARD_MODES, LabOrigin, VehicleSnapshot, check_stage_map
 from labdrone.telemetry.streams import DEFAULT_RATES_HZ, MSG, StreamEncoder, StreamSchedule, check_rates
 from labdrone.telemetry.tlog import TlogWriter
 
@@ -455,9 +455,9 @@ class MavlinkBridge:
         try:
             decoded = decode_command(command, params, stages=self._stages, instrument_count=self.options.instrument_count)
         except DecodeError as exc:
-            self._ack(command, MavResult.DENIED, source)
-            self.status_text(Severity.WARNING, f"Command denied: {exc}")
-            return MavResult.DENIED, 0
+            self._ack(command, exc.result, source)
+            self.status_text(Severity.WARNING, f"Command refused: {exc}")
+            return exc.result, 0
         if decoded is None:
             self._ack(command, MavResult.UNSUPPORTED, source)
             return MavResult.UNSUPPORTED, 0
@@ -558,7 +558,8 @@ class MavlinkBridge:
         for i in chosen:
             mode, name = modes[i - 1]
             props = M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE if name in _NOT_SELECTABLE else 0
-            out.append(self.link.mav.available_modes_encode(len(modes), i, M.MAV_STANDARD_MODE_NON_STANDARD, mode, props, name.encode("ascii")))
+            standard = STANDARD_MODES.get(name, M.MAV_STANDARD_MODE_NON_STANDARD)
+            out.append(self.link.mav.available_modes_encode(len(modes), i, standard, mode, props, name.encode("ascii")))
         return out
 
 

@@ -66,6 +66,7 @@ class MavCmd(IntEnum):
     NAV_LAND = 21
     DO_SET_MODE = 176
     DO_FLIGHTTERMINATION = 185
+    DO_SET_STANDARD_MODE = 262
     MISSION_START = 300
     COMPONENT_ARM_DISARM = 400
     REQUEST_AUTOPILOT_CAPABILITIES = 520
@@ -129,7 +130,12 @@ class Verdict:
 
 
 class DecodeError(ValueError):
-    """The command's parameters are invalid (answered DENIED, ``reason`` in a STATUSTEXT)."""
+    """The command's parameters are invalid: answered with ``result`` (DENIED unless said
+    otherwise) and the message in a STATUSTEXT."""
+
+    def __init__(self, message: str, *, result: "MavResult | None" = None) -> None:
+        super().__init__(message)
+        self.result = MavResult.DENIED if result is None else result
 
 
 def _whole(value: float, *, where: str, lo: int, hi: int | None) -> int:
@@ -182,6 +188,14 @@ def decode_command(
         if not (math.isfinite(p1) and p1 > 0.5):
             raise DecodeError(f"DO_FLIGHTTERMINATION param1: expected > 0.5 to terminate; got {p1}")
         return CommandKind.FLIGHT_TERMINATION, {}
+    if command == MavCmd.DO_SET_STANDARD_MODE:
+        standard = _whole(p1, where="DO_SET_STANDARD_MODE param1 (standard mode)", lo=0, hi=255)
+        if standard == 5:  # MAV_STANDARD_MODE_SAFE_RECOVERY: return home
+            return CommandKind.RETURN_HOME, {}
+        if standard == 7:  # MAV_STANDARD_MODE_LAND
+            return CommandKind.LAND, {}
+        # The standard-modes protocol asks for FAILED when the mode is not supported.
+        raise DecodeError(f"standard mode {standard} not supported (5 return, 7 land)", result=MavResult.FAILED)
     if command in (MavCmd.DO_SET_MODE, SET_MODE_MESSAGE):
         base = _whole(p1, where="DO_SET_MODE param1 (base mode)", lo=0, hi=255)
         if not base & 1:

@@ -20,6 +20,7 @@ from labdrone.estimation.state import StateEstimate
 
 __all__ = [
     "DEFAULT_STAGES",
+    "STANDARD_MODES",
     "Stage",
     "LandedState",
     "Health",
@@ -46,6 +47,11 @@ DEFAULT_STAGES: Mapping[int, str] = MappingProxyType(
         9: "EMERGENCY",
     }
 )
+
+
+# Stages that are MAVLink standard modes (MAV_STANDARD_MODE), by stage name: a ground station that
+# knows the standard-modes protocol offers its own "return" and "land" for them.
+STANDARD_MODES: Mapping[str, int] = MappingProxyType({"GO_HOME": 5, "LAND": 7})  # SAFE_RECOVERY, LAND
 
 
 def check_stage_map(stages: Mapping[int, str]) -> dict[int, str]:

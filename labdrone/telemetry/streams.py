@@ -25,7 +25,7 @@ from labdrone.telemetry.export import (
     velocity_body_frd,
     world_to_geodetic,
 )
-from labdrone.telemetry.snapshot import LabOrigin, LandedState, VehicleSnapshot
+from labdrone.telemetry.snapshot import STANDARD_MODES, LabOrigin, LandedState, VehicleSnapshot
 
 __all__ = ["DEFAULT_RATES_HZ", "SOURCE_CODES", "StreamEncoder", "StreamSchedule", "check_rates"]
 
@@ -334,9 +334,10 @@ class StreamEncoder:
         return [self.mav.named_value_float_encode(ms, k.encode("ascii"), v) for k, v in values.items()]
 
     def current_mode(self, s: VehicleSnapshot, intended: int | None) -> mavlink2.MAVLink_message:
-        """CURRENT_MODE: non-standard mode, custom_mode = stage, intended = a requested stage."""
+        """CURRENT_MODE: standard mode of the stage (or NON_STANDARD), custom_mode = stage id,
+        intended = a requested stage."""
         target = s.stage.id if intended is None else intended
-        return self.mav.current_mode_encode(M.MAV_STANDARD_MODE_NON_STANDARD, s.stage.id, target)
+        return self.mav.current_mode_encode(STANDARD_MODES.get(s.stage.name, 0), s.stage.id, target)
 
     def statustext(self, severity: int, text: str) -> list[mavlink2.MAVLink_message]:
         """STATUSTEXT, split in 50-character chunks sharing an id when longer (MAVLink 2)."""

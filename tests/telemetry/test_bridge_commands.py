@@ -155,3 +155,14 @@ def test_a_custom_policy_decides_acceptance(harness):
     assert results(h.command(21)) == [(ACCEPTED, 0)]
     assert results(h.command(20)) == [TEMP]
     assert [c.kind for c in h.bridge.poll_commands()] == [CommandKind.LAND]
+
+
+def test_standard_modes_return_and_land(harness):
+    """DO_SET_STANDARD_MODE 5 (safe recovery) -> return_home, 7 -> land; others FAILED (standard-modes rule)."""
+    h = harness()
+    h.fly(Stage(3, "INSPECT"))
+    h.tick()
+    assert results(h.command(262, 5)) == [(IN_PROGRESS, 0)]
+    assert results(h.command(262, 7)) == [(IN_PROGRESS, 0)]
+    assert results(h.command(262, 6)) == [FAILED]  # MISSION: not a stage of ours
+    assert [c.kind for c in h.bridge.poll_commands()] == [CommandKind.RETURN_HOME, CommandKind.LAND]

@@ -130,6 +130,8 @@ def test_available_modes_and_autopilot_version_on_request(harness):
     assert [a.result for a in h.command(512, 435, 0)] == [0]
     modes = h.of_type("AVAILABLE_MODES")
     assert {m.custom_mode: m.mode_name for m in modes} == dict(DEFAULT_STAGES)
+    assert {m.mode_name: m.standard_mode for m in modes if m.standard_mode} == {"GO_HOME": 5, "LAND": 7}
+    assert {m.mode_name for m in modes if m.properties & 2} == {"FAILSAFE", "EMERGENCY"}  # not selectable
     assert all(m.number_modes == len(DEFAULT_STAGES) for m in modes)
     assert [a.result for a in h.command(512, 148)] == [0]
     ver = h.of_type("AUTOPILOT_VERSION")[-1]

@@ -39,6 +39,10 @@ def test_decode_maps_each_mav_cmd_to_a_mission_command():
     assert _decode(185, 1) == (CommandKind.FLIGHT_TERMINATION, {})
     assert _decode(176, 1, 6) == (CommandKind.SET_STAGE, {"stage": 6})
     assert _decode(183, 1, 1500) is None
+    assert _decode(262, 5) == (CommandKind.RETURN_HOME, {})
+    with pytest.raises(DecodeError) as info:
+        _decode(262, 1)
+    assert info.value.result is MavResult.FAILED
     assert _decode(300, 7, count=None) == (CommandKind.MISSION_START, {"instrument": 7})
 
 
