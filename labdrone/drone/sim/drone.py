@@ -105,14 +105,16 @@ class SimDrone:
         self.truth = GroundTruth()
         self.truth.slam_maps = self.slam.maps
 
-        self._t = t0
+        self._t0 = t0
+        self._steps = 0
+        self._t = t0  # simulated time reached, t0 + steps * STEP_S
+        self._now = t0  # the caller's clock (step_to's argument): what has arrived by then is handed over
         self._command = Command.hover_command()
         self._next_pcmd_t = t0
         self._next_nav_t = t0
         self._nav_seq = 0
         self._last_nav_seq_out = 0
         self._streaming = CameraId.FRONT
-        self._requested = CameraId.FRONT
         self._next_frame_t = t0
         self._gust = np.zeros(2)
         self._kicks = list(sim.kicks)
@@ -131,7 +133,7 @@ class SimDrone:
 
     @property
     def t(self) -> float:
-        """The simulated time reached (s)."""
+        """The simulated time reached (s): the last step at or before the latest `step_to` time."""
         return self._t
 
     def takeoff(self) -> None:
@@ -157,14 +159,13 @@ class SimDrone:
     def select_camera(self, camera: CameraId) -> None:
         if not isinstance(camera, CameraId):
             raise TypeError(f"SimDrone.select_camera: expected a CameraId; got {camera!r}")
-        self._requested = camera
         self._send_ref("camera", camera)
 
     def poll_navdata(self) -> list[NavdataSample]:
         """Navdata arrived since the last call, oldest first; stale sequence numbers dropped (as
         the real driver does with reordered UDP packets)."""
         out = []
-        for _, sample in self._nav_link.pop_until(self._t):
+        for _, sample in self._nav_link.pop_until(self._now):
             if sample.seq > self._last_nav_seq_out:
                 self._last_nav_seq_out = sample.seq
                 out.append(sample)
@@ -181,8 +182,7 @@ class SimDrone:
     def poll_visual_poses(self) -> list[VisualPose]:
         """Poses of the SLAM sensor model that arrived since the last call, oldest first."""
         self._drain_video()
-        out = [p for _, p in self._pose_link.pop_until(self._t)]
-        return out
+        return [p for _, p in self._pose_link.pop_until(self._now)]
 
     def close(self) -> None:
         """Stop the links; the drone, no longer commanded, will hover then land (com watchdog)."""
@@ -190,10 +190,11 @@ class SimDrone:
 
     def step_to(self, t: float) -> None:
         """Advance the simulated world to ``t`` (s), in steps of `STEP_S`."""
-        if t < self._t - 1e-9:
-            raise ValueError(f"SimDrone.step_to: time must not decrease; at {self._t:.6f} s, asked {t:.6f} s")
+        if t < self._now - 1e-9:
+            raise ValueError(f"SimDrone.step_to: time must not decrease; at {self._now:.6f} s, asked {t:.6f} s")
         while self._t + STEP_S <= t + 1e-9:
             self._step()
+        self._now = max(self._now, t)
 
     # -- internals -----------------------------------------------------------------------------
 
@@ -207,12 +208,12 @@ class SimDrone:
         if self._closed:
             return
         # the client repeats AT*REF until the drone reacts: it arrives, after an outage if need be
-        t = self._t
+        t = self._now
         end = self._outage_end(t)
         self._cmd_link.send(end if end is not None else t, (kind, arg), lossless=True)
 
     def _drain_video(self) -> None:
-        for arrival, ticket in self._video_link.pop_until(self._t):
+        for _, ticket in self._video_link.pop_until(self._now):
             self._newest_ticket = ticket
 
     def _apply(self, t: float, kind: str, arg: object) -> None:
@@ -239,8 +240,7 @@ class SimDrone:
             self.truth.record_event(t, "state", fw.control_state.name)
 
     def _step(self) -> None:
-        t0 = self._t
-        t1 = t0 + STEP_S
+        t1 = self._t0 + (self._steps + 1) * STEP_S  # counted, not summed: no drift over long flights
         sim = self.lab.sim
         fw = self.firmware
 
@@ -276,6 +276,7 @@ class SimDrone:
             self.truth.record_event(t1, "state", fw.control_state.name + (f" ({fw.last_event})" if fw.last_event else ""))
         state = self.plant.state
         self._t = t1
+        self._steps += 1
 
         # 4. navdata
         landed = fw.control_state == ControlState.LANDED and not fw.falling
