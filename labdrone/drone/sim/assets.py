@@ -25,6 +25,8 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
+from .world import draw_trace
+
 __all__ = [
     "ASSET_DIR",
     "OSCILLOSCOPE_SCREEN_PX",
@@ -37,7 +39,6 @@ __all__ = [
     "signal_generator_panel",
     "pad_pattern",
     "teacher_image",
-    "draw_trace",
 ]
 
 ASSET_DIR = Path(__file__).resolve().parents[2] / "trees" / "assets"
@@ -151,27 +152,6 @@ def _knob(img: NDArray[np.float64], c: tuple[int, int], r: int, angle: float) ->
     cv2.circle(img, c, r, 15.0, 2)
     tip = (int(c[0] + 0.8 * r * np.cos(angle)), int(c[1] - 0.8 * r * np.sin(angle)))
     cv2.line(img, c, tip, 230.0, 2)
-
-
-def draw_trace(panel: Image, screen_px: tuple[int, int, int, int], *, t: float, periods: float = 2.0,
-               phase_rate: float = 0.7) -> Image:
-    """Draw the oscilloscope's live trace on a copy of ``panel``: ``periods`` periods of a sine
-    across the screen whose phase advances with time ``t`` (s) at ``phase_rate`` (rad/s), on the
-    graticule."""
-    out = panel.copy()
-    u0, v0, u1, v1 = screen_px
-    w, h = u1 - u0, v1 - v0
-    screen = out[v0:v1, u0:u1]
-    screen[:] = 25
-    for k in range(1, 10):
-        screen[:, k * w // 10] = 60
-    for k in range(1, 8):
-        screen[k * h // 8, :] = 60
-    xs = np.arange(w)
-    ys = h / 2 - 0.33 * h * np.sin(2 * np.pi * periods * xs / w + phase_rate * t)
-    pts = np.stack([xs, ys], axis=1).astype(np.int32).reshape(-1, 1, 2)
-    cv2.polylines(screen, [pts], False, 235, 2)
-    return out
 
 
 def oscilloscope_panel() -> Image:

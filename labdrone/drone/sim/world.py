@@ -12,6 +12,8 @@ Plane names: the instrument names, ``"pad"``, ``"teacher"``, ``"floor"``, ``"cei
 ``"wall_front"`` (x = x_max, seen when flying along +x from home), ``"wall_left"`` (y = y_max),
 ``"wall_back"`` (x = x_min), ``"wall_right"`` (y = y_min), and for each bench
 ``"<bench>_top"``, ``"<bench>_side_px"``/``_nx``/``_py``/``_ny`` (its faces along its own axes).
+
+The oscilloscope's screen shows a live trace (`draw_trace`), redrawn for the time asked.
 """
 
 from __future__ import annotations
@@ -27,9 +29,7 @@ from numpy.typing import NDArray
 from labdrone.estimation.frames import make_transform
 from labdrone.lab import LabConfig, plane_axes_to_world
 
-from .assets import draw_trace
-
-__all__ = ["Plane", "Scene"]
+__all__ = ["Plane", "Scene", "draw_trace"]
 
 Image = NDArray[np.uint8]
 
@@ -92,6 +92,27 @@ class Plane:
         hw, hh = self.width_m / 2.0, self.height_m / 2.0
         local = np.array([[-hw, -hh, 0.0], [hw, -hh, 0.0], [hw, hh, 0.0], [-hw, hh, 0.0]])
         return local @ plane_to_world[:3, :3].T + plane_to_world[:3, 3]
+
+
+def draw_trace(panel: Image, screen_px: tuple[int, int, int, int], *, t: float, periods: float = 2.0,
+               phase_rate: float = 0.7) -> Image:
+    """Draw the oscilloscope's live trace on a copy of ``panel``: ``periods`` periods of a sine
+    across the screen whose phase advances with time ``t`` (s) at ``phase_rate`` (rad/s), on the
+    graticule."""
+    out = panel.copy()
+    u0, v0, u1, v1 = screen_px
+    w, h = u1 - u0, v1 - v0
+    screen = out[v0:v1, u0:u1]
+    screen[:] = 25
+    for k in range(1, 10):
+        screen[:, k * w // 10] = 60
+    for k in range(1, 8):
+        screen[k * h // 8, :] = 60
+    xs = np.arange(w)
+    ys = h / 2 - 0.33 * h * np.sin(2 * np.pi * periods * xs / w + phase_rate * t)
+    pts = np.stack([xs, ys], axis=1).astype(np.int32).reshape(-1, 1, 2)
+    cv2.polylines(screen, [pts], False, 235, 2)
+    return out
 
 
 def _load_gray(path) -> Image:
