@@ -178,3 +178,32 @@ def test_port_values_rejected(kind, value):
     """Values outside the port type are PortErrors naming the port and the value."""
     with pytest.raises(PortError, match=r"port 'p' expects"):
         check_port_value(PortSpec("p", kind), value)
+
+
+def test_stub_frames_newest_only_and_camera_switch():
+    """Scripted frames are released when received; latest_frame hands out the newest once; a frame
+    callable sees the selected camera."""
+    import numpy as np
+
+    from labdrone.drone.types import CameraId, Frame
+
+    image = np.zeros((4, 6), np.uint8)
+    frames = [Frame(t_capture=0.1 * k - 0.05, t_received=0.1 * k, camera=CameraId.FRONT, seq=k, image=image)
+              for k in range(1, 6)]
+    drone = StubDrone(frames=frames)
+    drone.step_to(0.05)
+    assert drone.latest_frame() is None
+    drone.step_to(0.35)
+    assert drone.latest_frame().seq == 3 and drone.latest_frame() is None  # 1 and 2 dropped, 3 given once
+    seen = []
+
+    def render(t, camera):
+        seen.append(camera)
+        return Frame(t_capture=t, t_received=t, camera=camera, seq=len(seen), image=image)
+    drone = StubDrone(frames=render)
+    drone.step_to(0.1)
+    drone.select_camera(CameraId.BOTTOM)
+    drone.step_to(0.2)
+    assert seen == [CameraId.FRONT, CameraId.BOTTOM]  # one call per step_to, with the camera then selected
+    assert drone.latest_frame().camera == CameraId.BOTTOM and drone.camera == CameraId.BOTTOM
+    assert [e.kind for e in drone.events] == ["select_camera"]
