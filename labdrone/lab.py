@@ -533,6 +533,14 @@ def parse_lab(data: dict[str, Any], *, file: Path) -> LabConfig:
     _check_unique(top, "instruments", [i.name for i in instruments])
     pad = _parse_pad(top.table("pad"))
     teacher = _parse_teacher(top.table("teacher"))
+    for i, b in enumerate(benches):
+        _check_inside(file, f"benches[{i}].center_m", (*b.center_m, 0.0), room)
+    for i, inst in enumerate(instruments):
+        _check_inside(file, f"instruments[{i}].center_m", inst.center_m, room)
+        for j, k in enumerate(inst.path):
+            _check_inside(file, f"instruments[{i}].path[{j}].center_m", k.center_m, room)
+    _check_inside(file, "pad.center_m", pad.center_m, room)
+    _check_inside(file, "teacher.center_m", teacher.center_m, room)
     cams = top.table("cameras")
     front = _parse_camera(cams.table("front"), "front")
     bottom = _parse_camera(cams.table("bottom"), "bottom")
@@ -549,6 +557,16 @@ def parse_lab(data: dict[str, Any], *, file: Path) -> LabConfig:
         teacher=teacher, front_camera=front, bottom_camera=bottom, home=home, mission=mission,
         failsafe=failsafe, mavlink=mavlink, firmware=firmware, sim=sim,
     )
+
+
+def _check_inside(file: Path, key: str, point: tuple[float, ...], room: RoomConfig) -> None:
+    x, y, z = point
+    (x0, x1), (y0, y1) = room.x_range_m, room.y_range_m
+    if not (x0 < x < x1 and y0 < y < y1 and 0.0 <= z < room.height_m):
+        raise LabConfigError(
+            f"{file}: {key}: expected a point inside the room (x in ({x0}, {x1}), y in ({y0}, {y1}), "
+            f"z in [0, {room.height_m})); got {list(point)}"
+        )
 
 
 def _check_unique(r: TableReader, key: str, names: list[str]) -> None:

@@ -160,6 +160,13 @@ def _refused(tmp_path, doc) -> str:
          "one of 'x'"),
         (lambda d: d["home"].__setitem__("position_m", [9.0, 0.0]), "home.position_m", "inside the room"),
         (lambda d: d.pop("teacher"), "teacher", "missing"),
+        (lambda d: d["instruments"][0].__setitem__("center_m", [7.0, 0.9, 1.05]), "instruments[0].center_m",
+         "inside the room"),
+        (lambda d: d["instruments"][0].__setitem__("path", [{"t_s": 1.0, "center_m": [1.0, 9.0, 1.0], "facing_deg": 0.0}]),
+         "instruments[0].path[0].center_m", "inside the room"),
+        (lambda d: d["instruments"][0].__setitem__("path", [{"t_s": 5.0, "center_m": [1.0, 1.0, 1.0], "facing_deg": 0.0},
+                                                            {"t_s": 2.0, "center_m": [1.0, 1.0, 1.0], "facing_deg": 0.0}]),
+         "instruments[0].path[1].t_s", "times increasing"),
     ],
 )
 def test_malformed_lab_is_refused_with_file_key_and_expectation(tmp_path, mutate, key, expected):
