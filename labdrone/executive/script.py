@@ -150,15 +150,18 @@ def _compare(op: str, a: Any, b: Any) -> bool:
 
 def _arith(op: str, a: Any, b: Any) -> int | float:
     x, y = _number(a, op), _number(b, op)
-    if op == "+":
-        return x + y
-    if op == "-":
-        return x - y
-    if op == "*":
-        return x * y
-    if y == 0:
-        raise ScriptError("division by zero")
-    return x / y
+    try:
+        if op == "+":
+            return x + y
+        if op == "-":
+            return x - y
+        if op == "*":
+            return x * y
+        if y == 0:
+            raise ScriptError("division by zero")
+        return x / y
+    except (OverflowError, ValueError) as exc:  # huge ints: no float holds the quotient
+        raise ScriptError(f"'{op}': {exc}") from None
 
 
 def _read(key: str) -> Evaluator:
@@ -324,8 +327,11 @@ class _Parser:
     def primary(self) -> Evaluator:
         tok = self.take()
         if tok.kind == "number":
-            value: Value = int(tok.text, 16) if tok.text[:2].lower() == "0x" else (
-                float(tok.text) if any(c in tok.text for c in ".eE") else int(tok.text))
+            try:
+                value: Value = int(tok.text, 16) if tok.text[:2].lower() == "0x" else (
+                    float(tok.text) if any(c in tok.text for c in ".eE") else int(tok.text))
+            except ValueError as exc:  # e.g. more digits than int() accepts
+                raise ScriptError(f"bad number: {exc}", column=tok.column) from None
             return lambda bb: value
         if tok.kind == "string":
             text = tok.text[1:-1]

@@ -1,6 +1,8 @@
 """The script language: values against hand-computed oracles, and rejections with a column."""
 
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from labdrone.behaviours.blackboard import Blackboard
 from labdrone.executive.script import ScriptError, compile_script
@@ -95,6 +97,16 @@ def test_runtime_errors_are_script_errors(code, entries, fragment):
         run(code, **entries)
 
 
+def test_huge_numbers_are_script_errors():
+    """Literals too long for int() and quotients too large for a float are ScriptErrors."""
+    with pytest.raises(ScriptError, match="bad number") as info:
+        compile_script("1 + " + "9" * 5000)
+    assert info.value.column == 5
+    big = "9" * 400
+    with pytest.raises(ScriptError, match="too large"):
+        run(f"{big} * {big} / 3")
+
+
 def test_deep_nesting_is_bounded():
     """Absurdly nested input is rejected instead of exhausting the Python stack."""
     compile_script("(" * 20 + "1" + ")" * 20)
@@ -102,3 +114,25 @@ def test_deep_nesting_is_bounded():
         compile_script("(" * 500 + "1" + ")" * 500)
     with pytest.raises(ScriptError, match="nested deeper"):
         compile_script("!" * 500 + "true")
+
+TOKENS = ["a", "b", "@c", "1", "2.5", "0x1f", "'s'", "true", "false", "(", ")", "+", "-", "*", "/", "==", "!=",
+          "<", "<=", ">", ">=", "&&", "||", "!", "and", "or", "not", "..", "?", ":", ";", ":=", "=", "+=", "-=",
+          "*=", "/=", "&", "|", "%", "f(", ",", ".", "\"", "'", "{", "}"]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.lists(st.sampled_from(TOKENS), max_size=12), st.text(max_size=6))
+def test_random_scripts_compile_and_run_or_raise_script_error(tokens, noise):
+    """Any token soup either compiles or raises ScriptError; running it returns or raises ScriptError."""
+    source = " ".join(tokens) + noise
+    try:
+        script = compile_script(source)
+    except ScriptError:
+        return
+    bb = Blackboard()
+    bb.set("a", 3)
+    bb.set("b", "4")
+    try:
+        script.run(bb)
+    except ScriptError:
+        pass
