@@ -27,7 +27,8 @@ from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
 from scipy.stats import chi2
 
-from .model import STATE_DIM, YAW, Command4, ProcessNoise, ProcessNoiseBasis, predict_with_jacobian
+from .model import (STATE_DIM, YAW, Command4, ProcessNoise, ProcessNoiseBasis, model_constants,
+                    predict_with_jacobian_fast)
 from .params import PredictionParams
 
 __all__ = ["CorrectionResult", "DroneEkf", "gate_threshold"]
@@ -93,6 +94,7 @@ class DroneEkf(ExtendedKalmanFilter):
         self.P = np.eye(STATE_DIM)
         self._gates = tuple(gate_threshold(d, gate_probability) for d in range(1, STATE_DIM + 1))
         self._q_basis = ProcessNoiseBasis(self.noise)
+        self._consts = model_constants(self.params)
         self._step_dt = 0.01
 
     def propagate(self, u: Command4 | None, dt: float) -> None:
@@ -102,7 +104,7 @@ class DroneEkf(ExtendedKalmanFilter):
         """
         if dt <= 0.0:
             return
-        self.x, F = predict_with_jacobian(self.x, u, dt, self.params)
+        self.x, F = predict_with_jacobian_fast(self.x, u, dt, self._consts)
         self.F = F
         self._step_dt = dt
         self.Q = Q = self._q_basis(dt)

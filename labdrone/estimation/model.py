@@ -55,6 +55,8 @@ __all__ = [
     "predict_state",
     "transition_jacobian",
     "predict_with_jacobian",
+    "predict_with_jacobian_fast",
+    "model_constants",
     "process_noise",
     "ProcessNoiseBasis",
 ]
@@ -124,7 +126,13 @@ _F_INDEX_NO_COMMAND = _F_INDEX[:4]
 _EYE = np.eye(STATE_DIM)  # read-only template, copied
 
 
-def _step(x: list[float], u: Command4 | None, dt: float, p: PredictionParams,
+def model_constants(p: PredictionParams) -> tuple[float, ...]:
+    """The constants `_step` reads, in SI, as a plain tuple (read once per filter, not per step)."""
+    return (p.c1, p.c2, p.c3, p.c5, p.c7, p.c8, p.tilt_per_command, p.tilt_command_clip,
+            p.yaw_rate_per_command, p.descend_gain)
+
+
+def _step(x: list[float], u: Command4 | None, dt: float, consts: tuple[float, ...],
           jacobian: bool) -> tuple[list[float], list[float] | None]:
     """f(x, u, dt) as a list and, if asked, the non-identity entries of F (order of `_F_INDEX`)."""
     px, py, pz, vx, vy, vz, roll, pitch, yaw, yaw_rate = x
@@ -133,38 +141,37 @@ def _step(x: list[float], u: Command4 | None, dt: float, p: PredictionParams,
                  math.remainder(yaw + dt * yaw_rate, _TWO_PI), yaw_rate]
         return x_new, ([dt, dt, dt, dt] if jacobian else None)
     u_roll, u_pitch, u_gaz, u_yaw = u
-    tilt = p.tilt_per_command
-    clip = p.tilt_command_clip
-    g_roll = dt * p.c3 * (tilt * min(clip, max(-clip, u_roll)) - roll)
-    g_pitch = dt * p.c3 * (tilt * min(clip, max(-clip, u_pitch)) - pitch)
-    g_yaw = dt * p.c5 * (p.yaw_rate_per_command * u_yaw - yaw_rate)
+    c1, c2, c3, c5, c7, c8, tilt, clip, yaw_per_command, descend_gain = consts
+    g_roll = dt * c3 * (tilt * min(clip, max(-clip, u_roll)) - roll)
+    g_pitch = dt * c3 * (tilt * min(clip, max(-clip, u_pitch)) - pitch)
+    g_yaw = dt * c5 * (yaw_per_command * u_yaw - yaw_rate)
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
     # Horizontal part of the thrust axis: third column of body_to_world (eq. 3.3-3.4).
     f_x = cy * sp * cr + sy * sr
     f_y = sy * sp * cr - cy * sr
-    a = dt * p.c1
-    g_vx = a * (p.c2 * f_x - vx)
-    g_vy = a * (p.c2 * f_y - vy)
-    k = p.descend_gain if u_gaz < 0.0 else 1.0
-    b = dt * p.c7
-    g_vz = b * (p.c8 * k * u_gaz - vz)
+    a = dt * c1
+    g_vx = a * (c2 * f_x - vx)
+    g_vy = a * (c2 * f_y - vy)
+    k = descend_gain if u_gaz < 0.0 else 1.0
+    b = dt * c7
+    g_vz = b * (c8 * k * u_gaz - vz)
     h = 0.5 * dt
     x_new = [px + dt * vx + h * g_vx, py + dt * vy + h * g_vy, pz + dt * vz + h * g_vz,
              vx + g_vx, vy + g_vy, vz + g_vz, roll + g_roll, pitch + g_pitch,
              math.remainder(yaw + dt * yaw_rate + h * g_yaw, _TWO_PI), yaw_rate + g_yaw]
     if not jacobian:
         return x_new, None
-    c = dt * p.c5
-    ac2 = a * p.c2
+    c = dt * c5
+    ac2 = a * c2
     # d f_x / d(roll, pitch, yaw), d f_y / d(roll, pitch, yaw), times a c2
     dvx = (ac2 * (-cy * sp * sr + sy * cr), ac2 * cy * cp * cr, ac2 * (-sy * sp * cr + cy * sr))
     dvy = (ac2 * (-sy * sp * sr - cy * cr), ac2 * sy * cp * cr, ac2 * (cy * sp * cr + sy * sr))
     F_values = [dt - h * a, dt - h * a, dt - h * b, dt - h * c,
                 dvx[0], dvx[1], dvx[2], dvy[0], dvy[1], dvy[2],
                 h * dvx[0], h * dvx[1], h * dvx[2], h * dvy[0], h * dvy[1], h * dvy[2],
-                1.0 - a, 1.0 - a, 1.0 - b, 1.0 - dt * p.c3, 1.0 - dt * p.c3, 1.0 - c]
+                1.0 - a, 1.0 - a, 1.0 - b, 1.0 - dt * c3, 1.0 - dt * c3, 1.0 - c]
     return x_new, F_values
 
 
@@ -187,14 +194,20 @@ def predict_state(x: Vec10, u: Command4 | None, dt: float, params: PredictionPar
     ndarray (10,)
         The predicted state, yaw wrapped into [-pi, pi].
     """
-    x_new, _ = _step(x.tolist(), u, dt, params, False)
+    x_new, _ = _step(x.tolist(), u, dt, model_constants(params), False)
     return np.array(x_new)
 
 
 def predict_with_jacobian(x: Vec10, u: Command4 | None, dt: float,
                           params: PredictionParams) -> tuple[Vec10, Mat10]:
     """`predict_state` and `transition_jacobian` in one pass (shared trigonometry)."""
-    x_new, F_values = _step(x.tolist(), u, dt, params, True)
+    return predict_with_jacobian_fast(x, u, dt, model_constants(params))
+
+
+def predict_with_jacobian_fast(x: Vec10, u: Command4 | None, dt: float,
+                               consts: tuple[float, ...]) -> tuple[Vec10, Mat10]:
+    """`predict_with_jacobian` with the constants of `model_constants` (the filter's hot path)."""
+    x_new, F_values = _step(x.tolist(), u, dt, consts, True)
     F = _EYE.copy()
     index = _F_INDEX if len(F_values) == len(_F_INDEX) else _F_INDEX_NO_COMMAND
     F.flat[index] = F_values
