@@ -12,16 +12,9 @@ from labdrone.drone.types import ControlState
 
 from .base import Leaf, SupportsNow
 from .navdata import NavdataCache
-from .ports import PortError, PortSpec, PortValues
+from .ports import PortSpec, PortValues
 
-__all__ = ["BatteryAbove", "NavdataAlive", "IsFlying", "check_fraction"]
-
-
-def check_fraction(name: str, value: float) -> float:
-    """Validate a fraction in [0, 1]; raises PortError naming the port and the value."""
-    if not 0.0 <= value <= 1.0:
-        raise PortError(f"port '{name}' expects a fraction in [0, 1]; got {value!r}")
-    return value
+__all__ = ["BatteryAbove", "NavdataAlive", "IsFlying"]
 
 
 class BatteryAbove(Leaf):
@@ -30,7 +23,8 @@ class BatteryAbove(Leaf):
     NODE_ID = "BatteryAbove"
     KIND = "Condition"
     PORTS = (
-        PortSpec("threshold", "float", default="0.2", description="battery fraction in [0, 1]"),
+        PortSpec("threshold", "float", default="0.2", minimum=0.0, maximum=1.0,
+                 description="battery fraction in [0, 1]"),
     )
     SERVICES = ("navdata",)
     DESCRIPTION = "SUCCESS if the battery fraction in the newest navdata is above threshold"
@@ -40,7 +34,7 @@ class BatteryAbove(Leaf):
         self.navdata = navdata
 
     def update(self) -> Status:
-        threshold = check_fraction("threshold", self.ports.get("threshold"))
+        threshold = self.ports.get("threshold")
         sample = self.navdata.latest
         if sample is None:
             self.feedback_message = "no navdata yet"

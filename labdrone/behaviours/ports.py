@@ -80,6 +80,9 @@ class PortSpec:
         One line, shown by ``labdrone nodes`` and in Groot2's palette.
     choices : tuple of str
         Allowed values of an "enum" port.
+    minimum, maximum : float or None
+        Inclusive bounds of a numeric port (float, int, duration, msec: in seconds for the last
+        two), checked for literals when the tree is built and for blackboard values when read.
     """
 
     name: str
@@ -89,6 +92,8 @@ class PortSpec:
     required: bool = True
     description: str = ""
     choices: tuple[str, ...] = ()
+    minimum: float | None = None
+    maximum: float | None = None
 
     def __post_init__(self) -> None:
         if self.type not in PORT_TYPES:
@@ -98,6 +103,8 @@ class PortSpec:
                 f"PortSpec {self.name!r}: direction must be input, output or inout; got {self.direction!r}")
         if self.type == "enum" and not self.choices:
             raise ValueError(f"PortSpec {self.name!r}: an enum port needs choices")
+        if (self.minimum is not None or self.maximum is not None) and self.type not in _NUMERIC:
+            raise ValueError(f"PortSpec {self.name!r}: bounds need a numeric type {_NUMERIC}; got {self.type!r}")
         if self.default is not NO_DEFAULT:
             check_port_value(self, self.default)  # a bad default is a programming error, found at import
 
@@ -106,6 +113,7 @@ class PortSpec:
         return self.default is not NO_DEFAULT
 
 
+_NUMERIC = ("float", "int", "duration", "msec")
 _TRUE = frozenset(("true", "1"))
 _FALSE = frozenset(("false", "0"))
 
@@ -131,13 +139,28 @@ def _check_duration(text: str) -> float:
 
 
 def check_port_value(spec: PortSpec, value: Any) -> Any:
-    """Convert ``value`` (an XML string, or what the blackboard holds) to the port's type.
+    """Convert ``value`` (an XML string, or what the blackboard holds) to the port's type and
+    check its bounds.
 
     Raises
     ------
     PortError
-        Naming the port, the expected type and the value that came.
+        Naming the port, the expected type or range and the value that came.
     """
+    converted = _convert(spec, value)
+    if spec.minimum is not None or spec.maximum is not None:
+        low = -math.inf if spec.minimum is None else spec.minimum
+        high = math.inf if spec.maximum is None else spec.maximum
+        if not low <= converted <= high:
+            raise PortError(f"port '{spec.name}' expects a value in [{_fmt(low)}, {_fmt(high)}]; got {value!r}")
+    return converted
+
+
+def _fmt(bound: float) -> str:
+    return f"{bound:g}"
+
+
+def _convert(spec: PortSpec, value: Any) -> Any:
     kind = spec.type
     try:
         if kind == "any":

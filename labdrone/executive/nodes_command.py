@@ -42,5 +42,10 @@ def run(args: argparse.Namespace) -> int:
         print(f"{decl.node_id} ({decl.kind}){services}: {decl.description}")
         for port in decl.ports:
             default = f" = {port.default}" if port.has_default else (" (required)" if port.required else "")
-            print(f"    {port.direction} {port.name}: {port.type}{default}  {port.description}")
+            bounds = ""
+            if port.minimum is not None or port.maximum is not None:
+                low = "-inf" if port.minimum is None else f"{port.minimum:g}"
+                high = "inf" if port.maximum is None else f"{port.maximum:g}"
+                bounds = f" in [{low}, {high}]"
+            print(f"    {port.direction} {port.name}: {port.type}{bounds}{default}  {port.description}")
     return 0

@@ -102,11 +102,14 @@ def test_conditions(rig):
     assert BatteryAbove("b", ports=ports(BatteryAbove), navdata=empty).update() == Status.FAILURE
     assert BatteryAbove("b", ports=ports(BatteryAbove, threshold="0.5"), navdata=nav).update() == Status.SUCCESS
     assert BatteryAbove("b", ports=ports(BatteryAbove, threshold="1.0"), navdata=nav).update() == Status.FAILURE
-    out_of_range = BatteryAbove("b", ports=ports(BatteryAbove, threshold="1.5"), navdata=nav)
-    with pytest.raises(PortError, match="fraction"):
-        out_of_range.update()
-    out_of_range.tick_once()  # ticked, a port error is a FAILURE with the reason, not an exception
-    assert out_of_range.status == Status.FAILURE and "fraction in [0, 1]" in out_of_range.feedback_message
+    with pytest.raises(PortError, match=r"expects a value in \[0, 1\]"):
+        ports(BatteryAbove, threshold="1.5")  # a literal out of range: refused when the tree is built
+    specs = {p.name: p for p in BatteryAbove.PORTS}
+    bb = Blackboard()
+    bb.set("level", 1.5)
+    from_entry = BatteryAbove("b", ports=PortValues(specs, {"threshold": Ref("level")}, bb), navdata=nav)
+    from_entry.tick_once()  # an entry out of range: a FAILURE with the reason, not an exception
+    assert from_entry.status == Status.FAILURE and "expects a value in [0, 1]" in from_entry.feedback_message
     alive = NavdataAlive("a", ports=ports(NavdataAlive, max_age="0.2"), navdata=nav, clock=clock)
     assert alive.update() == Status.SUCCESS
     clock.t = 0.3  # no drain since t = 0

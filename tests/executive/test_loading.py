@@ -98,7 +98,9 @@ def test_wrong_types_and_bad_references(build):
     """Literals are converted at build time; malformed references and literal outputs are refused."""
     for body, fragment in [
         ('<BatteryAbove threshold="high"/>', "expects a finite number"),
-        ('<BatteryAbove threshold="1.5"/>', None),  # range is checked when it runs, not a type error
+        ('<BatteryAbove threshold="1.5"/>', "expects a value in [0, 1]"),
+        ('<Repeat num_cycles="-2"><AlwaysSuccess/></Repeat>', "expects a value in [-1, inf]"),
+        ('<BatteryAbove threshold="{level}"/>', None),  # an entry: its range is checked when read
         ('<Repeat num_cycles="2.5"><AlwaysSuccess/></Repeat>', "expects an integer"),
         ('<RunOnce then_skip="yes"><AlwaysSuccess/></RunOnce>', "true or false"),
         ('<BatteryAbove threshold="{bad key}"/>', "identifier"),
