@@ -128,3 +128,26 @@ def test_instrument_in_a_developed_frame_still_fits_the_true_homography(make_dro
     back = cv2.warpPerspective(frame.image, np.linalg.inv(h), (tw, th)).astype(float)
     ncc = np.corrcoef(back[30:-30, 30:-30].ravel(), tex[30:-30, 30:-30].astype(float).ravel())[0, 1]
     assert ncc > 0.6, ncc
+
+
+def test_rolling_shutter_shears_the_image_while_yawing(lab, shared_renderer):
+    """Yawing left at w: row v is displaced by -f w_y T_r (v - cy) / H along u; the middle row stays."""
+    pipe = _pipeline(lab, shared_renderer, noise_std=0.0, exposure_drift=0.0, exposure_time_s=0.0,
+                     corrupt_probability=0.0, rolling_shutter_s=0.03)
+    c2w = _pose(lab)
+    body = lab.front_camera.camera_to_body
+    ticket = pipe.take(0.0, 0.0, c2w, np.array([0.0, 0.0, 1.5]), body)  # 1.5 rad/s yaw, left
+    img = pipe.develop(ticket).image.astype(float)
+    clean = shared_renderer.render("front", c2w).astype(float) * ticket.gain
+    cam = lab.front_camera
+    w_y = ticket.omega_camera[1]
+    assert w_y == pytest.approx(-1.5)  # body yaw (z up) is about camera -y
+    per_row = -cam.fx * w_y * 0.03 / cam.height  # 0.071 px of u per row
+    for v in (30, int(cam.cy), 330):
+        expected = per_row * (v - cam.cy)
+        # find the u shift of the row by cross-correlating it with the clean row
+        row, ref = img[v, 100:540], clean[v]
+        shifts = np.arange(-25, 26)
+        errs = [np.abs(row - ref[100 - s:540 - s]).mean() for s in shifts]
+        assert shifts[int(np.argmin(errs))] == pytest.approx(expected, abs=1.0), (v, expected)
+    assert pipe.rolling_shutter_affine(np.zeros(3)) is None

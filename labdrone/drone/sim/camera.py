@@ -10,6 +10,9 @@ perception always takes the newest frame, so frames nobody fetches are never ren
   times a slow per-frame wobble;
 - sensor noise: Gaussian, ``noise_std`` grey levels (a bank of pre-drawn noise fields, randomly
   shifted per frame);
+- rolling shutter: rows are read out over ``rolling_shutter_s`` top to bottom, so while the camera
+  turns the image shears (yaw) or stretches (pitch): the affine map of `rolling_shutter_affine`
+  (rotation about the optical axis is left out). The true homographies hold for the middle row;
 - motion blur: a line kernel along the image motion of the centre, ``f * |omega_perp| *
   exposure_time_s`` pixels long (rotation about the optical axis is not blurred);
 - corruption: from a random macroblock row down, the picture decays to 16x16 blocks slid
@@ -111,6 +114,10 @@ class CameraPipeline:
         """Render the ticket's frame with all its effects."""
         cam, v = self.camera, self.video
         img = self.renderer.render(cam.name, ticket.camera_to_world, t=ticket.t_capture)
+        shear = self.rolling_shutter_affine(ticket.omega_camera)
+        if shear is not None:
+            img = cv2.warpAffine(img, shear, (cam.width, cam.height), flags=cv2.INTER_LINEAR,
+                                 borderMode=cv2.BORDER_REPLICATE)
         img = self._blur(img, ticket.omega_camera)
         bank, dy, dx = ticket.noise_pick
         noise = self._noise[bank][dy:dy + cam.height, dx:dx + cam.width]
@@ -121,6 +128,21 @@ class CameraPipeline:
             img = self._corrupt(img, ticket.corrupt_row, ticket.corrupt_shift)
         return Frame(t_capture=ticket.t_capture, t_received=ticket.t_received, camera=ticket.camera,
                      seq=ticket.seq, image=img)
+
+    def rolling_shutter_affine(self, omega_camera: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """(2, 3) affine map, pinhole image -> rolling-shutter image, or None if under 0.25 px.
+
+        A static point's image moves at (du, dv)/dt = (-f w_y, f w_x) near the centre (camera
+        frame rates w, rad/s); row v is read ``rolling_shutter_s * (v - cy) / H`` after the middle
+        row, so it is displaced by that velocity times that delay.
+        """
+        tr = self.video.rolling_shutter_s
+        cam = self.camera
+        su = -cam.fx * float(omega_camera[1]) * tr / cam.height  # px of u per row
+        sv = cam.fy * float(omega_camera[0]) * tr / cam.height  # px of v per row
+        if max(abs(su), abs(sv)) * cam.height / 2 < 0.25:
+            return None
+        return np.array([[1.0, su, -su * cam.cy], [0.0, 1.0 + sv, -sv * cam.cy]])
 
     def blur_length(self, omega_camera: NDArray[np.float64]) -> float:
         """Motion-blur length (px) for a camera-frame angular velocity (rad/s)."""

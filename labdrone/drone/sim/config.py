@@ -119,6 +119,7 @@ class VideoConfig:
     exposure_drift: float = 0.12  # relative gain amplitude of the auto-exposure wander
     exposure_period_s: float = 23.0
     exposure_time_s: float = 0.008  # motion blur length = f * |omega| * exposure_time
+    rolling_shutter_s: float = 0.03  # top-to-bottom readout time of the CMOS sensors (0: global shutter)
 
 
 @dataclass(frozen=True)
@@ -275,6 +276,7 @@ def parse_sim_config(r: "TableReader") -> SimConfig:
         exposure_drift=_nonneg(v, "exposure_drift", vd.exposure_drift, 0.9),
         exposure_period_s=_pos(v, "exposure_period_s", vd.exposure_period_s, 3600.0),
         exposure_time_s=_nonneg(v, "exposure_time_s", vd.exposure_time_s, 0.1),
+        rolling_shutter_s=_nonneg(v, "rolling_shutter_s", vd.rolling_shutter_s, 0.1),
     )
     v.finish()
 
