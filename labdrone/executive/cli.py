@@ -25,6 +25,7 @@ COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "show": ("labdrone.executive.show_command", "print a tree; write it as dot or SVG"),
     "nodes": ("labdrone.executive.nodes_command", "list the registered nodes; write a Groot2 TreeNodesModel"),
     "tune": ("labdrone.autopilot.tune_command", "analyse and check the autopilot loops"),
+    "template": ("labdrone.perception.template_command", "make an instrument/pad template from a photograph"),
 })
 
 
