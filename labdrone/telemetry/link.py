@@ -320,10 +320,14 @@ class Link:
             # An incomplete frame at the end of a datagram never completes: UDP frames do not
             # span datagrams. Reset so it cannot swallow the start of the next datagram.
             self._counters.add("rx_truncated")
-            parser.buf = bytearray()
-            parser.buf_index = 0
-            parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
+            self._reset_parser(parser)
         self._hand_over(msgs, peer)
+
+    @staticmethod
+    def _reset_parser(parser: mavlink2.MAVLink) -> None:
+        parser.buf = bytearray()
+        parser.buf_index = 0
+        parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
     def _run(self) -> None:
         while not self._stop.is_set():
@@ -340,6 +344,12 @@ class Link:
                 try:
                     self._service(sock)
                 except OSError:
+                    if sock in self._tcp_clients:
+                        with self._peers_lock:
+                            self._drop_client(sock)
+                except Exception:  # noqa: BLE001  (a parser bug on hostile input must not kill the link)
+                    self._counters.add("rx_bad")
+                    self._reset_parser(self._udp_parser)
                     if sock in self._tcp_clients:
                         with self._peers_lock:
                             self._drop_client(sock)

@@ -7,6 +7,7 @@ import shutil
 import socket
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -184,3 +185,46 @@ def test_timesync_requests_are_answered_with_the_executive_clock(harness):
     replies = [m for _, m in h.received[start:] if m.get_type() == "TIMESYNC"]
     assert len(replies) == 1 and replies[0].ts1 == 123456789
     assert replies[0].tc1 == pytest.approx(31 / 30 * 1e9, abs=1e3)  # 31 ticks after boot
+
+
+def test_fuzzed_frames_never_stop_the_reader(harness):
+    """1500 mutated copies of valid frames (flipped bytes, cut, spliced): the link still takes a command."""
+    h = harness()
+    h.fly(Stage(3, "INSPECT"))
+    h.tick()
+    rng = np.random.default_rng(66)
+    mav = h.gcs.mav
+    frames = [
+        mav.command_long_encode(1, 1, 21, 0, 0, 0, 0, 0, 0, 0, 0).pack(mav),
+        mav.param_set_encode(1, 1, b"GCS_TIMEOUT", 3.0, 9).pack(mav),
+        mav.heartbeat_encode(6, 8, 0, 0, 0).pack(mav),
+        mav.statustext_encode(4, b"x" * 50).pack(mav),
+    ]
+    raw = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    raw.bind(("127.0.0.1", 0))
+    dest = ("127.0.0.1", h.bridge.link.local_port)
+    for k in range(1500):
+        if k % 50 == 0:  # pace: never more in flight than the socket buffer holds
+            deadline = time.monotonic() + 5.0
+            while h.rx_count() < k and time.monotonic() < deadline:
+                time.sleep(0.001)
+        f = bytearray(frames[int(rng.integers(len(frames)))])
+        for i in rng.integers(0, len(f), int(rng.integers(1, 4))):
+            f[int(i)] = int(rng.integers(256))
+        cut = int(rng.integers(1, len(f) + 1))
+        tail = bytes(frames[int(rng.integers(len(frames)))][int(rng.integers(0, 20)):])
+        raw.sendto(bytes(f[:cut]) + (tail if rng.random() < 0.3 else b""), dest)
+    raw.close()
+    # Loopback UDP keeps order on one socket: once a sentinel request is answered, every fuzzed
+    # datagram before it has been through the reader.
+    h.gcs.mav.param_request_read_send(1, 1, b"", 1)  # CMD_TIMEOUT: no fuzzed frame asks for it
+    deadline = time.monotonic() + 10.0
+    while not any(m.get_type() == "PARAM_VALUE" and m.param_index == 1 for _, m in h.received):
+        assert time.monotonic() < deadline, "the sentinel request was never answered"
+        h.tick()
+        time.sleep(0.005)
+    assert h.bridge.link._thread.is_alive()
+    st = h.bridge.stats()
+    assert st.rx_bad + st.rx_truncated > 1000  # the damage was seen and counted
+    h.bridge.poll_commands()  # whatever survived the mutations intact (a byte "changed" to itself)
+    assert [a.result for a in h.command(21)] == [5]  # a fresh LAND: IN_PROGRESS
