@@ -5,6 +5,19 @@
   (`GroundTruth`, for tests and flight records only).
 - `Renderer`: the cameras' images of the lab and the true homographies of its planes.
 - `Scene`/`Plane`: the room as textured planes; `SimConfig`: the ``[sim]`` section.
+
+Modelled (each configurable in ``[sim]``): on-board tilt/yaw-rate/climb loops with their own lags
+(not the estimator's), linear + quadratic drag, tilt lift loss, climb/airspeed coupling, combined
+tilt saturation, altitude ceiling, wind with gusts, scheduled x/y/z/yaw kicks, collisions with
+walls, ceiling and benches (emergency), crash on hard floor contact; the firmware's state machine,
+flow-based hover hold (it drifts with the flow bias), com watchdog and com-lost landing, battery;
+navdata noise/bias/yaw drift/flow dropouts over plain surfaces/ultrasound steps/delays/jitter/loss;
+camera exposure drift, noise, rolling shutter, motion blur, dropped and corrupted frames, optional
+plumb-bob distortion; a SLAM sensor model with unknown scale, drift, loss and re-initialisation.
+
+Not modelled: the firmware's ultrasound altitude hold (gaz = 0 holds the climb rate, not the
+height above the floor), rotation about the optical axis in blur/rolling shutter, H.264 compression
+artefacts other than lost-slice smears, lighting and shadows, magnetometer, ground effect.
 """
 
 from .camera import CameraPipeline, FrameTicket

@@ -20,6 +20,7 @@ reproducible, and a change in one consumer (say, which frames are fetched) chang
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import numpy as np
 from numpy.typing import NDArray
@@ -29,6 +30,7 @@ from labdrone.estimation.frames import concat
 from labdrone.lab import LabConfig
 
 from .camera import CameraPipeline, FrameTicket
+from .config import SimConfig
 from .dynamics import Plant, PlantState
 from .firmware import Firmware
 from .link import DelayLine
@@ -70,6 +72,8 @@ class SimDrone:
 
     def __init__(self, lab: LabConfig, *, seed: int | None = None, renderer: Renderer | None = None,
                  t0: float = 0.0) -> None:
+        if lab.sim is None:  # a LabConfig built in code without a [sim] section
+            lab = replace(lab, sim=SimConfig())
         self.lab = lab
         sim = lab.sim
         self.seed = sim.seed if seed is None else int(seed)
