@@ -296,3 +296,17 @@ def test_ground_truth_interpolates_between_records(make_drone, flight):
     assert s.position[0] == pytest.approx(0.5)
     assert abs(angle_diff(s.yaw, math.pi)) < 1e-9  # through +-pi, not through 0
     assert truth.at(-1.0).position[0] == 0.0 and truth.at(5.0).position[0] == 1.0
+
+
+def test_ground_truth_exports_as_arrays(make_drone, flight, tmp_path):
+    """as_arrays round-trips through numpy.savez with consistent lengths."""
+    drone = make_drone(seed=15)
+    f = flight(drone)
+    f.takeoff(3.0)
+    arrays = drone.truth.as_arrays()
+    np.savez(tmp_path / "truth.npz", **arrays)
+    back = np.load(tmp_path / "truth.npz")
+    assert back["state"].shape == (len(drone.truth), 10) and len(back["t"]) == len(drone.truth)
+    assert len(back["frame_seq"]) == len(drone.truth.frames) == back["frame_camera_to_world"].shape[0]
+    assert "state" in set(back["event_kind"]) and back["frame_camera"][0] == "front"
+    np.testing.assert_array_equal(back["state"], drone.truth.states)

@@ -128,3 +128,27 @@ class GroundTruth:
     def events_of(self, kind: str) -> list[TruthEvent]:
         """The events of one kind, in time order."""
         return [e for e in self.events if e.kind == kind]
+
+    def as_arrays(self) -> dict[str, NDArray]:
+        """Everything as plain arrays, e.g. for ``numpy.savez`` in a flight record.
+
+        Keys: ``t`` (N,), ``state`` (N, 10) (see `states`), ``control_state`` (N,), ``battery``
+        (N,); ``frame_t_capture``/``frame_t_received`` (F,) (NaN if dropped), ``frame_seq`` (F,),
+        ``frame_camera`` (F,) ("front"/"bottom"), ``frame_camera_to_world`` (F, 4, 4);
+        ``event_t`` (E,), ``event_kind``/``event_detail`` (E,) strings.
+        """
+        frames = self.frames
+        return {
+            "t": self.t,
+            "state": self.states,
+            "control_state": np.asarray(self._cs, dtype=np.int16),
+            "battery": self.battery,
+            "frame_t_capture": np.array([f.t_capture for f in frames]),
+            "frame_t_received": np.array([np.nan if f.t_received is None else f.t_received for f in frames]),
+            "frame_seq": np.array([f.seq for f in frames], dtype=np.int64),
+            "frame_camera": np.array([f.camera.value for f in frames], dtype=str),
+            "frame_camera_to_world": np.array([f.camera_to_world for f in frames]).reshape(-1, 4, 4),
+            "event_t": np.array([e.t for e in self.events]),
+            "event_kind": np.array([e.kind for e in self.events], dtype=str),
+            "event_detail": np.array([e.detail for e in self.events], dtype=str),
+        }
