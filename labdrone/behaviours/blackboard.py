@@ -68,6 +68,8 @@ class Blackboard:
     def _resolve(self, key: str) -> tuple["Blackboard", str]:
         bb = self
         while True:
+            if not key:
+                raise KeyError(key)
             if key[0] == "@":
                 bb, key = bb._root, key[1:]
                 continue
@@ -90,7 +92,8 @@ class Blackboard:
         return local in bb._entries
 
     def set(self, key: str, value: Any) -> None:
-        """Write ``key`` (to the parent's entry when remapped)."""
+        """Write ``key`` (to the parent's entry when remapped); raises ValueError for a bad key."""
+        self.check_key(key)
         bb, local = self._resolve(key)
         bb._entries[local] = value
 
