@@ -38,6 +38,20 @@ def pixel_scaling(sx: float, sy: float | None = None) -> NDArray[np.float64]:
     return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
 
 
+def _line_fit(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, float]:
+    """Least-squares (gain, offset) of ``y ~ gain x + offset`` from sums (no BLAS/LAPACK call:
+    a threaded BLAS spins on long vectors on a loaded machine)."""
+    xm, ym = float(x.mean()), float(y.mean())
+    dx = x - xm
+    var = float(np.sum(dx * dx))
+    gain = float(np.sum(dx * (y - ym))) / var if var > 0.0 else 1.0
+    return gain, ym - gain * xm
+
+
+def _ones_like(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
+    return np.full(image.shape[:2], 255, np.uint8)
+
+
 def _translation(dx: float, dy: float) -> NDArray[np.float64]:
     return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
@@ -139,6 +153,10 @@ class EccAligner:
         self._templates: dict[int, Template] = {}
 
     def _level_template(self, width_px: int) -> Template:
+        # Widths are snapped to a geometric ladder (ratio about 1.05) so that a slowly changing
+        # apparent size reuses copies instead of resizing the template every frame, and the cache
+        # stays bounded (about 80 entries from 8 px to a 480 px template).
+        width_px = int(round(1.05 ** round(math.log(max(width_px, 8)) / math.log(1.05))))
         width_px = int(min(width_px, self.template.width_px))
         small = self._templates.get(width_px)
         if small is None:
@@ -194,8 +212,10 @@ class EccAligner:
         b = tpl[m].astype(np.float64)
         a -= a.mean()
         b -= b.mean()
-        den = math.sqrt(float(a @ a) * float(b @ b))
-        return (float(a @ b) / den if den > 0.0 else -1.0), float(m.sum()) / max(int(fixed.sum()), 1)
+        # elementwise sums, not BLAS dot products: a multi-threaded BLAS spins its threads on
+        # vectors this long, which costs tens of ms on a loaded 2-core machine
+        den = math.sqrt(float(np.sum(a * a)) * float(np.sum(b * b)))
+        return (float(np.sum(a * b)) / den if den > 0.0 else -1.0), float(m.sum()) / max(int(fixed.sum()), 1)
 
     @staticmethod
     def _outliers(warped: NDArray[np.uint8], tpl: NDArray[np.uint8], m: NDArray[np.bool_],
@@ -210,7 +230,7 @@ class EccAligner:
         a_img = warped.astype(np.float32)
         b_img = tpl.astype(np.float32)
         a, b = a_img[m], b_img[m]
-        gain, offset = np.polyfit(b, a, 1) if np.ptp(b) > 0 else (1.0, float(np.median(a) - np.median(b)))
+        gain, offset = _line_fit(b, a) if np.ptp(b) > 0 else (1.0, float(np.median(a) - np.median(b)))
         spread = float(b.std())
         for _ in range(3):
             r = np.abs(a - (gain * b + offset))
@@ -219,7 +239,7 @@ class EccAligner:
             # the pad) would make the gain arbitrary
             if float(b[sel].std()) < 0.3 * spread:
                 break
-            gain, offset = np.polyfit(b[sel], a[sel], 1)
+            gain, offset = _line_fit(b[sel], a[sel])
         r_img = np.abs(a_img - (gain * b_img + offset))
         sigma = 1.4826 * float(np.median(r_img[m]))
         bad = evaluate & (r_img > max(3.0 * sigma, 8.0))
@@ -246,7 +266,7 @@ class EccAligner:
             w0 = s_base @ h @ np.linalg.inv(s_tpl)
             try:
                 rho, w0 = cv2.findTransformECCWithMask(
-                    tpl0, base, keep.astype(np.uint8) * 255, None, (w0 / w0[2, 2]).astype(np.float32),
+                    tpl0, base, keep.astype(np.uint8) * 255, _ones_like(base), (w0 / w0[2, 2]).astype(np.float32),
                     cv2.MOTION_HOMOGRAPHY, criteria, 3)
             except cv2.error:
                 return None
@@ -318,9 +338,12 @@ class EccAligner:
             blur = 5 if k > 0 else 3
             try:
                 if mask_k is None:
-                    rho, w_k = cv2.findTransformECC(tpl_k, images[k], w_k, cv2.MOTION_HOMOGRAPHY, criteria, None, blur)
+                    rho, w_k = cv2.findTransformECC(tpl_k, images[k], w_k, cv2.MOTION_HOMOGRAPHY, criteria,
+                                                    _ones_like(images[k]), blur)
                 else:  # the template's live regions (screens) do not pull the fit
-                    rho, w_k = cv2.findTransformECCWithMask(tpl_k, images[k], mask_k, None, w_k,
+                    # an explicit input mask: without one, template pixels that fall outside the
+                    # image are compared with the zero border (a partly visible object is biased)
+                    rho, w_k = cv2.findTransformECCWithMask(tpl_k, images[k], mask_k, _ones_like(images[k]), w_k,
                                                             cv2.MOTION_HOMOGRAPHY, criteria, blur)
             except cv2.error as exc:
                 if k > 0:

@@ -1,0 +1,232 @@
+"""Perception benchmark (issue 5): detection and tracking cost and accuracy on simulator frames.
+
+Frames are rendered by `labdrone.drone.sim.render.Renderer` from the default lab with known camera
+poses (the truth), plus the simulator's video noise (2 grey levels). One core:
+``cv2.setNumThreads(1)``. Times are medians per frame; both wall time (``perf_counter``) and the
+thread's CPU time (``thread_time``, insensitive to other processes sharing the machine) are given.
+
+Figures
+-------
+- detection: the thesis' exhaustive 25-level template search vs. the coarse-to-fine search, on the
+  same frames (0.5-4 m, instrument fully in view): time and hit rate of each, and the speed-up;
+- tracker detection (template search + ECC verification + pose), the full recovery cost;
+- tracking (ECC + checks + pose + covariance) per frame over an approach from 3 m to 0.6 m, and the
+  pose error by distance;
+- false detections of the tracker on frames without the instrument;
+- the landing pad in the bottom camera (320x240): tracking time and drone position error.
+
+Usage: ``python benchmarks/bench_perception.py [--json] [--quick]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import sys
+import time
+
+import cv2
+import numpy as np
+
+cv2.setNumThreads(1)
+
+from labdrone.drone.sim.render import Renderer  # noqa: E402
+from labdrone.estimation.frames import make_transform, pose_to_transform, rot_x, rot_y  # noqa: E402
+from labdrone.lab import default_lab_path, load_lab  # noqa: E402
+from labdrone.perception import (  # noqa: E402
+    CameraModel,
+    PlanarTracker,
+    TrackerParams,
+    TrackStatus,
+    body_to_world_from_object,
+    pose_difference,
+    project_object_corners,
+    template_from_config,
+)
+
+NOISE = 2.0
+
+
+def view(distance, *, lateral=0.0, above=0.05, yaw_deg=0.0, pitch_deg=0.0):
+    """``camera_to_object``: ``distance`` m in front of the panel, ``above`` m higher than its centre."""
+    r = rot_y(math.radians(yaw_deg)) @ rot_x(math.radians(pitch_deg))
+    return make_transform(r, np.array([lateral, -above, -distance]))
+
+
+def noisy(img, rng):
+    return np.clip(img + rng.normal(0.0, NOISE, img.shape), 0, 255).astype(np.uint8)
+
+
+def timed(fn, *args, **kwargs):
+    """(result, wall s, thread CPU s)."""
+    w0, c0 = time.perf_counter(), time.thread_time()
+    out = fn(*args, **kwargs)
+    return out, time.perf_counter() - w0, time.thread_time() - c0
+
+
+def detection_frames(renderer, o2w, n, rng):
+    frames = []
+    for k in range(n):
+        d = 0.5 + 3.5 * k / max(n - 1, 1)
+        lateral = rng.uniform(-0.5, 0.5) * max(0.0, 0.45 * d - 0.2)
+        c2o = view(d, lateral=lateral, above=0.05 * rng.uniform(0.5, 1.5), yaw_deg=rng.uniform(-15, 15),
+                   pitch_deg=rng.uniform(-4, 4))
+        img = noisy(renderer.render("front", o2w @ c2o, t=k / 7), rng)
+        frames.append((d, img, renderer.plane_homography("oscilloscope", "front", o2w @ c2o), c2o))
+    return frames
+
+
+def box_hit(det, h_true, tpl):
+    c_true = project_object_corners(h_true, tpl)
+    c_est = project_object_corners(det.homography, tpl)
+    return det.detected and float(np.abs(c_est - c_true).max()) < 0.25 * float(np.ptp(c_true[:, 0]))
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--json", action="store_true", help="print exactly one JSON object figure -> value")
+    parser.add_argument("--quick", action="store_true", help="fewer frames (a smoke run)")
+    args = parser.parse_args(argv)
+    n_det, n_track, n_false, n_pad = (12, 40, 12, 15) if args.quick else (60, 150, 100, 60)
+
+    lab = load_lab(default_lab_path())
+    renderer = Renderer(lab)
+    inst = next(i for i in lab.instruments if i.name == "oscilloscope")
+    tpl = template_from_config(inst)
+    o2w = inst.plane_to_world(0.0)
+    camera = CameraModel.from_config(lab.front_camera).without_distortion()  # the sim renders pinhole
+    rng = np.random.default_rng(2026)
+    figures: dict[str, float] = {}
+
+    # ---------------------------------------------------------------- detection
+    tracker = PlanarTracker(tpl, camera)
+    det = tracker.detector
+    frames = detection_frames(renderer, o2w, n_det, rng)
+    ex_w, ex_c, fa_w, fa_c, tr_w, tr_c = [], [], [], [], [], []
+    ex_hits = fa_hits = tr_hits = 0
+    for d, img, h_true, c2o in frames:
+        r_ex, w, c = timed(det.detect_exhaustive, img)
+        ex_w.append(w), ex_c.append(c)
+        ex_hits += box_hit(r_ex, h_true, tpl)
+        r_fa, w, c = timed(det.detect, img)
+        fa_w.append(w), fa_c.append(c)
+        fa_hits += box_hit(r_fa, h_true, tpl)
+        tracker.reset()
+        r_tr, w, c = timed(tracker.process, img)
+        tr_w.append(w), tr_c.append(c)
+        tr_hits += r_tr.found and pose_difference(r_tr.camera_to_object, c2o)[0] < 0.1 * d
+    figures.update({
+        "detection_exhaustive_ms": 1e3 * float(np.median(ex_w)),
+        "detection_exhaustive_cpu_ms": 1e3 * float(np.median(ex_c)),
+        "detection_fast_ms": 1e3 * float(np.median(fa_w)),
+        "detection_fast_cpu_ms": 1e3 * float(np.median(fa_c)),
+        "detection_speedup": float(np.median(ex_c)) / float(np.median(fa_c)),
+        "detection_exhaustive_hit_rate": ex_hits / len(frames),
+        "detection_fast_hit_rate": fa_hits / len(frames),
+        "tracker_detection_ms": 1e3 * float(np.median(tr_w)),
+        "tracker_detection_cpu_ms": 1e3 * float(np.median(tr_c)),
+        "tracker_detection_rate": tr_hits / len(frames),
+        "detection_frames": float(len(frames)),
+    })
+
+    # ---------------------------------------------------------------- tracking
+    tracker = PlanarTracker(tpl, camera)
+    track_w, track_c, errors = [], [], []
+    statuses = []
+    for i in range(n_track):
+        d = 3.0 - 2.4 * i / max(n_track - 1, 1)
+        c2o = view(d, lateral=0.04 * math.sin(i / 9) * d, above=0.05 + 0.01 * math.cos(i / 7),
+                   yaw_deg=6 * math.sin(i / 13), pitch_deg=2 * math.sin(i / 11))
+        img = noisy(renderer.render("front", o2w @ c2o, t=i / 30), rng)
+        r, w, c = timed(tracker.process, img)
+        statuses.append(r.status)
+        if r.status is TrackStatus.TRACKED:
+            track_w.append(w)
+            track_c.append(c)
+        if r.found:
+            dt, da = pose_difference(r.camera_to_object, c2o)
+            errors.append((d, dt, math.degrees(da)))
+    e = np.array(errors)
+    figures.update({
+        "tracking_ms": 1e3 * float(np.median(track_w)),
+        "tracking_cpu_ms": 1e3 * float(np.median(track_c)),
+        "tracking_p90_ms": 1e3 * float(np.percentile(track_w, 90)),
+        "tracking_frames_tracked": float(len(track_w)),
+        "tracking_frames": float(n_track),
+    })
+    for lo, hi, name in ((0.6, 0.8, "0.7m"), (0.9, 1.1, "1m"), (1.4, 1.6, "1.5m"), (1.9, 2.1, "2m"), (2.8, 3.01, "3m")):
+        sel = (e[:, 0] >= lo) & (e[:, 0] <= hi)
+        if sel.any():
+            figures[f"pose_error_{name}_cm"] = 100 * float(np.median(e[sel, 1]))
+            figures[f"pose_error_{name}_deg"] = float(np.median(e[sel, 2]))
+
+    # ---------------------------------------------------------------- false detections
+    tracker = PlanarTracker(tpl, camera)
+    false = m = 0
+    while m < n_false:
+        yaw = rng.uniform(-math.pi, math.pi)
+        if abs(math.remainder(yaw, 2 * math.pi)) < math.radians(50):
+            yaw += math.pi
+        b2w = pose_to_transform(np.array([rng.uniform(0.0, 4.0), rng.uniform(-2.0, 2.0), rng.uniform(0.7, 1.8)]),
+                                0.0, rng.uniform(-0.1, 0.1), yaw)
+        c2w = b2w @ lab.front_camera.camera_to_body
+        if renderer.visible_fraction("oscilloscope", "front", c2w) > 0.0:
+            continue
+        m += 1
+        tracker.reset()
+        false += tracker.process(noisy(renderer.render("front", c2w), rng)).found
+    figures["false_detections"] = float(false)
+    figures["false_detection_frames"] = float(m)
+
+    # ---------------------------------------------------------------- landing pad
+    pad_tpl = template_from_config(lab.pad)
+    bottom = CameraModel.from_config(lab.bottom_camera).without_distortion()
+    c2b = lab.bottom_camera.camera_to_body
+    pad_o2w = lab.pad.plane_to_world()
+    tracker = PlanarTracker(pad_tpl, bottom, params=TrackerParams(max_distance_m=3.0, near_distance_m=3.0))
+    pad_w, pad_err, pad_found = [], [], 0
+    for i in range(n_pad):
+        height = 2.4 - 1.5 * i / max(n_pad - 1, 1)
+        truth = pose_to_transform(np.array([0.08 * math.sin(i / 5), -0.06 * math.cos(i / 7), height]),
+                                  0.03 * math.sin(i / 4), -0.02, 0.6 + 0.01 * i)
+        r, w, _ = timed(tracker.process, noisy(renderer.render("bottom", truth @ c2b), rng))
+        if r.found:
+            pad_found += 1
+            est = body_to_world_from_object(r.camera_to_object, c2b, pad_o2w)
+            pad_err.append(float(np.linalg.norm(est[:3, 3] - truth[:3, 3])))
+        if r.status is TrackStatus.TRACKED:
+            pad_w.append(w)
+    figures.update({
+        "pad_tracking_ms": 1e3 * float(np.median(pad_w)) if pad_w else float("nan"),
+        "pad_position_error_cm": 100 * float(np.median(pad_err)) if pad_err else float("nan"),
+        "pad_found_rate": pad_found / n_pad,
+    })
+
+    if args.json:
+        print(json.dumps(figures))
+        return 0
+    f = figures
+    print(f"Perception benchmark, 640x360 front camera, one core (cv2.setNumThreads(1)), medians per frame")
+    print(f"Detection on {int(f['detection_frames'])} frames, 0.5-4 m:")
+    print(f"  exhaustive 25-level search : {f['detection_exhaustive_ms']:6.1f} ms wall, "
+          f"{f['detection_exhaustive_cpu_ms']:6.1f} ms CPU, hits {100 * f['detection_exhaustive_hit_rate']:.0f} %")
+    print(f"  coarse-to-fine search      : {f['detection_fast_ms']:6.1f} ms wall, "
+          f"{f['detection_fast_cpu_ms']:6.1f} ms CPU, hits {100 * f['detection_fast_hit_rate']:.0f} %")
+    print(f"  speed-up (CPU time ratio)  : {f['detection_speedup']:.1f}x")
+    print(f"  tracker detection (search + ECC + checks + pose): {f['tracker_detection_ms']:.1f} ms wall, "
+          f"{f['tracker_detection_cpu_ms']:.1f} ms CPU, found {100 * f['tracker_detection_rate']:.0f} %")
+    print(f"Tracking, approach 3 m -> 0.6 m, {int(f['tracking_frames_tracked'])}/{int(f['tracking_frames'])} "
+          f"frames tracked:")
+    print(f"  per frame: {f['tracking_ms']:.2f} ms wall (p90 {f['tracking_p90_ms']:.2f}), {f['tracking_cpu_ms']:.2f} ms CPU")
+    for name in ("0.7m", "1m", "1.5m", "2m", "3m"):
+        if f"pose_error_{name}_cm" in f:
+            print(f"  pose error at {name:>4}: {f[f'pose_error_{name}_cm']:5.2f} cm, {f[f'pose_error_{name}_deg']:5.2f} deg")
+    print(f"False detections: {int(f['false_detections'])}/{int(f['false_detection_frames'])} frames without the instrument")
+    print(f"Landing pad (bottom camera 320x240, 0.9-2.4 m): tracking {f['pad_tracking_ms']:.2f} ms, "
+          f"drone position error {f['pad_position_error_cm']:.2f} cm, found {100 * f['pad_found_rate']:.0f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
