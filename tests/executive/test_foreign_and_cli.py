@@ -156,3 +156,22 @@ def test_cli_nodes_lists_ports_and_help_lists_commands(capsys):
     assert main([]) == 2
     err = capsys.readouterr().err
     assert all(name in err for name in ("run", "validate", "show", "nodes"))
+
+
+def test_text_tree_drawing(build):
+    """`show` draws one node a line with box characters, IDs, names, ports and placeholders."""
+    from labdrone.executive.display import text_tree
+
+    tree = build('''<Sequence name="main">
+      <Timeout msec="500"><AlwaysSuccess/></Timeout>
+      <Fallback><Foreign x="1"/><Hover duration="{d}" _skipIf="true"/></Fallback>
+    </Sequence>''', stub_unknown=True)
+    assert text_tree(tree, with_location=False).splitlines() == [
+        'Sequence "main"',
+        "├── Timeout msec=500",
+        "│   └── AlwaysSuccess",
+        "└── Fallback",
+        "    ├── Foreign x=1 [placeholder]",
+        '    └── Hover "Hover [_skipIf]"',
+        "        └── Hover duration={d}",
+    ]
