@@ -11,7 +11,7 @@ import pytest
 from labdrone.drone.types import Command, ControlState, StateBit
 from labdrone.estimation.frames import wrap_angle
 
-from .conftest import goto_on_truth  # noqa: F401  (pytest's importlib mode resolves the package)
+from .conftest import goto_on_truth
 
 
 @pytest.fixture(scope="module")

@@ -162,7 +162,6 @@ def test_shipped_assets_are_regenerable():
 
 def test_instrument_carried_along_its_path_is_rendered_where_it_is(tmp_path):
     """An instrument with a path is drawn at its interpolated pose: H at t matches the image at t."""
-    import tomllib
     from dataclasses import replace
 
     from labdrone.lab import PoseKeyframe
