@@ -9,6 +9,7 @@ from py_trees.common import Status
 from labdrone.executive.builder import build_tree
 from labdrone.executive.errors import TreeError
 from labdrone.executive.registry import NodeRegistry, Services
+from labdrone.executive.validate_command import validate_file
 from labdrone.behaviours.navdata import NavdataCache
 from labdrone.drone.stub import StubDrone
 from labdrone.executive.clock import SimClock
@@ -28,6 +29,7 @@ VALUES = ["-1", "0", "3", "2.5", "{x}", "{@y}", "{=}", "true", "x := 1", "a &amp
 
 
 def check(text: str, tmp_path) -> None:
+    """Load, build every tree (both --stub-unknown settings) and run the CLI validator on ``text``."""
     path = tmp_path / "t.xml"
     path.write_text(text, encoding="utf-8", errors="replace")
     try:
@@ -40,6 +42,11 @@ def check(text: str, tmp_path) -> None:
                     pass
     except TreeError:
         pass
+    for stub in (False, True):
+        try:
+            validate_file(str(path), registry=REGISTRY, tree_id=None, stub_unknown=stub)
+        except TreeError:
+            pass
 
 
 def _services():
