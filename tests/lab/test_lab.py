@@ -203,3 +203,20 @@ def test_sim_section_is_optional_and_defaults_apply(tmp_path):
     lab = parse_lab(tomllib.loads(_write(tmp_path, doc).read_text()), file=tmp_path / "my_lab.toml")
     assert lab.sim.seed == 0
     assert lab.sim.dynamics.tilt_time_constant_s != pytest.approx(1.0 / 7.0, rel=0.05)
+
+
+def test_shipped_sim_section_writes_out_the_defaults():
+    """lab.toml's [sim] values are the SimConfig defaults (its comment says so), the seed aside."""
+    from dataclasses import fields, replace
+
+    from labdrone.drone.sim.config import SimConfig
+
+    shipped = load_lab(default_lab_path()).sim
+    defaults = SimConfig()
+    assert replace(shipped, seed=defaults.seed) == defaults, [
+        f.name for f in fields(SimConfig) if getattr(shipped, f.name) != getattr(defaults, f.name)]
+    doc = _default_doc()["sim"]
+    for section in ("dynamics", "wind", "navdata", "battery", "video", "command", "slam"):
+        written = set(doc[section]) - {"outages"}
+        declared = {f.name for f in fields(getattr(defaults, section))} - {"outages"}
+        assert written == declared, (section, declared ^ written)  # every key written out
