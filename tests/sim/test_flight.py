@@ -310,3 +310,23 @@ def test_ground_truth_exports_as_arrays(make_drone, flight, tmp_path):
     assert len(back["frame_seq"]) == len(drone.truth.frames) == back["frame_camera_to_world"].shape[0]
     assert "state" in set(back["event_kind"]) and back["frame_camera"][0] == "front"
     np.testing.assert_array_equal(back["state"], drone.truth.states)
+
+
+def test_fetching_frames_or_not_changes_nothing_else(make_drone, flight):
+    """Frames are developed lazily with their randomness fixed at capture: fetching them or not leaves
+    truth, navdata and SLAM poses identical."""
+
+    def fly(keep):
+        d = make_drone(seed=16)
+        f = flight(d)
+        f.keep_frames = keep
+        f.takeoff(3.0)
+        f.run(5.0, Command(pitch=0.2, yaw=0.3))
+        return d, f
+
+    (a, fa), (b, fb) = fly(True), fly(False)
+    assert fa.frames and not fb.frames
+    np.testing.assert_array_equal(a.truth.states, b.truth.states)
+    assert [(n.seq, n.vx, n.yaw) for n in fa.navdata] == [(n.seq, n.vx, n.yaw) for n in fb.navdata]
+    assert [(p.t_capture, p.tracking, tuple(p.position_map)) for p in fa.poses] == \
+        [(p.t_capture, p.tracking, tuple(p.position_map)) for p in fb.poses]
