@@ -2,13 +2,15 @@
 
 For a plane whose texture pixel (u, v) lies at ``p_world = M [u, v, 1]^T`` (`world.Plane`), and a
 camera with intrinsics K and ``world_to_camera = [R | t]``, the image of the plane is the
-homography (Hartley & Zisserman eq. 8.1 restricted to a plane, section 13.1)
+plane-induced homography (Hartley & Zisserman, Multiple View Geometry, ch. 13, "Scene planes")
 
     H = K [R | t] M          (texture pixels -> image pixels, 3x3)
 
 `Renderer.plane_homography` returns exactly this H: the truth the perception tests compare with.
 Rendering warps each visible plane's texture through H into the bounding box of its clipped image
-polygon (painter's order: room shell first, then objects far to near), masked by the polygon.
+polygon (painter's order: room shell first, then objects far to near by centre distance, which
+is exact for the separate objects of a lab; interpenetrating objects would be drawn wrongly),
+masked by the polygon. Planes seen from behind, behind the camera or off the image are culled.
 Polygons are clipped against a near plane in front of the camera first, so planes partly behind
 the camera are drawn correctly. Minified textures are sampled from an image pyramid (the level
 from the homography's local scale) to avoid aliasing. Images are grayscale, pinhole unless the
