@@ -9,7 +9,7 @@ plane-induced homography (Hartley & Zisserman, Multiple View Geometry, ch. 13, "
 `Renderer.plane_homography` returns exactly this H: the truth the perception tests compare with.
 Rendering warps each visible plane's texture through H into the bounding box of its clipped image
 polygon (painter's order: room shell first, then objects far to near by centre distance, which
-is exact for the separate objects of a lab; interpenetrating objects would be drawn wrongly),
+suits objects standing apart, as in a lab; interpenetrating or nested objects can be misordered),
 masked by the polygon. Planes seen from behind, behind the camera or off the image are culled.
 Polygons are clipped against a near plane in front of the camera first, so planes partly behind
 the camera are drawn correctly. Minified textures are sampled from an image pyramid (the level
