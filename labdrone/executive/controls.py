@@ -8,7 +8,9 @@ the classes here are the ones that need their own tick (docs/bt_mapping.md has t
 - `ParallelCounts`: BT.CPP ``Parallel(success_count, failure_count)``, children that finished
   are not ticked again, -1 means "all", -2 "all but one"...;
 - `ParallelAll`: BT.CPP ``ParallelAll(max_failures)``, runs every child to completion;
-- `IfThenElse`, `WhileDoElse`.
+- `IfThenElse`, `WhileDoElse`;
+- `Switch` (BT.CPP ``Switch2``..``Switch6``): the child whose ``case_i`` equals ``variable``,
+  else the last (default) child.
 
 Each follows the py_trees composite contract: ``tick()`` is a generator yielding every ticked
 node and finally itself; ``stop(INVALID)`` halts running children (``Composite.stop``).
@@ -22,10 +24,10 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.ports import PortValues
+from labdrone.behaviours.ports import PortError, PortValues
 
-__all__ = ["SequenceWithMemory", "ParallelCounts", "ParallelAll", "IfThenElse", "WhileDoElse",
-           "resolve_threshold"]
+__all__ = ["SequenceWithMemory", "ParallelCounts", "ParallelAll", "IfThenElse", "WhileDoElse", "Switch",
+           "resolve_threshold", "switch_values_equal"]
 
 
 def resolve_threshold(value: int, n_children: int, *, what: str) -> int:
@@ -271,3 +273,64 @@ class WhileDoElse(py_trees.composites.Composite):
         else:
             self.stop(child.status)
         yield self
+
+
+_FLOAT_EPS = 1.1920929e-07  # BT.CPP compares numeric case values to float epsilon
+
+
+def switch_values_equal(variable: object, case: object) -> bool:
+    """BT.CPP's Switch comparison: equal as text, or both numbers within float epsilon."""
+    a, b = str(variable).strip(), str(case).strip()
+    if a == b:
+        return True
+    try:
+        return abs(float(a) - float(b)) <= _FLOAT_EPS
+    except ValueError:
+        return False
+
+
+class Switch(py_trees.composites.Composite):
+    """BT.CPP ``SwitchN``: tick the child of the first ``case_i`` equal to ``variable`` (the last
+    child when none matches or the entry is unset); a running child of another case is halted."""
+
+    def __init__(self, name: str, children: typing.Sequence[Behaviour] | None, ports: PortValues, *,
+                 n_cases: int):
+        super().__init__(name, children)
+        self.ports = ports
+        self.n_cases = n_cases
+        self.running: int | None = None
+
+    def _match(self) -> int:
+        try:
+            variable = self.ports.get("variable")
+        except PortError as exc:
+            self.feedback_message = f"default case ({exc})"
+            return self.n_cases
+        for i in range(self.n_cases):
+            if switch_values_equal(variable, self.ports.get(f"case_{i + 1}")):
+                self.feedback_message = f"case_{i + 1} ({variable!r})"
+                return i
+        self.feedback_message = f"default case ({variable!r} matches no case)"
+        return self.n_cases
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING:
+            self.initialise()
+        match = self._match()
+        if self.running is not None and self.running != match:
+            self.children[self.running].stop(Status.INVALID)
+        child = self.children[match]
+        self.current_child = child
+        yield from child.tick()
+        if child.status == Status.RUNNING:
+            self.running = match
+            self.status = Status.RUNNING
+        else:
+            self.running = None
+            self.stop(child.status)
+        yield self
+
+    def stop(self, new_status: Status = Status.INVALID) -> None:
+        if new_status == Status.INVALID:
+            self.running = None
+        super().stop(new_status)

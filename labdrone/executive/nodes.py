@@ -72,6 +72,20 @@ def _ported(cls: Any, *, clock: bool = False) -> Any:
     return build
 
 
+def _switch(n_cases: int) -> Any:
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
+        return controls.Switch(name, children, ports, n_cases=n_cases)
+    return build
+
+
+def _switch_decl(n_cases: int) -> NodeDecl:
+    ports = (PortSpec("variable", "any", description="value to compare, usually {key}"),) + tuple(
+        PortSpec(f"case_{i}", "str", description=f"value selecting child {i}") for i in range(1, n_cases + 1))
+    return _control(f"Switch{n_cases}", f"Ticks the child whose case_i equals variable, else the last of "
+                    f"{n_cases + 1} children", _switch(n_cases), ports=ports, min_children=n_cases + 1,
+                    max_children=n_cases + 1)
+
+
 def _precondition(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
     return decorators.Precondition(name, children[0], ports=ports, skip=skip)
 
@@ -107,6 +121,7 @@ BUILTIN_DECLS: tuple[NodeDecl, ...] = (
              _plain(controls.IfThenElse), min_children=2, max_children=3),
     _control("WhileDoElse", "Re-checks the first child every tick: SUCCESS ticks the second, FAILURE the third",
              _plain(controls.WhileDoElse), min_children=2, max_children=3),
+    *(_switch_decl(n) for n in range(2, 7)),
     _decorator("Inverter", "SUCCESS <-> FAILURE; RUNNING unchanged", _wrap(py_trees.decorators.Inverter)),
     _decorator("ForceSuccess", "FAILURE becomes SUCCESS; RUNNING unchanged",
                _wrap(py_trees.decorators.FailureIsSuccess)),

@@ -221,3 +221,20 @@ def test_precondition_checks_only_when_starting(build, helpers):
     assert helpers.tick(t) == F
     with pytest.raises(TreeError, match="column"):
         build('<Precondition if="a |"><AlwaysSuccess/></Precondition>')
+
+
+def test_switch_selects_case_halts_previous_and_defaults(build, helpers):
+    """Switch3 ticks the matching case (numbers compared numerically), halts a running case when the
+    variable changes, and ticks the default child when nothing matches or the entry is unset."""
+    t = build('''<Switch3 variable="{mode}" case_1="takeoff" case_2="42" case_3="land">
+        <Scripted name="c1" plan="R"/><Scripted name="c2" plan="S"/><Scripted name="c3" plan="S"/>
+        <Scripted name="default" plan="F"/></Switch3>''')
+    assert helpers.tick(t) == F and helpers.find(t, "default").ticks == 1  # entry not written yet
+    t.blackboard.set("mode", "takeoff")
+    assert helpers.tick(t) == R
+    t.blackboard.set("mode", 42.0)
+    assert helpers.tick(t) == S and helpers.find(t, "c1").halts == 1 and helpers.find(t, "c2").ticks == 1
+    t.blackboard.set("mode", "hover")
+    assert helpers.tick(t) == F and helpers.find(t, "default").ticks == 2
+    with pytest.raises(TreeError, match="exactly 3"):
+        build('<Switch2 variable="{m}" case_1="a" case_2="b"><AlwaysSuccess/><AlwaysSuccess/></Switch2>')
