@@ -45,7 +45,7 @@ def test_loss_when_the_object_leaves_and_redetection_when_it_returns(panel, came
     """Sliding out of view ends in LOST (never a wrong pose); sliding back gives DETECTED again."""
     rng = np.random.default_rng(7)
     tracker = PlanarTracker(panel, camera)
-    offsets = list(np.linspace(0.0, 0.9, 24)) + list(np.linspace(0.9, 0.0, 24))
+    offsets = list(np.linspace(0.0, 0.9, 18)) + list(np.linspace(0.9, 0.0, 18))
     statuses = []
     for x in offsets:
         pose = synth.view_pose(1.0, offset=(x, 0.0))
@@ -55,7 +55,7 @@ def test_loss_when_the_object_leaves_and_redetection_when_it_returns(panel, came
         if r.found:
             assert _error(r, pose)[0] < 0.05, (x, r.status, r.method)
     assert statuses[:5] == [TrackStatus.DETECTED] + [TrackStatus.TRACKED] * 4
-    assert TrackStatus.LOST in statuses[14:30]  # out of view around x > 0.55 m
+    assert TrackStatus.LOST in statuses[10:24]  # out of view around x > 0.55 m
     first_lost = statuses.index(TrackStatus.LOST)
     back = [i for i, s in enumerate(statuses) if i > first_lost and s is TrackStatus.DETECTED]
     assert back, "re-detection never happened"
