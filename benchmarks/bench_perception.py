@@ -9,7 +9,9 @@ Figures
 -------
 - detection: the thesis' exhaustive 25-level template search vs. the coarse-to-fine search, on the
   same frames (0.5-4 m, instrument fully in view): time and hit rate of each, and the speed-up;
-- tracker detection (template search + ECC verification + pose), the full recovery cost;
+- tracker detection (template search + ECC verification + pose), the full recovery cost, the share
+  of frames where it locates the instrument (corners within a tenth of its width) and the pose
+  error of these single-frame detections relative to the distance;
 - tracking (ECC + checks + pose + covariance) per frame over an approach from 3 m to 0.6 m, and the
   pose error by distance;
 - false detections of the tracker on frames without the instrument;
@@ -105,6 +107,7 @@ def main(argv: list[str] | None = None) -> int:
     frames = detection_frames(renderer, o2w, n_det, rng)
     ex_w, ex_c, fa_w, fa_c, tr_w, tr_c = [], [], [], [], [], []
     ex_hits = fa_hits = tr_hits = 0
+    det_pose_err: list[float] = []
     for d, img, h_true, c2o in frames:
         r_ex, w, c = timed(det.detect_exhaustive, img)
         ex_w.append(w), ex_c.append(c)
@@ -115,7 +118,11 @@ def main(argv: list[str] | None = None) -> int:
         tracker.reset()
         r_tr, w, c = timed(tracker.process, img)
         tr_w.append(w), tr_c.append(c)
-        tr_hits += r_tr.found and pose_difference(r_tr.camera_to_object, c2o)[0] < 0.1 * d
+        if r_tr.found:
+            c_true = project_object_corners(h_true, tpl)
+            located = np.abs(project_object_corners(r_tr.homography, tpl) - c_true).max() < 0.1 * np.ptp(c_true[:, 0])
+            tr_hits += bool(located)
+            det_pose_err.append(pose_difference(r_tr.camera_to_object, c2o)[0] / d)
     figures.update({
         "detection_exhaustive_ms": 1e3 * float(np.median(ex_w)),
         "detection_exhaustive_cpu_ms": 1e3 * float(np.median(ex_c)),
@@ -127,6 +134,8 @@ def main(argv: list[str] | None = None) -> int:
         "tracker_detection_ms": 1e3 * float(np.median(tr_w)),
         "tracker_detection_cpu_ms": 1e3 * float(np.median(tr_c)),
         "tracker_detection_rate": tr_hits / len(frames),
+        "tracker_detection_pose_error_rel_median": float(np.median(det_pose_err)) if det_pose_err else float("nan"),
+        "tracker_detection_pose_error_rel_max": float(np.max(det_pose_err)) if det_pose_err else float("nan"),
         "detection_frames": float(len(frames)),
     })
 
@@ -215,7 +224,9 @@ def main(argv: list[str] | None = None) -> int:
           f"{f['detection_fast_cpu_ms']:6.1f} ms CPU, hits {100 * f['detection_fast_hit_rate']:.0f} %")
     print(f"  speed-up (CPU time ratio)  : {f['detection_speedup']:.1f}x")
     print(f"  tracker detection (search + ECC + checks + pose): {f['tracker_detection_ms']:.1f} ms wall, "
-          f"{f['tracker_detection_cpu_ms']:.1f} ms CPU, found {100 * f['tracker_detection_rate']:.0f} %")
+          f"{f['tracker_detection_cpu_ms']:.1f} ms CPU, located {100 * f['tracker_detection_rate']:.0f} %")
+    print(f"  pose error of those detections / distance: median {100 * f['tracker_detection_pose_error_rel_median']:.1f} %, "
+          f"max {100 * f['tracker_detection_pose_error_rel_max']:.0f} % (first frame, no tracking history)")
     print(f"Tracking, approach 3 m -> 0.6 m, {int(f['tracking_frames_tracked'])}/{int(f['tracking_frames'])} "
           f"frames tracked:")
     print(f"  per frame: {f['tracking_ms']:.2f} ms wall (p90 {f['tracking_p90_ms']:.2f}), {f['tracking_cpu_ms']:.2f} ms CPU")

@@ -28,6 +28,7 @@ from labdrone.perception import (
     TrackStatus,
     body_to_world_from_object,
     pose_difference,
+    project_object_corners,
     template_from_config,
 )
 
@@ -237,7 +238,10 @@ def test_detection_rate_and_false_detections(renderer, lab, scope, front):
                    pitch_deg=rng.uniform(-4, 4))
         tracker.reset()
         r = tracker.process(shoot(renderer, o2w, c2o, rng, t=k / 7))
-        hits += r.found and pose_difference(r.camera_to_object, c2o)[0] < 0.1 * d
+        # found = the object located in the image: every corner within a tenth of its width
+        h_true = renderer.plane_homography("oscilloscope", "front", o2w @ c2o)
+        c_true = project_object_corners(h_true, tpl)
+        hits += r.found and np.abs(project_object_corners(r.homography, tpl) - c_true).max() < 0.1 * np.ptp(c_true[:, 0])
     # frames without it: the drone elsewhere in the room, looking at walls, benches, the other instruments
     false, m = 0, 0
     for k in range(45):
