@@ -216,11 +216,15 @@ def test_fuzzed_frames_never_stop_the_reader(harness):
         raw.sendto(bytes(f[:cut]) + (tail if rng.random() < 0.3 else b""), dest)
     raw.close()
     # Loopback UDP keeps order on one socket: once a sentinel request is answered, every fuzzed
-    # datagram before it has been through the reader.
-    h.gcs.mav.param_request_read_send(1, 1, b"", 1)  # CMD_TIMEOUT: no fuzzed frame asks for it
-    deadline = time.monotonic() + 10.0
+    # datagram before it has been through the reader. (Resent each second in case the kernel
+    # dropped it under load: UDP may.)
+    deadline = time.monotonic() + 20.0
+    next_send = 0.0
     while not any(m.get_type() == "PARAM_VALUE" and m.param_index == 1 for _, m in h.received):
-        assert time.monotonic() < deadline, "the sentinel request was never answered"
+        assert time.monotonic() < deadline, f"the sentinel was never answered: {h.bridge.stats()}"
+        if time.monotonic() >= next_send:
+            h.gcs.mav.param_request_read_send(1, 1, b"", 1)  # CMD_TIMEOUT: no fuzzed frame asks for it
+            next_send = time.monotonic() + 1.0
         h.tick()
         time.sleep(0.005)
     assert h.bridge.link._thread.is_alive()
