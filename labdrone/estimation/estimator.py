@@ -59,6 +59,7 @@ __all__ = ["Correction", "EstimatorConfig", "Estimator"]
 
 _POSE_INDEX = np.array([0, 1, 2, ROLL, PITCH, YAW], dtype=np.intp)
 _POSE_ANGLE_ROWS = (3, 4, 5)
+_Z_INDEX = np.array([Z], dtype=np.intp)
 _NAV, _POSE = 0, 1
 
 
@@ -452,6 +453,14 @@ class Estimator:
                                               tracking=tracking)
             result = ekf.correct_selected(m.z, m.index, m.R, angle_rows=m.angle_rows)
             self._count(event, "accepted" if result.accepted else "gated", "navdata")
+            if not math.isnan(m.alt_z):
+                if m.alt_dv != 0.0:
+                    # Vertical motion the model missed (a kick): raise var(vz), then observe.
+                    P = ekf.P.copy()
+                    P[VZ, VZ] += m.alt_dv * m.alt_dv
+                    ekf.P = P
+                ekf.correct_selected(np.array([m.alt_z]), _Z_INDEX, np.array([[m.alt_std**2]]),
+                                     gate=m.alt_dv == 0.0)
         else:
             z, R, source = payload
             t_pose, last_source, streak_source, streak = self._aux

@@ -47,19 +47,30 @@ _TWO_PI = 2.0 * math.pi
 
 class NavMeasurement(NamedTuple):
     """A stacked navdata measurement: ``z`` (m,) of the state components ``index`` (m,) with noise
-    ``R`` (m, m); ``angle_rows`` are the rows whose residual is wrapped."""
+    ``R`` (m, m); ``angle_rows`` are the rows whose residual is wrapped.
+
+    The ultrasound height is not in the stack (a height the model did not predict must not
+    gate away the velocities and angles of the packet): ``alt_z`` is the observed height (m, else
+    nan) with standard deviation ``alt_std``, applied on its own; with ``alt_dv`` > 0 (real vertical
+    motion the model missed, see `AltitudeObserver`) the variance of ``vz`` is first raised by
+    ``alt_dv**2`` and the height is applied without the gate.
+    """
 
     z: NDArray[np.float64]
     index: NDArray[np.intp]
     R: NDArray[np.float64]
     angle_rows: tuple[int, ...]
+    alt_z: float = math.nan
+    alt_std: float = 0.0
+    alt_dv: float = 0.0
 
 
 class AltitudeDecision:
     """What `AltitudeObserver.observe` decided for one altitude reading (string constants)."""
 
     NONE = "none"  # no new reading, or an invalid one
-    NORMAL = "normal"  # consistent with the predicted vertical velocity
+    NORMAL = "normal"  # consistent with the predicted vertical velocity (within 3 sigma)
+    MOTION = "motion"  # off the prediction but below a floor step: the drone moved, unmodelled
     KICK = "kick"  # a jump explained by the accelerometer: real vertical motion, observed
     FLOOR_STEP = "floor_step"  # a jump nothing explains: the floor changed, re-anchored
 
@@ -77,7 +88,12 @@ class AltitudeObserver:
       (time constant ``accel_leak_s``, which forgets the bias) gives the recent velocity change the
       filter has not seen yet. A kick accelerates the drone; a table sliding under it does not.
 
-    A jump explained by either is observed (a kick is counted). A jump nothing explains is held
+    A change within 3 sigma of the prediction is a normal reading (gated like any measurement).
+    A larger one below ``step_threshold`` is real motion the model missed (a floor is flat or
+    steps); one above it that the accelerometer explains is a kick (counted). Both are observed
+    outside the Mahalanobis gate after the variance of ``vz`` is raised by the unexplained
+    velocity: the model did not see the push, and without this the gate would reject the very
+    readings that show it. A jump nothing explains is held
     for one reading: if the next reading is back where the drone was predicted to be, the jump was
     an outlier of one reading and is ignored; if it stays, it is a floor step and the anchor moves
     under the new floor (from the second reading, so one noisy reading does not become a bias). When a pose source corrects ``z`` (the visual z) and disagrees with the
@@ -119,16 +135,15 @@ class AltitudeObserver:
         self.floor_steps = 0
         self.kicks = 0
         self.outliers = 0
-        self.in_kick = False
         self.pending = math.nan  # the last consistent reading before an unexplained jump (m)
 
     def snapshot(self) -> tuple:
         return (self.alt_ref, self.z_ref, self.alt_prev, self.t_prev, self.seq_prev, self.v_acc,
-                self.t_acc, self.floor_steps, self.kicks, self.outliers, self.in_kick, self.pending)
+                self.t_acc, self.floor_steps, self.kicks, self.outliers, self.pending)
 
     def restore(self, state: tuple) -> None:
         (self.alt_ref, self.z_ref, self.alt_prev, self.t_prev, self.seq_prev, self.v_acc,
-         self.t_acc, self.floor_steps, self.kicks, self.outliers, self.in_kick, self.pending) = state
+         self.t_acc, self.floor_steps, self.kicks, self.outliers, self.pending) = state
 
     def reanchor(self, z_filter: float) -> None:
         """Continue the increments from ``z_filter`` (m): called after a pose corrected z."""
@@ -155,20 +170,24 @@ class AltitudeObserver:
             self.v_acc = (self.v_acc + a_up * dt) * max(0.0, 1.0 - dt / self.accel_leak_s)
         self.t_acc = t
 
-    def observe(self, sample: NavdataSample, z_pred: float, vz_pred: float,
-                vz_std: float) -> tuple[str, float]:
-        """Decide on the altitude of ``sample`` given the predicted ``z`` (m), ``vz`` (m/s) and the
-        standard deviation of ``vz``; returns (decision, observed z in m or nan)."""
+    def observe(self, sample: NavdataSample, z_pred: float, vz_pred: float, vz_std: float,
+                alt_std: float) -> tuple[str, float, float]:
+        """Decide on the altitude of ``sample`` given the predicted ``z`` (m) and ``vz`` (m/s),
+        the standard deviations of ``vz`` and of one reading (m).
+
+        Returns (decision, observed z in m or nan, dv): ``dv`` (m/s) is the vertical velocity
+        change the model missed, non-zero for MOTION and KICK.
+        """
         self._integrate_accel(sample)
         alt = sample.altitude
         if not 0.0 < alt <= self.max_range:
-            return AltitudeDecision.NONE, math.nan
+            return AltitudeDecision.NONE, math.nan, 0.0
         if math.isnan(self.alt_prev):
             self.alt_ref, self.z_ref = alt, z_pred
             self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
-            return AltitudeDecision.NONE, math.nan
+            return AltitudeDecision.NONE, math.nan, 0.0
         if alt == self.alt_prev and sample.seq - self.seq_prev < self.repeat_packets:
-            return AltitudeDecision.NONE, math.nan
+            return AltitudeDecision.NONE, math.nan, 0.0
         dt = max(sample.t_capture - self.t_prev, 1e-3)
         limit = self.step_threshold + 3.0 * vz_std * dt
         if not math.isnan(self.pending):
@@ -177,29 +196,32 @@ class AltitudeObserver:
             self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
             if abs(alt - before - vz_pred * dt) <= limit:
                 self.outliers += 1
-                return AltitudeDecision.NORMAL, self.z_ref + (alt - self.alt_ref)
+                return AltitudeDecision.NORMAL, self.z_ref + (alt - self.alt_ref), 0.0
             self.floor_steps += 1
             self.alt_ref, self.z_ref = alt, z_pred
-            return AltitudeDecision.FLOOR_STEP, math.nan
+            return AltitudeDecision.FLOOR_STEP, math.nan, 0.0
         jump = alt - self.alt_prev
-        if abs(jump - vz_pred * dt) <= limit:
+        residual = jump - vz_pred * dt
+        z_obs = self.z_ref + (alt - self.alt_ref)
+        expected = 3.0 * math.sqrt((vz_std * dt) ** 2 + 2.0 * alt_std * alt_std)
+        if abs(residual) <= max(expected, 0.0) or abs(residual) <= limit:
             self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
-            self.in_kick = False
-            return AltitudeDecision.NORMAL, self.z_ref + (alt - self.alt_ref)
+            if abs(residual) <= expected:
+                return AltitudeDecision.NORMAL, z_obs, 0.0
+            # Off the prediction, but less than a floor step: the drone moved in a way the model
+            # did not predict (wind, a slow push, the end of a kick).
+            return AltitudeDecision.MOTION, z_obs, residual / dt
         v_acc = self.v_acc
         if abs(v_acc) >= self.kick_min_speed and (
             abs(jump - (vz_pred + v_acc) * dt) <= limit or abs(jump - v_acc * dt) <= limit
         ):
             self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
-            if not self.in_kick:
-                self.kicks += 1
-            self.in_kick = True
-            return AltitudeDecision.KICK, self.z_ref + (alt - self.alt_ref)
+            self.kicks += 1
+            return AltitudeDecision.KICK, z_obs, residual / dt
         # Unexplained: hold it, the next reading tells an outlier from a floor step.
-        self.in_kick = False
         self.pending = self.alt_prev
         self.alt_prev, self.seq_prev = alt, sample.seq  # t_prev stays the last good reading's
-        return AltitudeDecision.NONE, math.nan
+        return AltitudeDecision.NONE, math.nan, 0.0
 
 
 class NavdataObserver:
@@ -268,7 +290,7 @@ class NavdataObserver:
                 angle_rows = (len(index),)
                 index.append(YAW)
                 var.append(n.nav_yaw**2)
-            if has_z:
+            if has_z:  # only the floor height of a landed drone
                 index.append(Z)
                 var.append(n.altitude**2)
             if landed:
@@ -301,15 +323,18 @@ class NavdataObserver:
         else:
             self.yaw_nav_ref, self.yaw_filter_ref = sample.yaw, yaw
         self._yaw_nav_last = sample.yaw
-        decision, z_obs = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std)
+        decision, alt_z, alt_dv = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std,
+                                                        self.noise.altitude)
         self.last_altitude_decision = decision
         landed = not sample.control_state.airborne
-        if landed and math.isnan(z_obs):
-            z_obs = self.altitude.floor_height()
-        has_z = not math.isnan(z_obs)
-        if has_z:
-            values.append(z_obs)
+        has_z = False
         if landed:
+            # On the floor: vz = 0, and z = the floor when the ultrasound is below its range.
+            if math.isnan(alt_z):
+                floor = self.altitude.floor_height()
+                has_z = not math.isnan(floor)
+                if has_z:
+                    values.append(floor)
             values.append(0.0)
         index, R, angle_rows = self._layout(tracking, has_yaw, has_z, landed)
-        return NavMeasurement(np.array(values), index, R, angle_rows)
+        return NavMeasurement(np.array(values), index, R, angle_rows, alt_z, self.noise.altitude, alt_dv)

@@ -11,8 +11,9 @@ carries over; departures are named:
   de-weighting, and with it the covariance is no longer consistent.
 - tum raises the yaw (1 -> 2 deg) and altitude (0.1 -> 0.25 m) variances while PTAM tracks because
   it re-anchors them on every packet then; this filter does not (navdata_model.py), so one value.
-- altitude: the ultrasound reads to about 1-2 cm; tum's 0.1 m absorbs its per-packet re-anchoring.
-  With a fixed anchor between floor steps 0.05 m is used.
+- altitude: the ultrasound reads to about 1 cm; tum's 0.1 m absorbs its per-packet re-anchoring.
+  With a fixed anchor between floor steps 0.02 m is used; it also sets how small an unexplained
+  change is still noise (3 sigma of a difference, 8.5 cm, under tum's 11 cm floor-step threshold).
 - roll/pitch from navdata 1 deg; yaw increments 1 deg; world visual pose xy 0.2 m, z 0.08 m,
   angles 3 deg (tum).
 """
@@ -33,7 +34,7 @@ class MeasurementNoise:
     nav_velocity_tracking_factor: float = 1.0  # variance multiplier while a pose source tracks
     nav_tilt: float = math.radians(1.0)
     nav_yaw: float = math.radians(1.0)
-    altitude: float = 0.05
+    altitude: float = 0.02
     visual_xy: float = 0.2
     visual_z: float = 0.08
     visual_angle: float = math.radians(3.0)

@@ -125,10 +125,13 @@ KICKS = FlightScript(duration=10.0, setpoints=HOVER, kicks=(Kick(3.0, 0.5, 0.2),
 
 
 def test_vertical_kick_is_followed_not_taken_for_a_floor_step():
-    """A 0.5 m push up and a 0.4 m push down (navdata only) are tracked: z error < 6 cm at the end."""
+    """A 0.5 m push up and a 0.4 m push down (navdata only) are tracked: z error < 6 cm at the end
+    and < 25 cm during the pushes (the filter lags the push by a few ultrasound readings)."""
     est, res, ez = _navdata_only(KICKS)
     assert est.kicks >= 1 and est.floor_steps == 0
+    assert est.gated.get("navdata", 0) <= 3  # the kick's readings are not gated away
     assert np.max(np.abs(ez[res.t > 8.0])) < 0.06
+    assert np.max(np.abs(ez)) < 0.25
 
 
 def test_without_the_accelerometer_the_kick_is_lost():
@@ -203,3 +206,17 @@ def test_filter_is_pushed_forward_when_navdata_stops():
     assert state.x[3] > 0.0  # the command (acting from 0.1 s) accelerated it forward
     est.add_navdata(_nav(0.5, 99))  # now older than the pushed-forward filter: dropped
     assert est.late_dropped == 1
+
+
+def test_visual_z_undoes_a_wrong_floor_step_decision():
+    """With the accelerometer test disabled the kick is taken for a floor step; the landmark poses
+    then disagree (gated), re-lock the filter, and re-anchor the ultrasound: z error < 6 cm later."""
+    script = FlightScript(duration=8.0, setpoints=HOVER, kicks=(Kick(3.0, 0.5, 0.2),),
+                          landmark=(3.0, 0.0, 1.0, 0.0))
+    fl = generate_flight(script, seed=3, process_noise_truth=Q_TRUTH)
+    est = _estimator(fl, altitude=AltitudeObserver(kick_min_speed=math.inf))
+    res = replay(fl, est, source="object")
+    ez = _errors(fl, res.latest_t, res.latest)[:, 2]
+    assert est.floor_steps >= 1 and est.relocks >= 1
+    assert est.navdata_observer.reanchors_by_pose >= 1
+    assert np.max(np.abs(ez[res.t > 4.5])) < 0.06

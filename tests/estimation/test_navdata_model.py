@@ -53,21 +53,51 @@ def test_large_yaw_innovation_reanchors_instead_of_observing():
 def test_altitude_observes_z_from_the_anchor_and_repeats_only_every_8_packets():
     """z = z_anchor + (alt - alt_anchor); an unchanged reading is re-observed every 8 packets."""
     alt = AltitudeObserver()
-    assert alt.observe(_nav(0.0, 0, altitude=0.9), 2.0, 0.0, 0.1)[0] == AltitudeDecision.NONE
-    decision, z = alt.observe(_nav(0.04, 8, altitude=0.95), 2.0, 0.0, 0.1)
-    assert decision == AltitudeDecision.NORMAL and z == pytest.approx(2.05)
-    assert alt.observe(_nav(0.045, 9, altitude=0.95), 2.05, 0.0, 0.1)[0] == AltitudeDecision.NONE
-    assert alt.observe(_nav(0.08, 16, altitude=0.95), 2.05, 0.0, 0.1)[0] == AltitudeDecision.NORMAL
+    assert alt.observe(_nav(0.0, 0, altitude=0.9), 2.0, 0.0, 0.1, 0.02)[0] == AltitudeDecision.NONE
+    decision, z, dv = alt.observe(_nav(0.04, 8, altitude=0.93), 2.0, 0.0, 0.1, 0.02)
+    assert decision == AltitudeDecision.NORMAL and z == pytest.approx(2.03) and dv == 0.0
+    assert alt.observe(_nav(0.045, 9, altitude=0.93), 2.03, 0.0, 0.1, 0.02)[0] == AltitudeDecision.NONE
+    assert alt.observe(_nav(0.08, 16, altitude=0.93), 2.03, 0.0, 0.1, 0.02)[0] == AltitudeDecision.NORMAL
+
+
+def test_unpredicted_motion_below_a_floor_step_is_motion_not_noise():
+    """A 9 cm rise in 40 ms with vz predicted 0 (3 sigma = 3 cm) is real motion: dv = 2.25 m/s."""
+    alt = AltitudeObserver()
+    alt.observe(_nav(0.0, 0, altitude=1.0), 1.0, 0.0, 0.05, 0.01)
+    decision, z, dv = alt.observe(_nav(0.04, 8, altitude=1.09), 1.0, 0.0, 0.05, 0.01)
+    assert decision == AltitudeDecision.MOTION and z == pytest.approx(1.09)
+    assert dv == pytest.approx(0.09 / 0.04)
 
 
 def test_single_outlier_reading_is_not_a_floor_step():
     """One reading 0.3 m off, then back: counted as an outlier, the anchor does not move."""
     alt = AltitudeObserver()
-    alt.observe(_nav(0.0, 0, altitude=1.0), 1.0, 0.0, 0.05)
-    assert alt.observe(_nav(0.04, 8, altitude=1.3), 1.0, 0.0, 0.05)[0] == AltitudeDecision.NONE
-    decision, z = alt.observe(_nav(0.08, 16, altitude=1.0), 1.0, 0.0, 0.05)
+    alt.observe(_nav(0.0, 0, altitude=1.0), 1.0, 0.0, 0.05, 0.02)
+    assert alt.observe(_nav(0.04, 8, altitude=1.3), 1.0, 0.0, 0.05, 0.02)[0] == AltitudeDecision.NONE
+    decision, z, _ = alt.observe(_nav(0.08, 16, altitude=1.0), 1.0, 0.0, 0.05, 0.02)
     assert decision == AltitudeDecision.NORMAL and z == pytest.approx(1.0)
     assert alt.outliers == 1 and alt.floor_steps == 0
+
+
+def test_floor_step_moves_the_anchor_after_a_confirming_reading():
+    """A 0.5 m drop that stays (a table edge) is a floor step: the predicted z is kept."""
+    alt = AltitudeObserver()
+    alt.observe(_nav(0.0, 0, altitude=1.0), 1.0, 0.0, 0.05, 0.02)
+    assert alt.observe(_nav(0.04, 8, altitude=0.5), 1.0, 0.0, 0.05, 0.02)[0] == AltitudeDecision.NONE
+    assert alt.observe(_nav(0.08, 16, altitude=0.5), 1.0, 0.0, 0.05, 0.02)[0] == AltitudeDecision.FLOOR_STEP
+    assert alt.observe(_nav(0.12, 24, altitude=0.52), 1.0, 0.0, 0.05, 0.02)[1] == pytest.approx(1.02)
+    assert alt.floor_steps == 1 and alt.floor_height() == pytest.approx(0.5)
+
+
+def test_jump_explained_by_the_accelerometer_is_a_kick():
+    """Pushed up: 30 ms of +40 m/s^2 vertical specific force, then a 14 cm rise is a kick."""
+    alt = AltitudeObserver()
+    alt.observe(_nav(0.0, 0, altitude=1.0), 1.0, 0.0, 0.05, 0.02)
+    for k in range(1, 7):  # 6 packets, 30 ms of push: dv ~ 1.2 m/s (the leak takes a little)
+        alt.observe(_nav(0.005 * k, k, altitude=1.0, az=9.81 + 40.0), 1.0, 0.0, 0.05, 0.02)
+    decision, z, dv = alt.observe(_nav(0.04, 8, altitude=1.14), 1.0, 0.0, 0.05, 0.02)
+    assert decision == AltitudeDecision.KICK and alt.kicks == 1 and alt.v_acc > 1.0
+    assert z == pytest.approx(1.14) and dv == pytest.approx(0.14 / 0.04)
 
 
 def test_landed_drone_observes_zero_vertical_velocity_and_the_floor():
