@@ -99,7 +99,7 @@ def _thread_cpu(thread: threading.Thread) -> float:
 
 
 def bench_simulated(seconds: float = 60.0) -> tuple[float, float, int]:
-    """(fraction of one core, µs per tick, packets sent) for ``seconds`` of simulated ticks."""
+    """(fraction of one core, µs per tick, MAVLink frames sent) for ``seconds`` of simulated ticks."""
     sink = Sink()
     clock = FakeClock()
     rng = np.random.default_rng(0)
@@ -158,7 +158,7 @@ def main() -> None:
     figures = {
         "simulated_core_fraction": statistics.median(s[0] for s in sim),
         "simulated_us_per_tick": statistics.median(s[1] for s in sim),
-        "packets_per_simulated_s": statistics.median(s[2] for s in sim) / 60.0,
+        "frames_per_simulated_s": statistics.median(s[2] for s in sim) / 60.0,
         "realtime_core_fraction": statistics.median(real),
     }
     if args.json:
@@ -166,7 +166,7 @@ def main() -> None:
         return
     print("MAVLink telemetry at the default rates, 30 Hz ticks (medians of %d runs)" % args.repeats)
     print(f"  simulated: {figures['simulated_core_fraction'] * 100:.3f} % of one core "
-          f"({figures['simulated_us_per_tick']:.0f} µs per tick, {figures['packets_per_simulated_s']:.0f} packets/s)")
+          f"({figures['simulated_us_per_tick']:.0f} µs per tick, {figures['frames_per_simulated_s']:.0f} frames/s)")
     print(f"  real time: {figures['realtime_core_fraction'] * 100:.3f} % of one core (tick + reader threads)")
     print("  budget:    1.000 % of one core")
 
