@@ -15,6 +15,7 @@ from labdrone.perception.homography_pose import (
     pose_covariance,
     pose_difference,
     pose_from_homography,
+    predict_homography,
     project_object_corners,
     rotation_from_homography,
 )
@@ -48,6 +49,7 @@ __all__ = [
     "pose_covariance",
     "pose_difference",
     "pose_from_homography",
+    "predict_homography",
     "project_object_corners",
     "rotation_from_homography",
     "body_covariance_in_world",

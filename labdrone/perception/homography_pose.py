@@ -32,6 +32,7 @@ __all__ = [
     "pose_covariance",
     "project_object_corners",
     "homography_from_pose",
+    "predict_homography",
     "check_homography",
     "pose_difference",
 ]
@@ -120,6 +121,26 @@ def homography_from_pose(
     t = object_to_camera[:3, 3]
     h = camera.K @ np.column_stack([r[:, 0], r[:, 1], t]) @ template.template_to_object
     return h / h[2, 2]
+
+
+def predict_homography(
+    object_to_camera: NDArray[np.float64],
+    previous_camera_to_camera: NDArray[np.float64],
+    camera: CameraModel,
+    template: Template,
+) -> NDArray[np.float64]:
+    """Homography expected after the camera moved (the tracker's ``predicted_homography``).
+
+    Parameters
+    ----------
+    object_to_camera : ndarray (4, 4)
+        The object's pose in the previous frame's camera.
+    previous_camera_to_camera : ndarray (4, 4)
+        The camera's motion between the two frames: maps points of the previous camera frame into
+        the current one, e.g. ``concat(camera_to_world_prev, world_to_camera_now)`` from the
+        estimator's delay-compensated poses at the two capture times.
+    """
+    return homography_from_pose(np.asarray(previous_camera_to_camera, dtype=float) @ object_to_camera, camera, template)
 
 
 def project_object_corners(h_template_to_image: NDArray[np.float64], template: Template) -> NDArray[np.float64]:

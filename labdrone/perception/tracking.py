@@ -38,6 +38,7 @@ from labdrone.perception.homography_pose import (
     check_homography,
     pose_difference,
     pose_from_homography,
+    predict_homography,
     project_object_corners,
 )
 from labdrone.perception.plausibility import PlausibilityLimits, check_homography_geometry, check_pose_geometry
@@ -238,6 +239,14 @@ class PlanarTracker:
     @property
     def last_homography(self) -> NDArray[np.float64] | None:
         return None if self._h is None else self._h.copy()
+
+    def predict_homography(self, previous_camera_to_camera: NDArray[np.float64]) -> NDArray[np.float64] | None:
+        """The homography to pass as ``predicted_homography`` after the camera moved by
+        ``previous_camera_to_camera`` (4x4, previous camera frame -> current one) since the last
+        found frame; None when the object is not being tracked."""
+        if self._pose is None:
+            return None
+        return predict_homography(self._pose.object_to_camera, previous_camera_to_camera, self.model, self.template)
 
     def reset(self) -> None:
         """Forget the object (next frame runs a full detection)."""

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from labdrone.estimation.frames import invert_transform
-from labdrone.perception.homography_pose import homography_from_pose, pose_difference
+from labdrone.perception.homography_pose import homography_from_pose, pose_difference, pose_from_homography
 from labdrone.perception.tracking import PlanarTracker, TrackMethod, TrackStatus
 
 
@@ -82,10 +82,17 @@ def test_prediction_keeps_tracking_through_a_fast_motion(panel, camera, backgrou
     p0 = synth.view_pose(1.0, offset=(-0.1, 0.0))
     tracker.process(_noisy(synth.render(panel, camera, p0, background)[0], rng))
     p1 = synth.view_pose(1.0, offset=(0.1, 0.0))
-    predicted = homography_from_pose(synth.view_pose(1.0, offset=(0.09, 0.005)), camera, panel)
+    # the drone's estimate of the camera motion, 1 cm off: previous camera frame -> current one
+    motion = synth.view_pose(1.0, offset=(0.09, 0.005)) @ invert_transform(p0)
+    predicted = tracker.predict_homography(motion)
+    np.testing.assert_allclose(predicted, homography_from_pose(motion @ tracker_pose(tracker), camera, panel))
     r = tracker.process(_noisy(synth.render(panel, camera, p1, background)[0], rng), predicted_homography=predicted)
     assert (r.status, r.method) == (TrackStatus.TRACKED, TrackMethod.ECC)
     assert _error(r, p1)[0] < 0.02
+
+
+def tracker_pose(tracker):
+    return pose_from_homography(tracker.last_homography, tracker.template, tracker.model).object_to_camera
 
 
 def test_sift_recovers_near_after_a_loss(panel, camera, background, synth):
