@@ -159,11 +159,12 @@ class DroneEkf(ExtendedKalmanFilter):
         equations at about half the cost of the general path.
         """
         x, P = self.x, self.P
-        y = z - x[index]
+        y = z - x.take(index)
         for i in angle_rows:
             y[i] = math.remainder(y[i], _TWO_PI)
-        PHT = P[:, index]
-        S = PHT[index] + R
+        # ndarray.take: the same as P[:, index], without fancy indexing's overhead (3x here)
+        PHT = P.take(index, 1)
+        S = PHT.take(index, 0) + R
         # S is small (m <= 6) and SPD: its explicit inverse is cheaper here than a solve and
         # as accurate (numpy.linalg.solve costs ~10 us of call overhead per use).
         S_inv = _inv_spd(S)
@@ -179,7 +180,7 @@ class DroneEkf(ExtendedKalmanFilter):
         # (I-KH)P with H a selection: P - K (HP) = P - K PH'
         A = P - K.dot(PHT.T)
         # P = (I-KH)P(I-KH)' + KRK'  (Joseph form), (I-KH)' applied as A - (A H') K'
-        P = A - A[:, index].dot(K.T) + K.dot(R).dot(K.T)
+        P = A - A.take(index, 1).dot(K.T) + K.dot(R).dot(K.T)
         self.P = 0.5 * (P + P.T)
         self._log_likelihood = self._likelihood = self._mahalanobis = None
         return CorrectionResult(True, d2, dof)

@@ -228,6 +228,13 @@ class Estimator:
         self._catch_up()
         return self.navdata_observer.altitude.kicks
 
+    @property
+    def map_scale_error(self) -> float | None:
+        """Relative standard error of the world map's scale, for the autopilot's gain factor:
+        None with a ``known_map_scale`` (metric source), else ``map_scale.accuracy`` (inf until
+        estimated)."""
+        return None if self.known_map_scale is not None else self.map_scale.accuracy
+
     def state(self) -> StateEstimate:
         """The filter's latest estimate (at the capture time of the newest measurement)."""
         self._catch_up()

@@ -220,3 +220,9 @@ def test_visual_z_undoes_a_wrong_floor_step_decision():
     assert est.floor_steps >= 1 and est.relocks >= 1
     assert est.navdata_observer.reanchors_by_pose >= 1
     assert np.max(np.abs(ez[res.t > 4.5])) < 0.06
+
+
+def test_map_scale_error_is_none_for_a_metric_source():
+    """map_scale_error: None with a known scale, the scale estimator's accuracy (inf) otherwise."""
+    assert Estimator(known_map_scale=1.0).map_scale_error is None
+    assert math.isinf(Estimator().map_scale_error)
