@@ -39,6 +39,9 @@ class Services:
         Navdata drained by the runner each tick.
     lab, estimator, autopilot, perception, telemetry, recorder : object or None
         Lab description, EKF, autopilot, perception services, MAVLink bridge, flight recorder.
+    mission : object or None
+        The mission's shared state (``labdrone.executive.mission.MissionContext``: stage,
+        landmarks, perception request, ground commands), read and written by mission leaves.
     """
 
     drone: Any = None
@@ -50,6 +53,7 @@ class Services:
     perception: Any = None
     telemetry: Any = None
     recorder: Any = None
+    mission: Any = None
 
     def get(self, name: str) -> Any:
         """The service called ``name``, or None when this run has none."""
