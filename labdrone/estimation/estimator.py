@@ -60,6 +60,8 @@ __all__ = ["Correction", "EstimatorConfig", "Estimator"]
 _POSE_INDEX = np.array([0, 1, 2, ROLL, PITCH, YAW], dtype=np.intp)
 _POSE_ANGLE_ROWS = (3, 4, 5)
 _Z_INDEX = np.array([Z], dtype=np.intp)
+_POSE_INDEX.setflags(write=False)
+_Z_INDEX.setflags(write=False)
 _NAV, _POSE = 0, 1
 
 

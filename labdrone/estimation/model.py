@@ -123,7 +123,10 @@ _F_INDEX = np.array(
     )]
 )
 _F_INDEX_NO_COMMAND = _F_INDEX[:4]
-_EYE = np.eye(STATE_DIM)  # read-only template, copied
+_EYE = np.eye(STATE_DIM)  # template, copied
+for _a in (_F_INDEX, _EYE):
+    _a.setflags(write=False)  # module constants: read-only
+del _a
 
 
 def model_constants(p: PredictionParams) -> tuple[float, ...]:
