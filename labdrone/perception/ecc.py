@@ -171,14 +171,15 @@ class EccAligner:
         sy = small.height_px / self.template.height_px
         return small.image, pixel_scaling(sx, sy)
 
-    def _warp_back(self, image: NDArray[np.uint8], h: NDArray[np.float64]):
+    def _warp_back(self, image: NDArray[np.uint8], h: NDArray[np.float64], width_px: int | None = None):
         """(image warped into the template, template, pixels inside the image, the template's fixed
         pixels) at the resolution the finest ECC level uses; None when the homography is unusable."""
         corners = cv2.perspectiveTransform(self.template.corners_px.reshape(-1, 1, 2), h).reshape(-1, 2)
         if not np.all(np.isfinite(corners)):
             return None
-        width = 0.5 * (np.linalg.norm(corners[1] - corners[0]) + np.linalg.norm(corners[2] - corners[3]))
-        width_px = int(max(self.min_level_width_px, min(self.max_template_width_px, round(width))))
+        if width_px is None:  # like for like: the template at the object's apparent resolution
+            width = 0.5 * (np.linalg.norm(corners[1] - corners[0]) + np.linalg.norm(corners[2] - corners[3]))
+            width_px = int(max(self.min_level_width_px, min(self.max_template_width_px, round(width))))
         tpl, s_tpl = self._template_at(width_px)
         tpl_mask = self._level_template(width_px).mask
         w = h @ np.linalg.inv(s_tpl)
@@ -252,7 +253,7 @@ class EccAligner:
         h = h_roi
         rho, fraction = None, 0.0
         for _ in range(passes):
-            back = self._warp_back(base, s_base @ h)
+            back = self._warp_back(base, s_base @ h, fine_width)
             if back is None:
                 return None
             warped, tpl_w, valid, fixed = back
