@@ -34,7 +34,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..drone.types import NavdataSample
+from ..drone.types import ControlState, NavdataSample
 from .model import PITCH, ROLL, VX, VY, VZ, YAW, Z
 from .noise import MeasurementNoise
 
@@ -42,6 +42,8 @@ __all__ = ["GRAVITY", "AltitudeDecision", "AltitudeObserver", "NavMeasurement", 
 
 GRAVITY = 9.81  # m/s^2, the rest reading of NavdataSample.az
 _LANDED_VZ_STD = 0.05  # m/s, vertical velocity of a drone standing on the floor
+# ControlState.airborne as a set (the property builds a tuple per call; this runs at 200 Hz)
+_AIRBORNE = frozenset(s for s in ControlState if s.airborne)
 _TWO_PI = 2.0 * math.pi
 
 
@@ -326,7 +328,7 @@ class NavdataObserver:
         decision, alt_z, alt_dv = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std,
                                                         self.noise.altitude)
         self.last_altitude_decision = decision
-        landed = not sample.control_state.airborne
+        landed = sample.control_state not in _AIRBORNE
         has_z = False
         if landed:
             # On the floor: vz = 0, and z = the floor when the ultrasound is below its range.
