@@ -102,7 +102,7 @@ def bench_delayed_visual() -> tuple[float, int]:
     late = VisualPose(t_capture=newest - 0.15, position_map=late.position_map,
                       camera_to_map=late.camera_to_map, tracking=True, quality=1.0, source=late.source)
     est.state()  # everything buffered is applied: the pose below forces a re-filter
-    n_buffered = sum(1 for tt in est._times if tt > late.t_capture)
+    n_buffered = sum(1 for n in fl.navdata if late.t_capture < n.t_capture <= t_cut)
     samples = []
     trials = [copy.deepcopy(est) for _ in range(60)]
     for i in range(0, 60, 10):  # 10 updates per CPU-time sample (the clock's resolution)
