@@ -55,7 +55,7 @@ from .params import PredictionParams
 from .scale import MapScaleEstimator
 from .state import StateEstimate
 
-__all__ = ["Correction", "EstimatorConfig", "Estimator"]
+__all__ = ["Correction", "EstimatorConfig", "Estimator", "check_time"]
 
 _POSE_INDEX = np.array([0, 1, 2, ROLL, PITCH, YAW], dtype=np.intp)
 _POSE_ANGLE_ROWS = (3, 4, 5)
@@ -89,6 +89,19 @@ class Correction:
     source: str
     accepted: bool
     mahalanobis2: float
+
+
+def check_time(where: str, t: float) -> float:
+    """A finite time (s) as float, or ValueError naming ``where``."""
+    value = float(t)
+    if not math.isfinite(value):
+        raise ValueError(f"{where}: time must be a finite number of seconds; got {t!r}")
+    return value
+
+
+def _check_type(where: str, value: object, kind: type) -> None:
+    if not isinstance(value, kind):
+        raise TypeError(f"{where}: expected a {kind.__module__}.{kind.__name__}; got {type(value).__name__}")
 
 
 def _initial_covariance() -> NDArray[np.float64]:
@@ -246,6 +259,7 @@ class Estimator:
         """The state at ``t`` (s; the autopilot asks for now + ``control_delay_s``) by prediction
         with the commands sent, from the newest measurement. The filter is not changed, unless it
         is more than ``max_lag_s`` behind ``t`` (then it is pushed forward, see the module doc)."""
+        t = check_time("Estimator.predict", t)
         self._catch_up()
         if t - self.t_filter > self.config.max_lag_s:
             self._push_forward(t - self.config.control_delay_s)
@@ -269,7 +283,8 @@ class Estimator:
     # ------------------------------------------------------------------ inputs
     def add_command(self, t_sent: float, command: Command) -> None:
         """A command sent at ``t_sent`` (s); it acts ``control_delay_s`` later."""
-        t_eff = t_sent + self.config.control_delay_s
+        _check_type("Estimator.add_command", command, Command)
+        t_eff = check_time("Estimator.add_command", t_sent) + self.config.control_delay_s
         u = command_vector(command)
         i = bisect.bisect_right(self._commands_t, t_eff)
         self._commands_t.insert(i, t_eff)
@@ -283,6 +298,8 @@ class Estimator:
 
     def add_navdata(self, sample: NavdataSample) -> None:
         """One navdata packet (capture time ``sample.t_capture``)."""
+        _check_type("Estimator.add_navdata", sample, NavdataSample)
+        check_time("Estimator.add_navdata (t_capture)", sample.t_capture)
         if self._z_from_altitude and sample.altitude > 0.0 and not self._events:
             x = self.ekf.x.copy()
             x[Z] = sample.altitude
@@ -303,7 +320,8 @@ class Estimator:
         new map (``pose.map_id`` changed: the source re-initialised) starts the alignment and the
         scale estimation again (a ``known_map_scale`` is kept: it is the source's promise).
         """
-        t = pose.t_capture
+        _check_type("Estimator.add_visual_pose", pose, VisualPose)
+        t = check_time("Estimator.add_visual_pose (t_capture)", pose.t_capture)
         map_id = getattr(pose, "map_id", 0)
         if map_id != self._map_id:
             self._map_id = map_id
@@ -352,6 +370,7 @@ class Estimator:
         source : str
             Label in `corrections` and `active_source` ("object", "pad", "face", ...).
         """
+        t_capture = check_time("Estimator.add_object_pose", t_capture)
         if camera not in self.camera_to_body:
             raise ValueError(f"Estimator.add_object_pose: camera must be 'front' or 'bottom'; got {camera!r}")
         z, R = object_pose_observation(camera_to_object, object_to_world, covariance,

@@ -226,3 +226,16 @@ def test_map_scale_error_is_none_for_a_metric_source():
     """map_scale_error: None with a known scale, the scale estimator's accuracy (inf) otherwise."""
     assert Estimator(known_map_scale=1.0).map_scale_error is None
     assert math.isinf(Estimator().map_scale_error)
+
+
+def test_bad_inputs_raise_with_the_call_named():
+    """Wrong types and non-finite times are rejected at the boundary, naming the call."""
+    est = Estimator()
+    with pytest.raises(TypeError, match="add_navdata"):
+        est.add_navdata({"altitude": 1.0})
+    with pytest.raises(ValueError, match="add_command"):
+        est.add_command(float("nan"), Command())
+    with pytest.raises(ValueError, match="predict"):
+        est.predict(float("inf"))
+    with pytest.raises(ValueError, match="camera"):
+        est.add_object_pose(0.0, np.eye(4), np.eye(4), np.eye(6), camera="left")
