@@ -102,8 +102,24 @@ class SiftMatcher:
         self._tpl_desc = desc
         self._matcher = cv2.BFMatcher(cv2.NORM_L2)
 
-    def match(self, image: NDArray[np.uint8], *, mask: NDArray[np.uint8] | None = None) -> SiftMatch:
-        """Search a grayscale uint8 image (optionally only where ``mask`` is non-zero)."""
+    def match(self, image: NDArray[np.uint8], *, mask: NDArray[np.uint8] | None = None,
+              image_scale: float = 1.0) -> SiftMatch:
+        """Search a grayscale uint8 image (optionally only where ``mask`` is non-zero).
+
+        ``image_scale`` < 1 searches a reduced copy (SIFT's cost is about linear in the pixel
+        count: 640x360 takes ~45 ms on one core, half of it in each direction ~12 ms); the
+        homography and the RMS are returned in full-resolution pixels.
+        """
+        s_img = np.eye(3)  # full-resolution px -> searched px
+        if image_scale != 1.0:
+            if not 0.1 <= image_scale <= 1.0:
+                raise ValueError(f"SiftMatcher.match: image_scale must be in [0.1, 1]; got {image_scale}")
+            full_h, full_w = image.shape[:2]
+            size = (max(16, round(full_w * image_scale)), max(16, round(full_h * image_scale)))
+            image = cv2.resize(image, size, interpolation=cv2.INTER_AREA)
+            if mask is not None:
+                mask = cv2.resize(mask, size, interpolation=cv2.INTER_NEAREST)
+            s_img = pixel_scaling(size[0] / full_w, size[1] / full_h)
         kp, desc = self._sift_image.detectAndCompute(image, mask)
         if desc is None or len(kp) < self.min_inliers:
             return SiftMatch(False, None, 0, 0, float("inf"))
@@ -127,7 +143,8 @@ class SiftMatcher:
         n_in = int(inl.sum())
         proj = cv2.perspectiveTransform(src[inl].reshape(-1, 1, 2).astype(np.float64), h_small).reshape(-1, 2)
         rms = float(np.sqrt(np.mean(np.sum((proj - dst[inl]) ** 2, axis=1)))) if n_in else float("inf")
-        h = h_small @ self._s_tpl
+        rms /= float(s_img[0, 0])
+        h = np.linalg.inv(s_img) @ h_small @ self._s_tpl
         h /= h[2, 2]
         found = n_in >= self.min_inliers and self._well_spread(src[inl]) and _convex_image(h, self.template)
         return SiftMatch(found, h, n_in, len(good), rms)

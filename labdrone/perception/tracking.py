@@ -149,6 +149,10 @@ class TrackerParams:
         Lowe ratio (thesis 0.8).
     sift_min_inliers : int
         SIFT inliers needed (thesis N = 8).
+    sift_image_scale : float
+        SIFT searches the image reduced by this factor, but not below 320 px wide (near, the
+        object is large: 0.5 keeps enough keypoints at 640x360 and costs ~12 ms instead of ~45 ms);
+        ECC then refines at full resolution.
     sift_confident_inliers : int
         With this many inliers a SIFT detection is confirmed at ``min_track_correlation`` instead
         of ``min_detect_correlation`` (clutter gave at most 14 spread inliers in our tests).
@@ -174,6 +178,7 @@ class TrackerParams:
     sift_ratio: float = 0.8
     sift_min_inliers: int = 8
     sift_confident_inliers: int = 30
+    sift_image_scale: float = 0.5
     min_inlier_fraction: float = 0.6
     max_candidates: int = 3
     corner_sigma_px: float = 0.5
@@ -327,7 +332,9 @@ class PlanarTracker:
         return None, None, 0.0, 0.0, "template: no candidate verified (" + "; ".join(reasons) + ")"
 
     def _try_sift(self, gray):
-        m = self.sift.match(gray)
+        # never below 320 px wide: a 320x240 bottom camera is searched at full resolution
+        scale = min(1.0, max(self.params.sift_image_scale, 320.0 / gray.shape[1]))
+        m = self.sift.match(gray, image_scale=scale)
         if not m.found:
             if m.inliers >= self.params.sift_min_inliers:
                 return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers, but bunched or a degenerate homography"

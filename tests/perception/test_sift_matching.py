@@ -25,3 +25,13 @@ def test_sift_does_not_find_the_object_in_clutter(panel, synth):
     matcher = SiftMatcher(panel)
     found = [matcher.match(synth.draw_background(np.random.default_rng(300 + k))).found for k in range(5)]
     assert not any(found)
+
+
+def test_reduced_image_search_returns_full_resolution_homography(panel, camera, background, synth):
+    """With image_scale 0.5 the homography still maps to full-resolution pixels (within 3 px)."""
+    pose = synth.view_pose(0.6, roll_deg=20.0)
+    image, h_true = synth.render(panel, camera, pose, background)
+    m = SiftMatcher(panel).match(image, image_scale=0.5)
+    assert m.found
+    err = np.abs(project_object_corners(m.homography, panel) - project_object_corners(h_true, panel)).max()
+    assert err < 3.0  # keypoints located at half resolution
