@@ -62,6 +62,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--set", dest="entries", action="append", default=[], metavar="KEY=VALUE",
                         type=_entry, help="write a string entry to the root blackboard before the first tick "
                                           "(repeatable; read by ports as {KEY})")
+    parser.add_argument("--trace", action="store_true", help="print every node status change as it happens")
     parser.add_argument("--quiet", action="store_true", help="print only the final line")
 
 
@@ -90,7 +91,8 @@ def run(args: argparse.Namespace) -> int:
             stream = open(os.path.join(args.record, "flight_record.jsonl"), "w", encoding="utf-8")
         try:
             ids = {k: o.node_id for k, o in tree.origins.items()}
-            record = FlightRecord(tree.root, stream=stream, keep=False, node_ids=ids)
+            record = FlightRecord(tree.root, stream=stream, keep=False, node_ids=ids,
+                                  echo=print if args.trace else None)
             runner = Runner(tree.root, services=services, rate_hz=args.rate_hz, max_time=args.max_time,
                             before_tick=session.before_tick, after_tick=session.after_tick, record=record)
             result = _run_with_signals(runner)
@@ -99,6 +101,8 @@ def run(args: argparse.Namespace) -> int:
                 stream.close()
     finally:
         session.close()
+    for problem in record.sink_errors:
+        print(f"warning: {problem}", file=sys.stderr)
     if not args.quiet:
         print(f"tree {tree.tree_id!r} ({tree.node_count()} nodes) on the {args.drone} drone: "
               f"{result.ticks} ticks, {result.t_end:.2f} s {'simulated' if session.simulated else 'wall'} "

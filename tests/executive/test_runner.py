@@ -142,3 +142,36 @@ def test_failing_land_call_is_reported_not_raised(build, services):
     result = Runner(tree.root, services=services, max_time=4.0).run()
     assert not result.landed_by_failsafe
     assert result.reason == "max_time; failsafe land() failed: ConnectionError: link down"
+
+
+class FullDisk:
+    """A stream whose writes fail like a full disk after ``ok`` lines."""
+
+    def __init__(self, ok: int):
+        self.ok = ok
+        self.lines = 0
+
+    def write(self, text):
+        self.lines += 1
+        if self.lines > self.ok:
+            raise OSError(28, "No space left on device")
+
+    def flush(self):
+        pass
+
+
+def test_record_io_errors_do_not_stop_the_flight(build, services):
+    """A flight record that cannot be written (disk full, closed pipe) is dropped; the mission goes on."""
+    tree = build('<Sequence><TakeOff/><Hover duration="1"/><Land/></Sequence>')
+    echoed = []
+
+    def closed_pipe(text):
+        echoed.append(text)
+        if len(echoed) > 3:
+            raise BrokenPipeError(32, "Broken pipe")
+    record = FlightRecord(tree.root, stream=FullDisk(ok=5), echo=closed_pipe)
+    result = Runner(tree.root, services=services, record=record).run()
+    assert result.reason == "success"
+    assert len(record.sink_errors) == 2 and any("No space left" in e for e in record.sink_errors)
+    assert record.stream is None and record.echo is None and len(echoed) == 4
+    assert record.lines[-1]["event"] == "stop"  # the in-memory record is complete
