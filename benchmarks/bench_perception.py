@@ -173,6 +173,7 @@ def main(argv: list[str] | None = None) -> int:
     # ---------------------------------------------------------------- false detections
     tracker = PlanarTracker(tpl, camera)
     false = m = 0
+    lost_c: list[float] = []
     while m < n_false:
         yaw = rng.uniform(-math.pi, math.pi)
         if abs(math.remainder(yaw, 2 * math.pi)) < math.radians(50):
@@ -184,8 +185,11 @@ def main(argv: list[str] | None = None) -> int:
             continue
         m += 1
         tracker.reset()
-        false += tracker.process(noisy(renderer.render("front", c2w), rng)).found
+        r, w, c = timed(tracker.process, noisy(renderer.render("front", c2w), rng))
+        false += r.found
+        lost_c.append(c)
     figures["false_detections"] = float(false)
+    figures["lost_frame_cpu_ms"] = 1e3 * float(np.median(lost_c))
     figures["false_detection_frames"] = float(m)
 
     # ---------------------------------------------------------------- landing pad
@@ -233,7 +237,8 @@ def main(argv: list[str] | None = None) -> int:
     for name in ("0.7m", "1m", "1.5m", "2m", "3m"):
         if f"pose_error_{name}_cm" in f:
             print(f"  pose error at {name:>4}: {f[f'pose_error_{name}_cm']:5.2f} cm, {f[f'pose_error_{name}_deg']:5.2f} deg")
-    print(f"False detections: {int(f['false_detections'])}/{int(f['false_detection_frames'])} frames without the instrument")
+    print(f"False detections: {int(f['false_detections'])}/{int(f['false_detection_frames'])} frames without the instrument "
+          f"(a frame without it costs {f['lost_frame_cpu_ms']:.1f} ms CPU: template search, then SIFT)")
     print(f"Landing pad (bottom camera 320x240, 0.9-2.4 m): tracking {f['pad_tracking_ms']:.2f} ms, "
           f"drone position error {f['pad_position_error_cm']:.2f} cm, found {100 * f['pad_found_rate']:.0f} %")
     return 0
