@@ -127,14 +127,13 @@ def _truth(v: Any, what: str) -> bool:
 
 
 def _compare(op: str, a: Any, b: Any) -> bool:
-    if isinstance(a, str) and isinstance(b, str):
-        pass
-    elif isinstance(a, bool) or isinstance(b, bool):
-        if op not in ("==", "!="):
-            raise ScriptError(f"'{op}' cannot order booleans ({a!r}, {b!r})")
-        a, b = _truth(a, op), _truth(b, op)
-    else:
-        a, b = _number(a, op), _number(b, op)
+    if not (isinstance(a, str) and isinstance(b, str)):  # two strings compare as text
+        if isinstance(a, bool) or isinstance(b, bool):
+            if op not in ("==", "!="):
+                raise ScriptError(f"'{op}' cannot order booleans ({a!r}, {b!r})")
+            a, b = _truth(a, op), _truth(b, op)
+        else:
+            a, b = _number(a, op), _number(b, op)
     if op == "==":
         return a == b
     if op == "!=":
