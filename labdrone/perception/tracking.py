@@ -162,7 +162,10 @@ class TrackerParams:
     max_candidates : int
         Template candidates verified by ECC per frame.
     corner_sigma_px : float
-        Effective corner noise of an ECC homography for the covariance (px).
+        Effective corner noise of an ECC homography for the covariance (px). 0.5 px is meant for
+        a real camera (compression, rolling shutter, calibration error); on the simulator's
+        frames the errors correspond to 0.05-0.2 px, so the covariance is conservative there
+        (normalised errors about 0.1-0.3 instead of 6, test_sim_acceptance).
     ecc_max_template_width_px : int
         Template width cap for ECC (px).
     limits : PlausibilityLimits
