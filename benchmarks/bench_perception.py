@@ -108,6 +108,7 @@ def main(argv: list[str] | None = None) -> int:
     ex_w, ex_c, fa_w, fa_c, tr_w, tr_c = [], [], [], [], [], []
     ex_hits = fa_hits = tr_hits = 0
     det_pose_err: list[float] = []
+    det_obj_err: list[float] = []
     for d, img, h_true, c2o in frames:
         r_ex, w, c = timed(det.detect_exhaustive, img)
         ex_w.append(w), ex_c.append(c)
@@ -123,6 +124,9 @@ def main(argv: list[str] | None = None) -> int:
             located = np.abs(project_object_corners(r_tr.homography, tpl) - c_true).max() < 0.1 * np.ptp(c_true[:, 0])
             tr_hits += bool(located)
             det_pose_err.append(pose_difference(r_tr.camera_to_object, c2o)[0] / d)
+            # where the object is, seen from the camera (what places it in the world as a landmark)
+            o2c_true = np.linalg.inv(c2o)
+            det_obj_err.append(float(np.linalg.norm(r_tr.object_to_camera[:3, 3] - o2c_true[:3, 3])))
     figures.update({
         "detection_exhaustive_ms": 1e3 * float(np.median(ex_w)),
         "detection_exhaustive_cpu_ms": 1e3 * float(np.median(ex_c)),
@@ -136,6 +140,8 @@ def main(argv: list[str] | None = None) -> int:
         "tracker_detection_rate": tr_hits / len(frames),
         "tracker_detection_pose_error_rel_median": float(np.median(det_pose_err)) if det_pose_err else float("nan"),
         "tracker_detection_pose_error_rel_max": float(np.max(det_pose_err)) if det_pose_err else float("nan"),
+        "tracker_detection_object_position_error_cm_median": 100 * float(np.median(det_obj_err)) if det_obj_err else float("nan"),
+        "tracker_detection_object_position_error_cm_max": 100 * float(np.max(det_obj_err)) if det_obj_err else float("nan"),
         "detection_frames": float(len(frames)),
     })
 
@@ -230,7 +236,9 @@ def main(argv: list[str] | None = None) -> int:
     print(f"  tracker detection (search + ECC + checks + pose): {f['tracker_detection_ms']:.1f} ms wall, "
           f"{f['tracker_detection_cpu_ms']:.1f} ms CPU, located {100 * f['tracker_detection_rate']:.0f} %")
     print(f"  pose error of those detections / distance: median {100 * f['tracker_detection_pose_error_rel_median']:.1f} %, "
-          f"max {100 * f['tracker_detection_pose_error_rel_max']:.0f} % (first frame, no tracking history)")
+          f"max {100 * f['tracker_detection_pose_error_rel_max']:.0f} % (first frame, no tracking history;")
+    print(f"  far away the tilt is uncertain, the object's position in the camera is not: error median "
+          f"{f['tracker_detection_object_position_error_cm_median']:.2f} cm, max {f['tracker_detection_object_position_error_cm_max']:.2f} cm)")
     print(f"Tracking, approach 3 m -> 0.6 m, {int(f['tracking_frames_tracked'])}/{int(f['tracking_frames'])} "
           f"frames tracked:")
     print(f"  per frame: {f['tracking_ms']:.2f} ms wall (p90 {f['tracking_p90_ms']:.2f}), {f['tracking_cpu_ms']:.2f} ms CPU")

@@ -241,7 +241,13 @@ def test_detection_rate_and_false_detections(renderer, lab, scope, front):
         # found = the object located in the image: every corner within a tenth of its width
         h_true = renderer.plane_homography("oscilloscope", "front", o2w @ c2o)
         c_true = project_object_corners(h_true, tpl)
-        hits += r.found and np.abs(project_object_corners(r.homography, tpl) - c_true).max() < 0.1 * np.ptp(c_true[:, 0])
+        located = r.found and np.abs(project_object_corners(r.homography, tpl) - c_true).max() < 0.1 * np.ptp(c_true[:, 0])
+        hits += located
+        if located:
+            # the object's position seen from the camera (a landmark's position) stays accurate far
+            # away, where the tilt (and so the camera's position relative to the object) is not
+            o2c_true = np.linalg.inv(c2o)
+            assert np.linalg.norm(r.object_to_camera[:3, 3] - o2c_true[:3, 3]) < 0.01 * d, d
     # frames without it: the drone elsewhere in the room, looking at walls, benches, the other instruments
     false, m = 0, 0
     for k in range(45):
