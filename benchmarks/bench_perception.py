@@ -39,7 +39,6 @@ from labdrone.lab import default_lab_path, load_lab  # noqa: E402
 from labdrone.perception import (  # noqa: E402
     CameraModel,
     PlanarTracker,
-    TrackerParams,
     TrackStatus,
     body_to_world_from_object,
     pose_difference,
@@ -203,7 +202,7 @@ def main(argv: list[str] | None = None) -> int:
     bottom = CameraModel.from_config(lab.bottom_camera).without_distortion()
     c2b = lab.bottom_camera.camera_to_body
     pad_o2w = lab.pad.plane_to_world()
-    tracker = PlanarTracker(pad_tpl, bottom, params=TrackerParams(max_distance_m=3.0, near_distance_m=3.0))
+    tracker = PlanarTracker(pad_tpl, bottom)  # default parameters, as the executive builds it
     pad_w, pad_err, pad_found = [], [], 0
     for i in range(n_pad):
         height = 2.4 - 1.5 * i / max(n_pad - 1, 1)

@@ -7,9 +7,9 @@ Per frame (`PlanarTracker.process`):
   homography is a plausible rigid view, and the pose moved less than D = 30 cm and beta = 15 deg
   from the previous (or predicted) pose;
 - otherwise tracking is lost and recovery runs in the same frame: SIFT (ratio 0.8, RANSAC, at
-  least N = 8 inliers) when the object is near, template matching on the image pyramid
-  (correlation above alpha = 0.8) when it is far or its distance is unknown, the other method
-  second; a candidate is accepted after ECC refinement, with a verification correlation and the
+  least N = 8 inliers) first when the object is near, template matching on the image pyramid
+  (correlation above alpha = 0.8) first when it is far or its distance is unknown, the other
+  method second; a candidate is accepted after ECC refinement, with a verification correlation and the
   plausibility checks (a false match rarely survives both);
 - the frame is *detected* when recovery succeeds, *lost* when it does not.
 
@@ -394,14 +394,15 @@ class PlanarTracker:
         # Detection / recovery.
         hint = predicted_distance if predicted_distance is not None else self._last_distance
         near = hint is not None and hint < p.near_distance_m
+        # Near: SIFT first (thesis Fig. 3.9), far or unknown: template matching first; the other
+        # method second in both cases (the template search is not rotation invariant, e.g. the pad
+        # seen at any heading, and SIFT on a reduced image costs about as much as the search).
         if self.sift is None:
             order = [TrackMethod.TEMPLATE]
         elif near:
             order = [TrackMethod.SIFT, TrackMethod.TEMPLATE]
-        elif hint is None:
-            order = [TrackMethod.TEMPLATE, TrackMethod.SIFT]
         else:
-            order = [TrackMethod.TEMPLATE]
+            order = [TrackMethod.TEMPLATE, TrackMethod.SIFT]
         reasons = [lost_reason] if lost_reason else []
         for method in order:
             if method is TrackMethod.SIFT:

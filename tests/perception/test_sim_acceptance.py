@@ -23,7 +23,6 @@ from labdrone.lab import default_lab_path, load_lab
 from labdrone.perception import (
     CameraModel,
     PlanarTracker,
-    TrackerParams,
     TrackMethod,
     TrackStatus,
     body_to_world_from_object,
@@ -296,10 +295,9 @@ def test_landing_pad_gives_the_drone_pose_above_it(renderer, lab):
     camera = CameraModel.from_config(lab.bottom_camera).without_distortion()
     c2b = lab.bottom_camera.camera_to_body
     o2w = pad.plane_to_world()
-    # The pad is seen at any heading: template matching is not rotation invariant, so SIFT (first
-    # below near_distance_m) carries the detection; ECC tracks.
-    params = TrackerParams(max_distance_m=3.0, near_distance_m=3.0)
-    tracker = PlanarTracker(tpl, camera, params=params)
+    # The pad is seen at any heading: template matching is not rotation invariant, so SIFT (tried
+    # second) carries the detection; ECC tracks. Default parameters, as the executive builds it.
+    tracker = PlanarTracker(tpl, camera)
     rng = np.random.default_rng(56)
     errors, methods = [], []
     for i in range(40):
