@@ -21,7 +21,7 @@ __all__ = ["COMMANDS", "main"]
 
 # name -> (module, one-line help)
 COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
-    "run": ("labdrone.executive.run_command", "fly a mission tree (stub drone by default)"),
+    "run": ("labdrone.executive.run_command", "fly a mission tree against a drone (see --drone)"),
     "validate": ("labdrone.executive.validate_command", "check tree files without running them"),
     "show": ("labdrone.executive.show_command", "print a tree; write it as dot or SVG"),
     "nodes": ("labdrone.executive.nodes_command", "list the registered nodes; write a Groot2 TreeNodesModel"),
