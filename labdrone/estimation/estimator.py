@@ -28,8 +28,10 @@ scale is good, or at once with a known metric scale), "object" (instrument/pad b
 "face" (PnP) or any label the caller gives. `corrections` records which source corrected the filter
 when; `active_source` is the source of the newest accepted pose if it is younger than
 ``tracking_timeout_s``. A source whose poses are gated ``relock_after`` times in a row is accepted
-ungated on the next one (it re-locks the filter, e.g. after a wrong floor-step decision or when the
-executive switches sources whose frames disagree by a landmark error).
+ungated on the next one, after the covariance of the pose components is opened by the squared
+innovation (the filter was overconfident): it re-locks the filter, e.g. after a wrong floor-step
+decision, a fast-drifting navdata yaw, or when the executive switches sources whose frames
+disagree by a landmark error.
 """
 
 from __future__ import annotations
@@ -478,7 +480,7 @@ class Estimator:
         if kind == _NAV:
             tracking = t - self._aux[0] <= self.config.tracking_timeout_s
             m = self.navdata_observer.measure(payload, ekf.x, math.sqrt(ekf.P[VZ, VZ]),
-                                              tracking=tracking)
+                                              float(ekf.P[YAW, YAW]), tracking=tracking)
             result = ekf.correct_selected(m.z, m.index, m.R, angle_rows=m.angle_rows)
             self._count(event, "accepted" if result.accepted else "gated", "navdata")
             if not math.isnan(m.alt_z):
@@ -493,14 +495,21 @@ class Estimator:
             z, R, source = payload
             t_pose, last_source, streak_source, streak = self._aux
             relock = streak_source == source and streak >= self.config.relock_after
+            if relock:
+                # The filter has been inconsistent with this source for relock_after poses: it is
+                # overconfident. Open its covariance by the innovation so this pose re-locks it.
+                y = z - ekf.x[_POSE_INDEX]
+                y[3:] = (y[3:] + math.pi) % (2.0 * math.pi) - math.pi
+                P = ekf.P.copy()
+                P[_POSE_INDEX, _POSE_INDEX] += y * y
+                ekf.P = P
             result = ekf.correct_selected(z, _POSE_INDEX, R, angle_rows=_POSE_ANGLE_ROWS,
                                           gate=not relock)
             if result.accepted:
                 if relock and event[4] is None:
                     self.relocks += 1
                 self._aux = (t, source, "", 0)
-                self.navdata_observer.check_pose(float(z[2]), float(R[2, 2]), float(z[5]),
-                                                 float(R[5, 5]), float(ekf.x[Z]), float(ekf.x[YAW]))
+                self.navdata_observer.check_pose(float(z[2]), float(R[2, 2]), float(ekf.x[Z]))
             else:
                 self._aux = (t_pose, last_source, source, streak + 1 if streak_source == source else 1)
             if event[4] is None:

@@ -7,9 +7,12 @@ of the state once expressed in the world frame):
   ``vx cos - vy sin`` twice, the second row is ``vx sin + vy cos``). The noise is isotropic, so the
   rotation leaves ``R`` unchanged;
 - roll and pitch directly;
-- yaw as increments, because the navdata yaw drifts and has an arbitrary origin: the observed yaw
-  is ``yaw_filter(anchor) + (yaw_nav - yaw_nav(anchor))``; an innovation over 10 deg re-anchors
-  instead of observing (tum);
+- yaw as increments, because the navdata yaw drifts and has an arbitrary origin. Without a pose
+  source: ``yaw = yaw_filter(anchor) + (yaw_nav - yaw_nav(anchor))``, with variance ``sigma^2 +
+  var(anchor) + (drift rate * time since the anchor)^2``; an innovation over 10 deg re-anchors
+  instead of observing (tum). While a pose source tracks (it owns the absolute yaw): the yaw
+  difference over a 50 ms window observes the yaw rate, variance ``2 sigma^2 / T^2 + drift^2``
+  (thesis eq. 3.7: "yaw measurement differentiated and treated as observation of its velocity");
 - altitude as increments against an anchor, ``z = z_anchor + (alt - alt_anchor)``, with the
   floor-step / vertical-kick discrimination of `AltitudeObserver`;
 - on the ground (control state not airborne: landed, init, default) the drone does not move
@@ -17,10 +20,11 @@ of the state once expressed in the world frame):
   gives nothing (it reads 0 below its minimum range).
 
 Departure from tum: while PTAM tracks, tum moves both anchors to the filter's own estimate on every
-packet. That observes the filter's past estimate as if it were exact, 200 times a second, and makes
-the yaw and z covariances collapse (overconfident, then the visual poses get gated). Here an
-anchor moves only at a floor step, at a >10 deg yaw innovation, or when a pose source disagrees
-with it by more than 3 sigma (`NavdataObserver.check_pose`): the navdata then follows the pose.
+packet, and treats the anchor as exact. That observes the filter's past estimate as if it were
+exact, 200 times a second, and makes the yaw and z covariances collapse (overconfident; a
+drifting navdata yaw then wins over the visual yaw, whose poses get gated). Here the tracking
+case observes the yaw rate instead (above), and the altitude anchor moves only at a floor step
+or when a pose disagrees with the ultrasound by more than 3 sigma (`NavdataObserver.check_pose`).
 
 The observers are small state machines whose state is a tuple (`snapshot`/`restore`) so the
 estimator can re-filter from a checkpoint.
@@ -35,7 +39,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..drone.types import ControlState, NavdataSample
-from .model import PITCH, ROLL, VX, VY, VZ, YAW, Z
+from .model import PITCH, ROLL, VX, VY, VZ, YAW, YAW_RATE, Z
 from .noise import MeasurementNoise
 
 __all__ = ["GRAVITY", "AltitudeDecision", "AltitudeObserver", "NavMeasurement", "NavdataObserver"]
@@ -237,15 +241,22 @@ class NavdataObserver:
         The floor-step logic (its options).
     yaw_reanchor : float
         Yaw innovation (rad) above which the yaw anchor is reset instead of observed (tum: 10 deg).
+    yaw_rate_window_s : float
+        Window (s) over which the navdata yaw is differentiated while a pose source tracks.
     """
 
     def __init__(self, noise: MeasurementNoise, *, altitude: AltitudeObserver | None = None,
-                 yaw_reanchor: float = math.radians(10.0)) -> None:
+                 yaw_reanchor: float = math.radians(10.0), yaw_rate_window_s: float = 0.05) -> None:
         self.noise = noise
         self.altitude = altitude or AltitudeObserver()
         self.yaw_reanchor = yaw_reanchor
         self.yaw_nav_ref = math.nan
         self.yaw_filter_ref = math.nan
+        self.yaw_var_ref = 0.0  # variance of yaw_filter_ref (rad^2)
+        self.t_yaw_ref = 0.0  # when the anchor was taken (s)
+        self.yaw_rate_window_s = yaw_rate_window_s
+        self.yaw_rate_ref = math.nan  # navdata yaw at the start of the rate window (rad)
+        self.t_rate_ref = math.nan
         self._yaw_nav_last = math.nan
         self.reanchors_by_pose = 0
         self.last_altitude_decision = AltitudeDecision.NONE
@@ -255,32 +266,33 @@ class NavdataObserver:
     def reset(self) -> None:
         self.altitude.reset()
         self.yaw_nav_ref = self.yaw_filter_ref = self._yaw_nav_last = math.nan
+        self.yaw_rate_ref = self.t_rate_ref = math.nan
+        self.yaw_var_ref = self.t_yaw_ref = 0.0
 
     def snapshot(self) -> tuple:
-        return (self.altitude.snapshot(), self.yaw_nav_ref, self.yaw_filter_ref, self._yaw_nav_last)
+        return (self.altitude.snapshot(), self.yaw_nav_ref, self.yaw_filter_ref, self.yaw_var_ref,
+                self.t_yaw_ref, self._yaw_nav_last, self.yaw_rate_ref, self.t_rate_ref)
 
     def restore(self, state: tuple) -> None:
-        alt_state, self.yaw_nav_ref, self.yaw_filter_ref, self._yaw_nav_last = state
+        (alt_state, self.yaw_nav_ref, self.yaw_filter_ref, self.yaw_var_ref, self.t_yaw_ref,
+         self._yaw_nav_last, self.yaw_rate_ref, self.t_rate_ref) = state
         self.altitude.restore(alt_state)
 
-    def check_pose(self, z_pose: float, z_var: float, yaw_pose: float, yaw_var: float,
-                   z_filter: float, yaw_filter: float) -> None:
-        """After a pose correction: move the altitude / yaw anchors to the corrected filter
-        (``z_filter`` m, ``yaw_filter`` rad) where the pose (``z_pose`` m, ``yaw_pose`` rad, with
-        variances) disagrees with what the navdata implies by more than 3 sigma."""
-        n = self.noise
+    def _anchor_yaw(self, yaw_nav: float, yaw_filter: float, yaw_var: float, t: float) -> None:
+        self.yaw_nav_ref, self.yaw_filter_ref, self.yaw_var_ref, self.t_yaw_ref = (
+            yaw_nav, yaw_filter, yaw_var, t)
+
+    def check_pose(self, z_pose: float, z_var: float, z_filter: float) -> None:
+        """After a pose correction: move the altitude anchor to the corrected ``z_filter`` (m) if
+        the pose's ``z_pose`` (m, variance ``z_var``) disagrees with the ultrasound height by more
+        than 3 sigma (a wrong floor-step decision)."""
         h = self.altitude.height()
-        if not math.isnan(h) and abs(h - z_pose) > 3.0 * math.sqrt(z_var + n.altitude**2):
+        if not math.isnan(h) and abs(h - z_pose) > 3.0 * math.sqrt(z_var + self.noise.altitude**2):
             self.altitude.reanchor(z_filter)
             self.reanchors_by_pose += 1
-        if not math.isnan(self.yaw_nav_ref):
-            yaw_nav = self.yaw_filter_ref + math.remainder(self._yaw_nav_last - self.yaw_nav_ref, _TWO_PI)
-            if abs(math.remainder(yaw_nav - yaw_pose, _TWO_PI)) > 3.0 * math.sqrt(yaw_var + n.nav_yaw**2):
-                self.yaw_nav_ref, self.yaw_filter_ref = self._yaw_nav_last, yaw_filter
-                self.reanchors_by_pose += 1
 
-    def _layout(self, tracking: bool, has_yaw: bool, has_z: bool, landed: bool):
-        key = (tracking, has_yaw, has_z, landed)
+    def _layout(self, tracking: bool, yaw_row: int, has_z: bool, landed: bool):
+        key = (tracking, yaw_row, has_z, landed)
         layout = self._layouts.get(key)
         if layout is None:
             n = self.noise
@@ -288,10 +300,11 @@ class NavdataObserver:
             index = [VX, VY, ROLL, PITCH]
             var = [v_var, v_var, n.nav_tilt**2, n.nav_tilt**2]
             angle_rows: tuple[int, ...] = ()
-            if has_yaw:
+            if yaw_row == YAW:
                 angle_rows = (len(index),)
-                index.append(YAW)
-                var.append(n.nav_yaw**2)
+            if yaw_row:
+                index.append(yaw_row)
+                var.append(0.0)  # set per packet (anchor age, rate window)
             if has_z:  # only the floor height of a landed drone
                 index.append(Z)
                 var.append(n.altitude**2)
@@ -302,11 +315,12 @@ class NavdataObserver:
             self._layouts[key] = layout
         return layout
 
-    def measure(self, sample: NavdataSample, x: NDArray[np.float64], vz_std: float, *,
-                tracking: bool) -> NavMeasurement:
+    def measure(self, sample: NavdataSample, x: NDArray[np.float64], vz_std: float, yaw_var: float,
+                *, tracking: bool) -> NavMeasurement:
         """The measurement of ``sample`` against the predicted state ``x`` (10,) at its capture time.
 
-        ``vz_std`` is the predicted standard deviation of ``vz`` (m/s); ``tracking`` is True while
+        ``vz_std`` is the predicted standard deviation of ``vz`` (m/s), ``yaw_var`` the predicted
+        variance of yaw (rad^2); ``tracking`` is True while
         a pose source is correcting the filter (the velocity variance is then multiplied by
         ``noise.nav_velocity_tracking_factor``, as tum does).
         """
@@ -315,15 +329,35 @@ class NavdataObserver:
         # Body horizontal velocity to the world with the filter yaw (eq. 3.7).
         values = [c * sample.vx - s * sample.vy, s * sample.vx + c * sample.vy,
                   sample.roll, sample.pitch]
-        # Yaw as an increment from the anchor.
-        if math.isnan(self.yaw_nav_ref):
-            self.yaw_nav_ref, self.yaw_filter_ref = sample.yaw, yaw
-        yaw_obs = self.yaw_filter_ref + math.remainder(sample.yaw - self.yaw_nav_ref, _TWO_PI)
-        has_yaw = abs(math.remainder(yaw_obs - yaw, _TWO_PI)) < self.yaw_reanchor
-        if has_yaw:
-            values.append(yaw_obs)
+        t = sample.t_capture
+        n = self.noise
+        yaw_row, yaw_row_var = 0, 0.0
+        if tracking:
+            # A pose source owns the absolute yaw: the navdata yaw, differentiated over a window,
+            # observes the yaw rate (thesis eq. 3.7).
+            self.yaw_nav_ref = math.nan
+            if math.isnan(self.t_rate_ref) or t < self.t_rate_ref:
+                self.yaw_rate_ref, self.t_rate_ref = sample.yaw, t
+            elif t - self.t_rate_ref >= self.yaw_rate_window_s:
+                span = t - self.t_rate_ref
+                values.append(math.remainder(sample.yaw - self.yaw_rate_ref, _TWO_PI) / span)
+                yaw_row = YAW_RATE
+                yaw_row_var = 2.0 * n.nav_yaw**2 / (span * span) + n.nav_yaw_drift**2
+                self.yaw_rate_ref, self.t_rate_ref = sample.yaw, t
         else:
-            self.yaw_nav_ref, self.yaw_filter_ref = sample.yaw, yaw
+            # Yaw as an increment from the anchor (tum without PTAM).
+            self.t_rate_ref = math.nan
+            if math.isnan(self.yaw_nav_ref):
+                self._anchor_yaw(sample.yaw, yaw, yaw_var, t)
+            yaw_obs = self.yaw_filter_ref + math.remainder(sample.yaw - self.yaw_nav_ref, _TWO_PI)
+            if abs(math.remainder(yaw_obs - yaw, _TWO_PI)) < self.yaw_reanchor:
+                values.append(yaw_obs)
+                yaw_row = YAW
+                # the anchor's own uncertainty and the drift since it was taken
+                drift = n.nav_yaw_drift * (t - self.t_yaw_ref)
+                yaw_row_var = n.nav_yaw**2 + self.yaw_var_ref + drift * drift
+            else:
+                self._anchor_yaw(sample.yaw, yaw, yaw_var, t)
         self._yaw_nav_last = sample.yaw
         decision, alt_z, alt_dv = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std,
                                                         self.noise.altitude)
@@ -338,5 +372,8 @@ class NavdataObserver:
                 if has_z:
                     values.append(floor)
             values.append(0.0)
-        index, R, angle_rows = self._layout(tracking, has_yaw, has_z, landed)
+        index, R, angle_rows = self._layout(tracking, yaw_row, has_z, landed)
+        if yaw_row:
+            R = R.copy()
+            R[4, 4] = yaw_row_var
         return NavMeasurement(np.array(values), index, R, angle_rows, alt_z, self.noise.altitude, alt_dv)

@@ -14,6 +14,8 @@ carries over; departures are named:
 - altitude: the ultrasound reads to about 1 cm; tum's 0.1 m absorbs its per-packet re-anchoring.
   With a fixed anchor between floor steps 0.02 m is used; it also sets how small an unexplained
   change is still noise (3 sigma of a difference, 8.5 cm, under tum's 11 cm floor-step threshold).
+- the navdata yaw drifts (gyro integration; a few degrees a minute on the AR.Drone): 0.1 deg/s,
+  which makes its anchor's variance grow with time (navdata_model.py).
 - roll/pitch from navdata 1 deg; yaw increments 1 deg; world visual pose xy 0.2 m, z 0.08 m,
   angles 3 deg (tum).
 """
@@ -34,6 +36,7 @@ class MeasurementNoise:
     nav_velocity_tracking_factor: float = 1.0  # variance multiplier while a pose source tracks
     nav_tilt: float = math.radians(1.0)
     nav_yaw: float = math.radians(1.0)
+    nav_yaw_drift: float = math.radians(0.1)  # rad/s, drift rate of the navdata yaw (1 sigma)
     altitude: float = 0.02
     visual_xy: float = 0.2
     visual_z: float = 0.08

@@ -70,7 +70,8 @@ class SensorNoise:
     def measurement_noise(self) -> MeasurementNoise:
         """The filter noise matching these sensors."""
         return MeasurementNoise(nav_velocity=self.nav_velocity, nav_tilt=self.nav_tilt,
-                                nav_yaw=self.nav_yaw, altitude=self.altitude,
+                                nav_yaw=self.nav_yaw, nav_yaw_drift=max(abs(self.nav_yaw_drift), 1e-4),
+                                altitude=self.altitude,
                                 visual_xy=self.visual_xy, visual_z=self.visual_z,
                                 visual_angle=self.visual_angle)
 

@@ -10,7 +10,7 @@ from labdrone.drone.types import Command, ControlState, NavdataSample, StateBit
 from labdrone.estimation.estimator import Estimator, EstimatorConfig
 from labdrone.estimation.model import ProcessNoise
 from labdrone.estimation.navdata_model import AltitudeObserver
-from labdrone.estimation.synthetic import FlightScript, Kick, Table, generate_flight, replay
+from labdrone.estimation.synthetic import FlightScript, Kick, SensorNoise, Table, generate_flight, replay
 
 # The truth's process noise, given to the filter too: NEES needs the filter's noise to be the truth's.
 Q_TRUTH = ProcessNoise(accel_xy=0.1, accel_z=0.1, tilt=0.01, yaw_accel=0.1)
@@ -55,17 +55,38 @@ def test_position_rmse_with_object_poses(object_runs):
         assert est.accepted["object"] > 550 and est.late_dropped == 0
 
 
-def test_nees_is_inside_its_chi_square_bounds(object_runs):
-    """Mean NEES of (position, velocity) over 3 runs at 1 Hz is inside the two-sided 99% bounds."""
+@pytest.mark.parametrize("dims", [6, 10], ids=["position_velocity", "full_state"])
+def test_nees_is_inside_its_chi_square_bounds(object_runs, dims):
+    """Mean NEES (position and velocity; then all 10 states) over 3 runs at 1 Hz is inside the
+    two-sided 99% chi-square bounds of its number of samples."""
     nees = []
     for fl, _, res in object_runs:
         e = _errors(fl, res.t + fl.script.control_delay_s, res.predicted)
         for i in range(30, len(res.t), 30):  # 1 Hz, after the first second
-            ei = e[i, :6]
-            nees.append(ei @ np.linalg.solve(res.predicted_P[i][:6, :6], ei))
+            ei = e[i, :dims]
+            nees.append(ei @ np.linalg.solve(res.predicted_P[i][:dims, :dims], ei))
     n = len(nees)
-    lo, hi = chi2.ppf(0.005, 6 * n) / n, chi2.ppf(0.995, 6 * n) / n
+    lo, hi = chi2.ppf(0.005, dims * n) / n, chi2.ppf(0.995, dims * n) / n
     assert lo < np.mean(nees) < hi, (lo, np.mean(nees), hi)
+
+
+def test_drifting_navdata_yaw_is_held_by_the_pose_source():
+    """The navdata yaw drifts 1 deg/s: with landmark poses the yaw error stays under 2 deg; without
+    them it follows the drift (over 20 deg after 30 s)."""
+    import dataclasses
+
+    noise = SensorNoise(nav_yaw_drift=math.radians(1.0))
+    script = FlightScript(duration=30.0, landmark=(3.0, 0.0, 1.0, 0.0))
+    fl = generate_flight(script, seed=2, process_noise_truth=Q_TRUTH, sensor_noise=noise)
+    filter_noise = dataclasses.replace(noise.measurement_noise(), nav_yaw_drift=math.radians(1.0))
+    worst = {}
+    for source in ("object", "none"):
+        est = Estimator(noise=filter_noise, process_noise=Q_TRUTH)
+        est.reset(position=np.array(script.start[:3]), yaw=script.start[3])
+        res = replay(fl, est, source=source)
+        worst[source] = np.max(np.abs(_errors(fl, res.latest_t, res.latest)[res.t > 2.0, 8]))
+    assert worst["object"] < math.radians(2.0)
+    assert worst["none"] > math.radians(20.0)
 
 
 def test_world_source_with_known_scale():

@@ -25,7 +25,7 @@ def test_body_velocity_is_rotated_to_the_world_with_the_filter_yaw():
     obs = NavdataObserver(MeasurementNoise())
     x = np.zeros(10)
     x[YAW] = math.pi / 2
-    rows = _rows(obs.measure(_nav(0.0, 1, vx=1.0, vy=0.5), x, 0.1, tracking=False))
+    rows = _rows(obs.measure(_nav(0.0, 1, vx=1.0, vy=0.5), x, 0.1, 1e-4, tracking=False))
     assert rows[VX] == pytest.approx(-0.5) and rows[VY] == pytest.approx(1.0)
     assert rows[ROLL] == pytest.approx(0.01) and rows[PITCH] == pytest.approx(-0.02)
 
@@ -35,8 +35,8 @@ def test_yaw_is_observed_as_an_increment_across_the_wrap():
     obs = NavdataObserver(MeasurementNoise())
     x = np.zeros(10)
     x[YAW] = 0.3  # the filter's yaw; navdata says 3.1 for the same heading
-    obs.measure(_nav(0.0, 1, yaw=3.1), x, 0.1, tracking=False)
-    rows = _rows(obs.measure(_nav(0.005, 2, yaw=-3.1), x, 0.1, tracking=False))
+    obs.measure(_nav(0.0, 1, yaw=3.1), x, 0.1, 1e-4, tracking=False)
+    rows = _rows(obs.measure(_nav(0.005, 2, yaw=-3.1), x, 0.1, 1e-4, tracking=False))
     # +0.083 rad through the wrap (3.1 -> -3.1)
     assert rows[YAW] == pytest.approx(0.3 + (2 * math.pi - 6.2), abs=1e-12)
 
@@ -45,9 +45,9 @@ def test_large_yaw_innovation_reanchors_instead_of_observing():
     """A yaw jump over 10 deg against the filter gives no yaw row and moves the anchor."""
     obs = NavdataObserver(MeasurementNoise())
     x = np.zeros(10)
-    obs.measure(_nav(0.0, 1, yaw=0.0), x, 0.1, tracking=False)
-    assert YAW not in _rows(obs.measure(_nav(0.005, 2, yaw=0.5), x, 0.1, tracking=False))
-    assert _rows(obs.measure(_nav(0.01, 3, yaw=0.51), x, 0.1, tracking=False))[YAW] == pytest.approx(0.01)
+    obs.measure(_nav(0.0, 1, yaw=0.0), x, 0.1, 1e-4, tracking=False)
+    assert YAW not in _rows(obs.measure(_nav(0.005, 2, yaw=0.5), x, 0.1, 1e-4, tracking=False))
+    assert _rows(obs.measure(_nav(0.01, 3, yaw=0.51), x, 0.1, 1e-4, tracking=False))[YAW] == pytest.approx(0.01)
 
 
 def test_altitude_observes_z_from_the_anchor_and_repeats_only_every_8_packets():
@@ -105,7 +105,7 @@ def test_landed_drone_observes_zero_vertical_velocity_and_the_floor():
     obs = NavdataObserver(MeasurementNoise())
     x = np.zeros(10)
     x[Z] = 1.0
-    obs.measure(_nav(0.0, 0, altitude=1.0), x, 0.1, tracking=False)  # anchor: floor at z = 0
+    obs.measure(_nav(0.0, 0, altitude=1.0), x, 0.1, 1e-4, tracking=False)  # anchor: floor at z = 0
     x[Z] = -0.4  # the filter has drifted below the floor
-    rows = _rows(obs.measure(_nav(0.04, 8, altitude=0.0, state=ControlState.LANDED), x, 0.1, tracking=False))
+    rows = _rows(obs.measure(_nav(0.04, 8, altitude=0.0, state=ControlState.LANDED), x, 0.1, 1e-4, tracking=False))
     assert rows[VZ] == 0.0 and rows[Z] == pytest.approx(0.0)
