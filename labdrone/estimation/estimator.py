@@ -318,7 +318,8 @@ class Estimator:
         """A pose of the world visual source (map frame, up to scale).
 
         It builds the map alignment (first frames), feeds the scale estimator, and once the map is
-        aligned and the scale good (or known) corrects the filter at its capture time. A pose in a
+        aligned and the scale good (or known) corrects the filter at its capture time — from then
+        on for as long as the map lasts, even if the scale's accuracy later wobbles past its bound. A pose in a
         new map (``pose.map_id`` changed: the source re-initialised) starts the alignment and the
         scale estimation again (a ``known_map_scale`` is kept: it is the source's promise).
         """
@@ -343,7 +344,10 @@ class Estimator:
             if self.map_scale.add_visual(t, self.alignment.height_map(pose.position_map), True):
                 self.alignment.set_scale(self.map_scale.scale, pose.position_map,
                                          keep_present=self._world_fused)
-            if not self.map_scale.good:
+            if not self.map_scale.good and not self._world_fused:
+                # Fusion starts once the scale is good; afterwards it continues in this map even
+                # when a new sample briefly loosens the accuracy (the scale keeps refining; a
+                # localisation dropping out mid-flight over a 2 % -> 3 % wobble is worse).
                 return
         if not self.alignment.usable:
             return
