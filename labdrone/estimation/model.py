@@ -248,12 +248,15 @@ class ProcessNoiseBasis:
         a = np.array([[0.5, 0.25, 0.125], [1.0, 1.0, 1.0], [2.0, 4.0, 8.0]])
         coef = np.linalg.solve(a, np.stack([q_half.ravel(), self._q1.ravel(), q_two.ravel()]))
         self._q1, self._q2, self._q3 = (c.reshape(STATE_DIM, STATE_DIM) for c in coef)
-        self._last_dt = -1.0
-        self._last_q = np.zeros((STATE_DIM, STATE_DIM))
+        self._cache: dict[float, Mat10] = {}
 
     def __call__(self, dt: float) -> Mat10:
-        """``Q`` of a step of ``dt`` seconds (10, 10); do not modify the returned array."""
-        if dt != self._last_dt:
-            self._last_q = dt * self._q1 + (dt * dt) * self._q2 + (dt * dt * dt) * self._q3
-            self._last_dt = dt
-        return self._last_q
+        """``Q`` of a step of ``dt`` seconds (10, 10), read-only (cached: navdata steps repeat)."""
+        q = self._cache.get(dt)
+        if q is None:
+            if len(self._cache) >= 256:  # bounded: odd steps (around poses, look-ahead) vary
+                self._cache.clear()
+            q = dt * self._q1 + (dt * dt) * self._q2 + (dt * dt * dt) * self._q3
+            q.setflags(write=False)
+            self._cache[dt] = q
+        return q
