@@ -96,15 +96,17 @@ class AltitudeObserver:
 
     A change within 3 sigma of the prediction is a normal reading (gated like any measurement).
     A larger one below ``step_threshold`` is real motion the model missed (a floor is flat or
-    steps); one above it that the accelerometer explains is a kick (counted). Both are observed
-    outside the Mahalanobis gate after the variance of ``vz`` is raised by the unexplained
-    velocity: the model did not see the push, and without this the gate would reject the very
-    readings that show it. A jump nothing explains is held
-    for one reading: if the next reading is back where the drone was predicted to be, the jump was
-    an outlier of one reading and is ignored; if it stays, it is a floor step and the anchor moves
-    under the new floor (from the second reading, so one noisy reading does not become a bias). When a pose source corrects ``z`` (the visual z) and disagrees with the
-    ultrasound height by more than 3 sigma, the estimator calls `reanchor` so the ultrasound
-    continues from the corrected height: a wrong decision is undone by the next pose.
+    steps); one above it that the accelerometer explains is a kick (counted, per reading). Both
+    are observed outside the Mahalanobis gate after the variance of ``vz`` is raised by the
+    unexplained velocity: the model did not see the push, and without this the gate would reject
+    the very readings that show it.
+
+    A jump nothing explains is held for one reading: if the next reading is back where the drone
+    was predicted to be, the jump was an outlier of one reading and is ignored; if it stays, it is
+    a floor step and the anchor moves under the new floor (from the second reading, so one noisy
+    reading does not become a bias). When a pose source corrects ``z`` (the visual z) and
+    disagrees with the ultrasound height by more than 3 sigma, the estimator calls `reanchor` so
+    the ultrasound continues from the corrected height: a wrong decision is undone by the poses.
 
     Parameters
     ----------
@@ -114,9 +116,11 @@ class AltitudeObserver:
     accel_leak_s : float
         Leak time constant of the accelerometer velocity (s).
     kick_min_speed : float
-        Smallest accelerometer velocity change (m/s) that can explain a jump.
+        Smallest accelerometer velocity change (m/s) that can explain a jump (``inf``: tum's rule).
     repeat_packets : int
         An unchanged altitude is still observed every this many packets (tum: 8).
+    max_range : float
+        Readings outside (0, max_range] m are ignored (0: below the ultrasound's minimum range).
     """
 
     def __init__(self, *, step_threshold: float = 0.11, accel_leak_s: float = 0.5,
