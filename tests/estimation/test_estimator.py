@@ -260,3 +260,40 @@ def test_bad_inputs_raise_with_the_call_named():
         est.predict(float("inf"))
     with pytest.raises(ValueError, match="camera"):
         est.add_object_pose(0.0, np.eye(4), np.eye(4), np.eye(6), camera="left")
+
+
+def test_source_handover_relocks_onto_the_landmark_frame():
+    """World poses until 8 s, then poses of a landmark stored 0.3 m off (its world pose came from
+    the drifted world estimate): the filter re-locks onto the landmark frame within 0.5 s, and
+    `corrections` / `active_source` record the handover (thesis §3.7.3, one source at a time)."""
+    script = FlightScript(duration=12.0, setpoints=HOVER, landmark=(3.0, 0.0, 1.0, 0.0))
+    fl = generate_flight(script, seed=8, process_noise_truth=Q_TRUTH)
+    est = _estimator(fl, known_map_scale=script.map_scale, frames_to_align=10)
+    shift = np.eye(4)
+    shift[1, 3] = 0.3  # the stored landmark is 0.3 m to the left of the real one
+    items = [(n.t_received, 0, n) for n in fl.navdata]
+    items += [(t, 1, p) for t, p in fl.visual if p.t_capture < 8.0]
+    items += [(o[0], 2, (o[1], o[2], shift @ o[3], o[4])) for o in fl.objects if o[1] >= 8.0]
+    items += [(t, 3, c) for t, c in fl.commands]
+    items.sort(key=lambda a: (a[0], a[1]))
+    offsets = []
+    for t_rx, kind, item in items:
+        if kind == 0:
+            est.add_navdata(item)
+        elif kind == 1:
+            est.add_visual_pose(item)
+        elif kind == 2:
+            est.add_object_pose(*item)
+        else:
+            est.add_command(t_rx, item)
+        if kind == 0 and item.seq % 40 == 0 and item.t_capture > 8.5:
+            s = est.state()
+            offsets.append(s.x[1] - fl.truth_at(s.t)[1])
+    # In the landmark's frame the drone is 0.3 m further left than in the world's.
+    assert np.allclose(offsets, 0.3, atol=0.06)
+    assert est.active_source == "object" and est.relocks == 1
+    sources = [c.source for c in est.corrections if c.accepted]
+    assert sources[0] == "world" and sources[-1] == "object"
+    first_object = min(c.t for c in est.corrections if c.source == "object")
+    first_object_accepted = min(c.t for c in est.corrections if c.source == "object" and c.accepted)
+    assert first_object_accepted - first_object < 0.5
