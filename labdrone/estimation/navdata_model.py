@@ -38,7 +38,7 @@ from typing import NamedTuple
 import numpy as np
 from numpy.typing import NDArray
 
-from ..drone.types import ControlState, NavdataSample
+from ..drone.types import ControlState, NavdataSample, StateBit
 from .model import PITCH, ROLL, VX, VY, VZ, YAW, YAW_RATE, Z
 from .noise import MeasurementNoise
 
@@ -46,6 +46,10 @@ __all__ = ["GRAVITY", "AltitudeDecision", "AltitudeObserver", "NavMeasurement", 
 
 GRAVITY = 9.81  # m/s^2, the rest reading of NavdataSample.az
 _LANDED_VZ_STD = 0.05  # m/s, vertical velocity of a drone standing on the floor
+# Airborne without the VISION state bit the firmware has no optical flow (plain floor, out of
+# ultrasound range) and reports inertial dead reckoning, whose error grows without bound: its
+# velocities are then observed with this standard deviation instead of the flow's.
+_NO_FLOW_VELOCITY_STD = 1.0  # m/s
 # ControlState.airborne as a set (the property builds a tuple per call; this runs at 200 Hz)
 _AIRBORNE = frozenset(s for s in ControlState if s.airborne)
 _TWO_PI = 2.0 * math.pi
@@ -295,12 +299,14 @@ class NavdataObserver:
             self.altitude.reanchor(z_filter)
             self.reanchors_by_pose += 1
 
-    def _layout(self, tracking: bool, yaw_row: int, has_z: bool, landed: bool):
-        key = (tracking, yaw_row, has_z, landed)
+    def _layout(self, tracking: bool, yaw_row: int, has_z: bool, landed: bool, flow: bool = True):
+        key = (tracking, yaw_row, has_z, landed, flow)
         layout = self._layouts.get(key)
         if layout is None:
             n = self.noise
             v_var = n.nav_velocity**2 * (n.nav_velocity_tracking_factor if tracking else 1.0)
+            if not flow:
+                v_var = max(v_var, _NO_FLOW_VELOCITY_STD**2)
             index = [VX, VY, ROLL, PITCH]
             var = [v_var, v_var, n.nav_tilt**2, n.nav_tilt**2]
             angle_rows: tuple[int, ...] = ()
@@ -376,7 +382,8 @@ class NavdataObserver:
                 if has_z:
                     values.append(floor)
             values.append(0.0)
-        index, R, angle_rows = self._layout(tracking, yaw_row, has_z, landed)
+        flow = landed or bool(sample.state & StateBit.VISION)
+        index, R, angle_rows = self._layout(tracking, yaw_row, has_z, landed, flow)
         if yaw_row:
             R = R.copy()
             R[4, 4] = yaw_row_var

@@ -235,7 +235,7 @@ def generate_flight(script: FlightScript | None = None, *, seed: int = 0,
         if k % alt_every == 0:
             altitude = total[Z] - _floor(script.tables, total[0], total[1]) + rng.normal(0.0, noise.altitude)
         navdata.append(NavdataSample(
-            t_capture=t, t_received=t + script.navdata_delay_s, seq=k, state=StateBit.FLYING,
+            t_capture=t, t_received=t + script.navdata_delay_s, seq=k, state=StateBit.FLYING | StateBit.VISION,
             control_state=ControlState.FLYING, battery=0.8,
             roll=total[ROLL] + rng.normal(0.0, noise.nav_tilt),
             pitch=total[PITCH] + rng.normal(0.0, noise.nav_tilt),
