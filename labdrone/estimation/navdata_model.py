@@ -47,9 +47,10 @@ __all__ = ["GRAVITY", "AltitudeDecision", "AltitudeObserver", "NavMeasurement", 
 GRAVITY = 9.81  # m/s^2, the rest reading of NavdataSample.az
 _LANDED_VZ_STD = 0.05  # m/s, vertical velocity of a drone standing on the floor
 # Airborne without the VISION state bit the firmware has no optical flow (plain floor, out of
-# ultrasound range) and reports inertial dead reckoning, whose error grows without bound: its
-# velocities are then observed with this standard deviation instead of the flow's.
-_NO_FLOW_VELOCITY_STD = 1.0  # m/s
+# ultrasound range) and reports inertial dead reckoning, whose error grows without bound (tenths
+# of m/s within seconds): its velocities then carry no usable information and are observed with
+# this standard deviation (which leaves them out of the estimate) instead of the flow's.
+_NO_FLOW_VELOCITY_STD = 100.0  # m/s
 # ControlState.airborne as a set (the property builds a tuple per call; this runs at 200 Hz)
 _AIRBORNE = frozenset(s for s in ControlState if s.airborne)
 _TWO_PI = 2.0 * math.pi
