@@ -1,14 +1,22 @@
 """labdrone.behaviours: the py_trees leaves of LabDrone missions and the kit they are built with.
 
 The kit (`ports`, `blackboard`, `base`) is what the executive's registry builds nodes from; the
-leaves are grouped by mission concern (`flight`, `conditions`). `LEAVES` lists every leaf class the
+leaves are grouped by mission concern (`flight`, `conditions`; the inspection mission's
+`localisation`, `navigation`, `inspection`, `landing`, `failsafe`, which act through the
+``mission`` service, `labdrone.executive.mission.MissionContext`). `LEAVES` lists every leaf class the
 executive registers by default.
 """
 
 from .base import Leaf, SupportsNow
 from .blackboard import Blackboard
 from .conditions import BatteryAbove, IsFlying, NavdataAlive
+from .failsafe import CommandRequested, GroundLinkAlive, MotorsOff, SetFailsafe
 from .flight import Hover, Land, TakeOff
+from .inspection import ApproachInstrument, InspectInstrument, LocaliseInstrument, SearchInstrument, TrackingGood
+from .landing import AlignOverPad, FindPad
+from .localisation import InitialiseLocalisation, LocalisationAlive, MapScaleGood, SetStage
+from .mission_leaf import FlightLeaf, MissionLeaf
+from .navigation import FlyTo, GoHome
 from .navdata import NavdataCache
 from .ports import NO_DEFAULT, PORT_TYPES, Literal, PortError, PortSpec, PortValues, Ref, check_port_value
 
@@ -32,6 +40,30 @@ __all__ = [
     "BatteryAbove",
     "NavdataAlive",
     "IsFlying",
+    "MissionLeaf",
+    "FlightLeaf",
+    "SetStage",
+    "InitialiseLocalisation",
+    "MapScaleGood",
+    "LocalisationAlive",
+    "FlyTo",
+    "GoHome",
+    "SearchInstrument",
+    "LocaliseInstrument",
+    "ApproachInstrument",
+    "InspectInstrument",
+    "TrackingGood",
+    "FindPad",
+    "AlignOverPad",
+    "GroundLinkAlive",
+    "CommandRequested",
+    "SetFailsafe",
+    "MotorsOff",
 ]
 
-LEAVES: tuple[type[Leaf], ...] = (TakeOff, Land, Hover, BatteryAbove, NavdataAlive, IsFlying)
+LEAVES: tuple[type[Leaf], ...] = (
+    TakeOff, Land, Hover, BatteryAbove, NavdataAlive, IsFlying,
+    SetStage, InitialiseLocalisation, MapScaleGood, LocalisationAlive, FlyTo, GoHome,
+    SearchInstrument, LocaliseInstrument, ApproachInstrument, InspectInstrument, TrackingGood,
+    FindPad, AlignOverPad, GroundLinkAlive, CommandRequested, SetFailsafe, MotorsOff,
+)

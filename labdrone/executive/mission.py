@@ -1,0 +1,408 @@
+"""The mission's services and per-tick pipeline: estimator, autopilot, trackers, telemetry.
+
+`MissionContext` is built once per run from the lab description (`MissionContext.build`) and handed
+to the mission leaves as the ``mission`` service. It owns
+
+- the `Estimator` (navdata, SLAM poses, object poses) and the `Autopilot`;
+- one `PlanarTracker` per target (each instrument on the front camera, the pad on the bottom one),
+  built on first use, and the *perception request* a behaviour makes (which target, which camera):
+  only the asked-for tracker runs, on the newest frame of that camera;
+- the landmarks (``name -> object_to_world``): the pad from the lab description (the world origin
+  is its centre by convention), instruments once localised by the mission;
+- the `SourceSwitch` (world far, homography near) and the stage log, ground commands, failsafe;
+- the per-tick rows of the flight record (`MissionLog`).
+
+The runner calls `MissionContext.before_tick` (after it drained the navdata, before the tree
+ticks) and `MissionContext.after_tick` (after the tree ticked): see each for the order of work.
+Ground truth is never read here: it belongs to `labdrone.executive.mission_record`.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any, TextIO
+
+import numpy as np
+from numpy.typing import NDArray
+
+from labdrone.autopilot import Autopilot, Setpoint
+from labdrone.drone.types import CameraId, Command, ControlState
+from labdrone.estimation import Estimator, StateEstimate
+from labdrone.estimation.frames import pose_to_transform
+from labdrone.perception import CameraModel, PlanarTracker, TrackResult, TrackStatus, template_from_config
+
+from .source_switch import WORLD, SourceSwitch
+
+__all__ = ["PAD", "MissionOptions", "PerceptionRequest", "TrackView", "MissionLog", "MissionContext"]
+
+PAD = "pad"
+_FLYING = (ControlState.HOVERING, ControlState.FLYING)
+_STAGE_IDS = {"IDLE": 0, "INITIALISE": 1, "DETECT": 2, "INSPECT": 3, "GO_HOME": 4, "FIND_PAD": 5, "LAND": 6,
+              "TEACHER_CALL": 7, "FAILSAFE": 8, "EMERGENCY": 9}
+STAGES: tuple[str, ...] = tuple(_STAGE_IDS)
+
+
+@dataclass(frozen=True)
+class MissionOptions:
+    """What the run asks of the mission (CLI, lab description or ground command).
+
+    Attributes
+    ----------
+    instrument : str
+        Name of the lab instrument to inspect.
+    inspect_s : float
+        How long to hold it centred (s).
+    pinhole_images : bool
+        The camera images are already undistorted (the simulator with ``render_distortion``
+        false): the trackers then use the intrinsics without distortion.
+    progress : TextIO or None
+        Where the progress line goes (None: silent).
+    progress_period_s : float
+        Clock time between two progress lines (s).
+    """
+
+    instrument: str
+    inspect_s: float
+    pinhole_images: bool = False
+    progress: TextIO | None = None
+    progress_period_s: float = 2.0
+
+
+@dataclass(frozen=True)
+class PerceptionRequest:
+    """Track ``target`` (an instrument name or `PAD`) in ``camera``'s images."""
+
+    target: str
+    camera: CameraId
+
+
+@dataclass(frozen=True, eq=False)
+class TrackView:
+    """The newest tracker answer: image capture time (s), target, camera, result."""
+
+    t_capture: float
+    target: str
+    camera: CameraId
+    result: TrackResult
+
+
+@dataclass
+class MissionLog:
+    """Per-tick rows of the flight record and the mission's events (append-only).
+
+    ``rows`` columns: see `MissionLog.COLUMNS`; ``events``: (t, kind, detail dict).
+    """
+
+    COLUMNS = ("t", "x", "y", "z", "vx", "vy", "vz", "roll", "pitch", "yaw", "yaw_rate",
+               "sx", "sy", "sz", "syaw", "source", "switch", "stage", "track", "track_method", "track_score",
+               "cmd_roll", "cmd_pitch", "cmd_gaz", "cmd_yaw", "cmd_hover",
+               "tgt_x", "tgt_y", "tgt_z", "tgt_yaw", "battery")
+    rows: list[tuple] = field(default_factory=list)
+    events: list[tuple[float, str, dict]] = field(default_factory=list)
+    snapshots: list[tuple[float, str, NDArray[np.uint8], NDArray[np.float64] | None]] = field(default_factory=list)
+
+
+class MissionContext:
+    """The ``mission`` service: see the module docstring.
+
+    Parameters (keyword-only)
+    ----------
+    lab : LabConfig
+    drone : Drone
+        The drone flown (a `SimDrone` also gives ``poll_visual_poses``: the world source).
+    clock : Clock
+    navdata : NavdataCache
+        Drained by the runner before `before_tick`.
+    options : MissionOptions
+    estimator, autopilot : optional
+        Defaults built from the lab (camera extrinsics).
+    bridge : MavlinkBridge or None
+        Telemetry; None: no MAVLink.
+    snapshot_every_s : float
+        Clock time between two camera snapshots with the tracked outline (s).
+    """
+
+    def __init__(self, *, lab: Any, drone: Any, clock: Any, navdata: Any, options: MissionOptions,
+                 estimator: Estimator | None = None, autopilot: Autopilot | None = None,
+                 bridge: Any = None, snapshot_every_s: float = 8.0) -> None:
+        self.lab = lab
+        self.drone = drone
+        self.clock = clock
+        self.navdata = navdata
+        self.options = options
+        lab.instrument(options.instrument)  # fails early, naming the known ones
+        self.camera_to_body = {CameraId.FRONT: lab.front_camera.camera_to_body,
+                               CameraId.BOTTOM: lab.bottom_camera.camera_to_body}
+        self.estimator = estimator if estimator is not None else Estimator(
+            front_camera_to_body=self.camera_to_body[CameraId.FRONT],
+            bottom_camera_to_body=self.camera_to_body[CameraId.BOTTOM])
+        self.autopilot = autopilot if autopilot is not None else Autopilot()
+        self.bridge = bridge
+        self.blackboard: Any = None  # the root blackboard, set by the run before the first tick
+        self.switch = SourceSwitch()
+        self.trackers: dict[str, PlanarTracker] = {}
+        self.landmarks: dict[str, NDArray[np.float64]] = {PAD: lab.pad.plane_to_world()}
+        self.request: PerceptionRequest | None = None
+        self.track: TrackView | None = None
+        self.track_losses = 0
+        self.stage = "IDLE"
+        self.stage_log: list[tuple[float, str]] = [(clock.now(), "IDLE")]
+        self.failsafe = ""
+        self.last_failure = ""  # "node: why" of the newest mission step that failed
+        self.log = MissionLog()
+        self.snapshot_every_s = float(snapshot_every_s)
+        self._last_snapshot = -math.inf
+        self._last_progress = -math.inf
+        self._localised = False
+        self._lost_since = math.inf
+        self._poll_poses: Callable[[], list] | None = getattr(drone, "poll_visual_poses", None)
+        self._models: dict[CameraId, CameraModel] = {}
+
+    # ------------------------------------------------------------------ what behaviours call
+    def now(self) -> float:
+        """The executive clock (s)."""
+        return self.clock.now()
+
+    def set_stage(self, name: str) -> None:
+        """Enter stage ``name`` (one of `STAGES`); logged, announced by telemetry."""
+        if name not in _STAGE_IDS:
+            raise ValueError(f"MissionContext.set_stage: unknown stage {name!r}; expected one of {STAGES}")
+        if name != self.stage:
+            self.stage = name
+            self.stage_log.append((self.now(), name))
+            self._progress(self.now(), force=True)
+
+    def note(self, kind: str, **detail: Any) -> None:
+        """A mission event for the flight record and the summary (e.g. "inspect_start")."""
+        self.log.events.append((self.now(), kind, detail))
+
+    def failed(self, node: str, why: str) -> None:
+        """A mission step failed (its reason goes to the summary and the exit message)."""
+        self.last_failure = f"{node}: {why}"
+        self.note("step_failed", node=node, why=why)
+
+    def request_perception(self, target: str, camera: CameraId) -> None:
+        """Run the tracker of ``target`` on ``camera``'s frames from the next tick on (selects the camera)."""
+        if target != PAD:
+            self.lab.instrument(target)
+        if self.request != PerceptionRequest(target, camera):
+            if self.request is None or self.request.target != target:
+                self.tracker_for(target).reset()
+            self.request = PerceptionRequest(target, camera)
+            self.track = None
+        if self.drone.camera != camera:
+            self.drone.select_camera(camera)
+
+    def stop_perception(self) -> None:
+        """No tracker runs from the next tick on."""
+        self.request = None
+
+    def tracker_for(self, target: str) -> PlanarTracker:
+        """The tracker of an instrument (front camera) or the pad (bottom camera), built once."""
+        tracker = self.trackers.get(target)
+        if tracker is None:
+            if target == PAD:
+                cfg, cam = self.lab.pad, CameraId.BOTTOM
+            else:
+                cfg, cam = self.lab.instrument(target), CameraId.FRONT
+            tracker = PlanarTracker(template_from_config(cfg), self.camera_model(cam))
+            self.trackers[target] = tracker
+        return tracker
+
+    def camera_model(self, camera: CameraId) -> CameraModel:
+        model = self._models.get(camera)
+        if model is None:
+            cfg = self.lab.front_camera if camera == CameraId.FRONT else self.lab.bottom_camera
+            model = CameraModel.from_config(cfg)
+            if self.options.pinhole_images:
+                model = model.without_distortion()
+            self._models[camera] = model
+        return model
+
+    def fresh_track(self, target: str, max_age: float) -> TrackResult | None:
+        """The newest result for ``target`` if it found it and its image is at most ``max_age`` s old."""
+        view = self.track
+        if view is None or view.target != target or not view.result.found:
+            return None
+        if self.now() - view.t_capture > max_age:
+            return None
+        return view.result
+
+    def state(self) -> StateEstimate:
+        """The estimator's newest state."""
+        return self.estimator.state()
+
+    def body_to_world(self) -> NDArray[np.float64]:
+        """(4, 4) body pose of the newest estimate."""
+        x = self.estimator.state().x
+        return pose_to_transform(x[0:3], x[6], x[7], x[8])
+
+    def set_target(self, setpoint: Setpoint, *, force_new: bool = False) -> bool:
+        """Fly to ``setpoint`` (the control hook sends the autopilot's commands)."""
+        return self.autopilot.set_target(setpoint, force_new=force_new)
+
+    def release_control(self) -> None:
+        """No target: the control hook sends the hover command while airborne."""
+        self.autopilot.clear_target()
+
+    def localisation_lost_s(self, t: float) -> float:
+        """How long (s) no pose source has corrected the filter, counted only once one first did
+        (before the first fix the drone flies on navdata by design); 0 while localised."""
+        return 0.0 if not math.isfinite(self._lost_since) else t - self._lost_since
+
+    def instrument_index(self, name: str) -> int:
+        return [i.name for i in self.lab.instruments].index(name)
+
+    # ------------------------------------------------------------------ the pipeline
+    def before_tick(self, t: float) -> None:
+        """1. this tick's navdata into the estimator; 2. the asked-for tracker on the newest frame
+        (object poses to the estimator when the switch says so); 3. the world source's poses
+        (when the switch says so); 4. ground commands onto the blackboard."""
+        est = self.estimator
+        for sample in self.navdata.this_tick:
+            est.add_navdata(sample)
+        self._perceive(t)
+        if self._poll_poses is not None:
+            world = self.switch.feeds(WORLD)
+            for pose in self._poll_poses():
+                if world:
+                    est.add_visual_pose(pose)
+        if est.active_source != "none":
+            self._localised, self._lost_since = True, math.inf
+        elif self._localised:
+            self._lost_since = min(self._lost_since, t)
+        if self.bridge is not None:
+            for command in self.bridge.poll_commands():
+                self._ground_command(command)
+
+    def _perceive(self, t: float) -> None:
+        req = self.request
+        if req is None:
+            self.switch.update(t, None, None)
+            return
+        frame = self.drone.latest_frame()
+        if frame is None or frame.camera != req.camera:
+            label = PAD if req.target == PAD else "object"
+            if req.target in self.landmarks:
+                self.switch.update(t, label, None)
+            return
+        tracker = self.tracker_for(req.target)
+        was_tracking = tracker.tracking
+        result = tracker.process(frame.image, predicted_distance=self._predicted_distance(req))
+        self.track = TrackView(frame.t_capture, req.target, req.camera, result)
+        if was_tracking and result.status == TrackStatus.LOST:
+            self.track_losses += 1
+            self.note("track_lost", target=req.target, reason=result.reason)
+        landmark = self.landmarks.get(req.target)
+        label = PAD if req.target == PAD else "object"
+        if landmark is not None:
+            self.switch.update(t, label, result.distance if result.found else None, always_near=req.target == PAD)
+            if result.found and self.switch.feeds(label):
+                self.estimator.add_object_pose(frame.t_capture, result.camera_to_object, landmark, result.covariance,
+                                               camera=req.camera.value, source=label)
+        if result.found and t - self._last_snapshot >= self.snapshot_every_s:
+            self._last_snapshot = t
+            self.log.snapshots.append((t, req.target, frame.image.copy(), result.corners_px))
+
+    def _predicted_distance(self, req: PerceptionRequest) -> float | None:
+        landmark = self.landmarks.get(req.target)
+        if landmark is None and req.target != PAD:
+            landmark = self.lab.instrument(req.target).plane_to_world(0.0)  # the lab's prior
+        if landmark is None:
+            return None
+        cam = self.body_to_world() @ self.camera_to_body[req.camera]
+        return float(np.linalg.norm(landmark[:3, 3] - cam[:3, 3]))
+
+    def _ground_command(self, command: Any) -> None:
+        self.note("ground_command", kind=command.kind.value, params=dict(command.params))
+        if self.blackboard is None:
+            return
+        self.blackboard.set(f"ground_{command.kind.value}", command.t)
+        n = command.params.get("instrument")
+        if n is not None and 0 <= int(n) < len(self.lab.instruments):
+            self.blackboard.set("instrument", self.lab.instruments[int(n)].name)
+
+    def after_tick(self, t: float) -> None:
+        """1. the control command (autopilot towards its target, or hover) while the firmware flies;
+        2. telemetry; 3. the flight-record row; 4. the progress line."""
+        latest = self.navdata.latest
+        command = None
+        if latest is not None and latest.control_state in _FLYING and not latest.emergency:
+            ap = self.autopilot
+            if ap.target is not None:
+                est = self.estimator
+                state = est.predict(t + est.config.control_delay_s)
+                scale_error = est.map_scale.accuracy if self.switch.feeds(WORLD) else None
+                command = ap.update(state, t, scale_error=scale_error)
+            else:
+                command = Command.hover_command()
+            self.drone.send(command)
+            self.estimator.add_command(t, command)
+        if self.bridge is not None:
+            self.bridge.publish(self._snapshot(t))
+        self._record(t, command)
+        self._progress(t)
+
+    def _record(self, t: float, command: Command | None) -> None:
+        s = self.estimator.state()
+        x, p = s.x, s.P
+        view = self.track
+        tgt = self.autopilot.target
+        c = command
+        latest = self.navdata.latest
+        self.log.rows.append((
+            t, *x.tolist(), math.sqrt(p[0, 0]), math.sqrt(p[1, 1]), math.sqrt(p[2, 2]), math.sqrt(p[8, 8]),
+            s.source, self.switch.mode, self.stage,
+            "off" if view is None or self.request is None else view.result.status.value,
+            "" if view is None else view.result.method.value, 0.0 if view is None else view.result.score,
+            *((c.roll, c.pitch, c.gaz, c.yaw, float(c.hover)) if c is not None else (math.nan,) * 5),
+            *((tgt.x, tgt.y, tgt.z, tgt.yaw) if tgt is not None else (math.nan,) * 4),
+            math.nan if latest is None else latest.battery,
+        ))
+
+    def _snapshot(self, t: float) -> Any:
+        from labdrone.telemetry import Health, LandedState, Stage, VehicleSnapshot
+
+        latest = self.navdata.latest
+        cs = None if latest is None else latest.control_state
+        landed = {ControlState.TAKING_OFF: LandedState.TAKEOFF, ControlState.LANDING: LandedState.LANDING}.get(
+            cs, LandedState.IN_AIR if cs is not None and cs.airborne else LandedState.ON_GROUND)
+        view = self.track
+        found = view is not None and view.result.found
+        est = self.estimator.state()
+        named = {"map_scale": float(self.estimator.map_scale.scale) if math.isfinite(self.estimator.map_scale.scale)
+                 else 0.0,
+                 "trk_score": float(view.result.score) if found else 0.0,
+                 "src": {"none": 0.0, WORLD: 1.0, "object": 2.0, PAD: 3.0}.get(est.source, 4.0)}
+        return VehicleSnapshot(
+            t=t, estimate=est, stage=Stage(_STAGE_IDS[self.stage], self.stage),
+            armed=cs is not None and cs.airborne, landed=landed,
+            battery=0.0 if latest is None else min(1.0, max(0.0, latest.battery)),
+            battery_low=latest is not None and latest.low_battery,
+            health=Health(navdata=self.navdata.age(t) < 0.5, vision=est.source != "none", tracker=found,
+                          tracker_enabled=self.request is not None),
+            home_world=tuple(float(v) for v in self.landmarks[PAD][:3, 3]),
+            instrument=self.instrument_index(self.options.instrument), failsafe=self.failsafe, named_values=named)
+
+    def _progress(self, t: float, *, force: bool = False) -> None:
+        out = self.options.progress
+        if out is None or (not force and t - self._last_progress < self.options.progress_period_s):
+            return
+        self._last_progress = t
+        latest = self.navdata.latest
+        battery = "  -" if latest is None else f"{100 * latest.battery:3.0f}"
+        view = self.track
+        trk = "off" if self.request is None else ("-" if view is None else view.result.status.value)
+        s = self.estimator.state()
+        t0 = self.stage_log[0][0]
+        out.write(f"[{t - t0:6.1f} s] {self.stage:<10} battery {battery} %  source {s.source:<6} "
+                  f"tracker {trk:<8} z {s.x[2]:4.2f} m{'  FAILSAFE ' + self.failsafe if self.failsafe else ''}\n")
+        out.flush()
+
+
+def progress_stream(quiet: bool) -> TextIO | None:
+    """stdout unless ``quiet``."""
+    return None if quiet else sys.stdout

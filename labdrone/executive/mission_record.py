@@ -1,0 +1,203 @@
+"""The mission's outcome and its flight record directory.
+
+`summarise` turns a finished run into a `MissionSummary`: stage durations, the inspection and how
+long the instrument was held centred, tracking losses, and — when the drone is simulated — the
+ground-truth figures (landing error on the pad, true centring). This module is the one place
+that reads the simulator's ground truth (``drone.truth``); behaviours and the pipeline never do.
+
+`write_record` fills a record directory: ``mission.npz``/``mission.csv`` (per-tick estimator
+state, source, stage, tracker, command, target), ``truth.npz`` (simulator), ``mission.json``
+(stage log, events, source hand-overs, landmarks, summary), ``snapshots/*.png`` (camera frames
+with the tracked outline); the tree's ``flight_record.jsonl`` and the ``telemetry.tlog`` are
+written by the run itself.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+
+from labdrone.autopilot import fronto_parallel_camera_to_object
+from labdrone.drone.types import CameraId, ControlState
+from labdrone.estimation.frames import invert_transform, pose_to_transform, rotation_angle
+
+from .mission import MissionContext, MissionLog
+
+__all__ = ["CENTRED_M", "CENTRED_DEG", "MissionSummary", "summarise", "settle", "write_record", "format_summary"]
+
+CENTRED_M = 0.05  # issue 7: held centred = within 5 cm and 5 deg of the stand-off view
+CENTRED_DEG = 5.0
+
+
+@dataclass(frozen=True)
+class MissionSummary:
+    """What the mission did (times in s of clock time since the run started, distances in m).
+
+    ``centred_fraction``, ``landing_error_m``, ``landed`` and ``true_*`` are ground-truth figures:
+    NaN/None when the drone is not simulated.
+    """
+
+    outcome: str
+    reason: str
+    failsafe: str
+    duration_s: float
+    stages: list[tuple[str, float]] = field(default_factory=list)
+    inspection_s: float = 0.0
+    centred_fraction: float = math.nan
+    centred_s: float = math.nan
+    median_centre_error_m: float = math.nan
+    median_centre_error_deg: float = math.nan
+    tracking_losses: int = 0
+    source_switches: int = 0
+    landed: bool | None = None
+    landing_error_m: float = math.nan
+    battery_end: float = math.nan
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def settle(drone: Any, t: float, *, limit_s: float = 20.0) -> float:
+    """Step a simulated drone on after the run (it lands by itself once commanded to) until it is
+    down, at most ``limit_s`` s; returns the time reached. For the record only: no commands."""
+    truth = getattr(drone, "truth", None)
+    if truth is None or not hasattr(drone, "step_to") or len(truth) == 0:
+        return t
+    end = t + limit_s
+    while t < end and truth.control_states[-1] not in (ControlState.LANDED, ControlState.DEFAULT):
+        t += 0.1
+        drone.step_to(t)
+    return t
+
+
+def _inspection_interval(log: MissionLog) -> tuple[float, float, str, float] | None:
+    start = next((e for e in log.events if e[1] == "inspect_start"), None)
+    if start is None:
+        return None
+    end = next((e for e in log.events if e[1] == "inspect_end" and e[0] >= start[0]), None)
+    t_end = end[0] if end is not None else (log.rows[-1][0] if log.rows else start[0])
+    return start[0], t_end, start[2]["instrument"], float(start[2]["standoff"])
+
+
+def _centring(context: MissionContext, truth: Any, t0: float, t1: float, instrument: str, standoff: float):
+    """(errors m, errors deg) of the true camera against the stand-off view of the true instrument,
+    at every truth record in [t0, t1]."""
+    inst = context.lab.instrument(instrument)
+    c2b = context.camera_to_body[CameraId.FRONT]
+    desired = fronto_parallel_camera_to_object(standoff)
+    times = truth.t
+    states = truth.states
+    sel = np.nonzero((times >= t0) & (times <= t1))[0][::6]  # every 30 ms (truth is 5 ms)
+    dist, ang = [], []
+    for i in sel:
+        s = states[i]
+        c2w = pose_to_transform(s[0:3], s[6], s[7], s[8]) @ c2b
+        c2o = invert_transform(inst.plane_to_world(float(times[i]))) @ c2w
+        dist.append(float(np.linalg.norm(c2o[:3, 3] - desired[:3, 3])))
+        ang.append(math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3])))
+    return np.array(dist), np.array(ang), float(np.median(np.diff(times[sel]))) if len(sel) > 1 else 0.0
+
+
+def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: float) -> MissionSummary:
+    """The summary of a finished run (see the module docstring)."""
+    log = context.log
+    t_start = context.stage_log[0][0]
+    stages = []
+    for (t, name), nxt in zip(context.stage_log, context.stage_log[1:] + [(t_end, "")]):
+        if name != "IDLE":
+            stages.append((name, float(nxt[0] - t)))
+    latest = context.navdata.latest
+    if outcome != "completed":
+        why = [w for w in (f"failsafe {context.failsafe}" if context.failsafe else "", context.last_failure) if w]
+        reason = "; ".join([reason] + why)
+    fields: dict[str, Any] = dict(
+        outcome=outcome, reason=reason, failsafe=context.failsafe, duration_s=float(t_end - t_start), stages=stages,
+        tracking_losses=context.track_losses, source_switches=len(context.switch.events),
+        battery_end=math.nan if latest is None else float(latest.battery))
+    interval = _inspection_interval(log)
+    if interval is not None:
+        fields["inspection_s"] = float(interval[1] - interval[0])
+    truth = getattr(context.drone, "truth", None)
+    if truth is not None and len(truth) > 0:
+        if interval is not None:
+            dist, ang, dt = _centring(context, truth, *interval)
+            if dist.size:
+                ok = (dist <= CENTRED_M) & (ang <= CENTRED_DEG)
+                fields.update(centred_fraction=float(ok.mean()), centred_s=float(ok.sum() * dt),
+                              median_centre_error_m=float(np.median(dist)),
+                              median_centre_error_deg=float(np.median(ang)))
+        final = truth.states[-1]
+        pad = np.asarray(context.lab.pad.center_m, dtype=float)
+        fields["landed"] = truth.control_states[-1] == ControlState.LANDED
+        fields["landing_error_m"] = float(math.hypot(final[0] - pad[0], final[1] - pad[1]))
+    return MissionSummary(**fields)
+
+
+def format_summary(s: MissionSummary) -> str:
+    """The summary as the lines the terminal shows."""
+    lines = [f"mission {s.outcome}: {s.reason}",
+             f"  duration {s.duration_s:.1f} s; stages: " + ", ".join(f"{n} {d:.1f} s" for n, d in s.stages)]
+    if s.inspection_s:
+        centred = ("" if math.isnan(s.centred_fraction) else
+                   f", held centred {s.centred_s:.1f} s ({100 * s.centred_fraction:.0f} %; median error "
+                   f"{100 * s.median_centre_error_m:.1f} cm / {s.median_centre_error_deg:.1f} deg)")
+        lines.append(f"  inspection {s.inspection_s:.1f} s{centred}")
+    lines.append(f"  tracking losses {s.tracking_losses}, source hand-overs {s.source_switches}, "
+                 f"battery at the end {100 * s.battery_end:.0f} %")
+    if s.landed is not None:
+        lines.append(f"  {'landed' if s.landed else 'NOT landed'}, {100 * s.landing_error_m:.1f} cm from the pad centre")
+    return "\n".join(lines)
+
+
+def _draw_outline(image: np.ndarray, corners: np.ndarray | None) -> np.ndarray:
+    out = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR) if image.ndim == 2 else image.copy()
+    if corners is not None:
+        pts = np.round(np.asarray(corners, dtype=float)).astype(np.int32).reshape(-1, 1, 2)
+        cv2.polylines(out, [pts], True, (0, 255, 0), 2, cv2.LINE_AA)
+    return out
+
+
+def write_record(directory: str | Path, context: MissionContext, summary: MissionSummary) -> Path:
+    """Write the mission's part of the flight record into ``directory`` (see the module docstring)."""
+    d = Path(directory)
+    d.mkdir(parents=True, exist_ok=True)
+    log = context.log
+    cols = MissionLog.COLUMNS
+    rows = log.rows
+    numeric = {c: np.array([r[i] for r in rows], dtype=float) for i, c in enumerate(cols)
+               if c not in ("source", "switch", "stage", "track", "track_method")}
+    text = {c: np.array([r[i] for r in rows], dtype=str) for i, c in enumerate(cols)
+            if c in ("source", "switch", "stage", "track", "track_method")}
+    np.savez_compressed(d / "mission.npz", **numeric, **text)
+    with open(d / "mission.csv", "w", newline="", encoding="utf-8") as f:
+        w = csv.writer(f)
+        w.writerow(cols)
+        w.writerows(rows)
+    truth = getattr(context.drone, "truth", None)
+    if truth is not None and len(truth) > 0:
+        np.savez_compressed(d / "truth.npz", **truth.as_arrays())
+    est = context.estimator
+    meta = {
+        "summary": summary.as_dict(),
+        "instrument": context.options.instrument,
+        "stage_log": context.stage_log,
+        "events": [{"t": t, "kind": k, **v} for t, k, v in log.events],
+        "source_switches": [asdict(e) for e in context.switch.events],
+        "landmarks": {k: np.asarray(v).tolist() for k, v in context.landmarks.items()},
+        "corrections_accepted": dict(est.accepted),
+        "corrections_gated": dict(est.gated),
+        "map_scale": float(est.map_scale.scale) if math.isfinite(est.map_scale.scale) else None,
+    }
+    (d / "mission.json").write_text(json.dumps(meta, indent=1, default=float) + "\n", encoding="utf-8")
+    snaps = d / "snapshots"
+    snaps.mkdir(exist_ok=True)
+    for t, target, image, corners in log.snapshots:
+        cv2.imwrite(str(snaps / f"{t:07.2f}_{target}.png"), _draw_outline(image, corners))
+    return d

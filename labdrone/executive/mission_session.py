@@ -1,0 +1,80 @@
+"""Assembling the mission services of a run from the lab description (used by `open_session`).
+
+`MissionSetup` is what the CLI says (instrument, inspection time, telemetry URL, tlog path,
+progress); `attach_mission` builds the `MissionContext` (estimator, autopilot, trackers, the
+MAVLink bridge when asked for) into the run's `Services` and returns its per-tick hooks.
+`mission_entries` gives the root blackboard entries the mission trees read (``{@key}``).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+from .mission import MissionContext, MissionOptions, progress_stream
+from .registry import Services
+
+__all__ = ["MissionSetup", "attach_mission", "mission_entries"]
+
+
+@dataclass(frozen=True)
+class MissionSetup:
+    """The run's mission options; None fields come from the lab description.
+
+    Attributes
+    ----------
+    instrument : str or None
+        Instrument to inspect (default: the lab's first).
+    inspect_s : float or None
+        Inspection time (s) (default: ``[mission] inspect_s``).
+    mavlink_url : str or None
+        Telemetry endpoint (``udpout:HOST:PORT``...); None: no telemetry unless ``tlog_path``.
+    tlog_path : str or None
+        Record the MAVLink traffic there (the bridge then runs, on the lab's endpoint if no URL).
+    quiet : bool
+        No progress line.
+    """
+
+    instrument: str | None = None
+    inspect_s: float | None = None
+    mavlink_url: str | None = None
+    tlog_path: str | None = None
+    quiet: bool = True
+
+
+def attach_mission(services: Services, *, lab: Any, simulated: bool, setup: MissionSetup) -> tuple[Services, MissionContext]:
+    """``services`` with the mission's services filled in, and the `MissionContext`."""
+    instrument = setup.instrument or lab.instruments[0].name
+    inspect_s = lab.mission.inspect_s if setup.inspect_s is None else float(setup.inspect_s)
+    options = MissionOptions(instrument=instrument, inspect_s=inspect_s,
+                             pinhole_images=simulated and not lab.front_camera.render_distortion,
+                             progress=progress_stream(setup.quiet))
+    bridge = None
+    if setup.mavlink_url is not None or setup.tlog_path is not None:
+        from labdrone.telemetry import BridgeOptions, MavlinkBridge
+
+        bridge = MavlinkBridge(services.clock, options=BridgeOptions(
+            url=setup.mavlink_url or lab.mavlink.endpoint, source_system=lab.mavlink.system_id,
+            source_component=lab.mavlink.component_id, tlog_path=setup.tlog_path,
+            instrument_count=len(lab.instruments), ground_timeout_s=lab.failsafe.ground_link_timeout_s))
+    context = MissionContext(lab=lab, drone=services.drone, clock=services.clock, navdata=services.navdata,
+                             options=options, bridge=bridge)
+    services = dataclasses.replace(services, estimator=context.estimator, autopilot=context.autopilot,
+                                   telemetry=bridge, mission=context)
+    return services, context
+
+
+def mission_entries(context: MissionContext) -> dict[str, Any]:
+    """Root blackboard entries of the mission trees, from the options and the lab description."""
+    lab = context.lab
+    return {
+        "instrument": context.options.instrument,
+        "inspect_s": context.options.inspect_s,
+        "standoff_m": lab.mission.instrument_standoff_m,
+        "return_altitude_m": lab.mission.return_altitude_m,
+        "pad_search_altitude_m": lab.mission.pad_search_altitude_m,
+        "battery_return": lab.failsafe.battery_return_fraction,
+        "navdata_timeout_s": 3.0,
+        "localisation_lost_s": lab.failsafe.localisation_lost_s,
+    }

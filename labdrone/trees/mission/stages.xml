@@ -1,0 +1,36 @@
+<?xml version="1.0" encoding="UTF-8"?>
+<!-- The six stages of the inspection (thesis §3.8.2) and the return to the pad they share with
+     the failsafe. Parameters come from the root blackboard ({@key}). -->
+<root BTCPP_format="4">
+  <BehaviorTree ID="SixStages">
+    <Sequence name="six_stages">
+      <!-- 1. take off and initialise the localisation: the scale manoeuvre -->
+      <SetStage stage="INITIALISE"/>
+      <TakeOff timeout="8"/>
+      <InitialiseLocalisation low="1.0" high="1.7" timeout="60"/>
+      <!-- 2. find the instrument, place it in the world -->
+      <SetStage stage="DETECT"/>
+      <SearchInstrument instrument="{@instrument}" distance="2.8" sweep_deg="60" step_deg="20"/>
+      <LocaliseInstrument instrument="{@instrument}" samples="15"/>
+      <ApproachInstrument instrument="{@instrument}" standoff="{@standoff_m}"/>
+      <!-- 3. inspect: hold it centred -->
+      <SetStage stage="INSPECT"/>
+      <InspectInstrument instrument="{@instrument}" standoff="{@standoff_m}" duration="{@inspect_s}"/>
+      <!-- 4.-6. home, pad, land -->
+      <SubTree ID="ReturnAndLand"/>
+    </Sequence>
+  </BehaviorTree>
+
+  <BehaviorTree ID="ReturnAndLand">
+    <Sequence name="return_and_land">
+      <SetStage stage="GO_HOME"/>
+      <GoHome altitude="{@return_altitude_m}"/>
+      <SetStage stage="FIND_PAD"/>
+      <FindPad confirm="3" timeout="15"/>
+      <AlignOverPad name="align_high" altitude="{@pad_search_altitude_m}" tolerance="0.10" hold="0.5"/>
+      <AlignOverPad name="align_low" altitude="1.0" tolerance="0.05" hold="0.5"/>
+      <SetStage stage="LAND"/>
+      <Land timeout="10"/>
+    </Sequence>
+  </BehaviorTree>
+</root>
