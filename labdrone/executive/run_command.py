@@ -21,6 +21,8 @@ from .errors_cli import report_tree_error
 from .record import FlightRecord
 from .registry import NodeRegistry
 from .runner import Runner
+from .mission_record import format_summary, settle, summarise, write_record
+from .mission_session import MissionSetup, mission_entries
 from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, open_session
 
 __all__ = ["add_arguments", "run"]
@@ -58,25 +60,40 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--rate-hz", type=_positive, default=30.0, metavar="HZ", help="tick rate (default 30)")
     parser.add_argument("--seed", type=int, default=0, help="seed of simulated randomness (default 0)")
     parser.add_argument("--lab", metavar="TOML", help="lab description (default: the shipped trees/lab.toml)")
-    parser.add_argument("--record", metavar="DIR", help="write the flight record to DIR/flight_record.jsonl")
+    parser.add_argument("--record", metavar="DIR", help="write the flight record to DIR (flight_record.jsonl, "
+                                                        "mission.npz/csv/json, truth.npz, telemetry.tlog, snapshots/)")
     parser.add_argument("--set", dest="entries", action="append", default=[], metavar="KEY=VALUE",
                         type=_entry, help="write a string entry to the root blackboard before the first tick "
                                           "(repeatable; read by ports as {KEY})")
     parser.add_argument("--trace", action="store_true", help="print every node status change as it happens")
-    parser.add_argument("--quiet", action="store_true", help="print only the final line")
+    parser.add_argument("--instrument", metavar="NAME", help="instrument to inspect (default: the lab's first; "
+                                                              "a MISSION_START/USER_1 ground command may change it)")
+    parser.add_argument("--inspect-s", type=_positive, metavar="S", help="inspection time (default: the lab's inspect_s)")
+    parser.add_argument("--mavlink", metavar="URL", help="MAVLink telemetry endpoint, e.g. udpout:127.0.0.1:14550")
+    parser.add_argument("--quiet", action="store_true", help="print only the final lines")
 
 
 def run(args: argparse.Namespace) -> int:
     """Fly the tree; exit status 0 success, 1 mission failed or stopped by max-time, 2 bad input, 130 signal."""
+    setup = MissionSetup(instrument=args.instrument, inspect_s=args.inspect_s, mavlink_url=args.mavlink,
+                         tlog_path=os.path.join(args.record, "telemetry.tlog") if args.record else None,
+                         quiet=args.quiet)
     try:
-        session = open_session(args.drone, seed=args.seed, lab_path=args.lab)
-    except DroneUnavailable as exc:
+        if args.record:
+            os.makedirs(args.record, exist_ok=True)
+        session = open_session(args.drone, seed=args.seed, lab_path=args.lab, mission=setup)
+    except (DroneUnavailable, OSError) as exc:
         print(f"labdrone run: {exc}", file=sys.stderr)
         return 2
     services = session.services
     try:
         try:
             blackboard = Blackboard()
+            mission = services.mission
+            if mission is not None:
+                mission.blackboard = blackboard
+                for key, value in mission_entries(mission).items():
+                    blackboard.set(key, value)
             for key, value in args.entries:
                 blackboard.set(key, value)
             tree = load_tree(args.tree, registry=NodeRegistry.default(), services=services, tree_id=args.tree_id,
@@ -87,7 +104,6 @@ def run(args: argparse.Namespace) -> int:
             print(f"warning: {warning}", file=sys.stderr)
         stream = None
         if args.record:
-            os.makedirs(args.record, exist_ok=True)
             stream = open(os.path.join(args.record, "flight_record.jsonl"), "w", encoding="utf-8")
         try:
             ids = {k: o.node_id for k, o in tree.origins.items()}
@@ -99,6 +115,13 @@ def run(args: argparse.Namespace) -> int:
         finally:
             if stream is not None:
                 stream.close()
+        summary = None
+        if mission is not None and mission.stage != "IDLE":
+            t_end = settle(services.drone, result.t_end) if session.simulated else result.t_end
+            outcome = "completed" if result.ok else ("interrupted" if result.reason.startswith("stopped") else "failed")
+            summary = summarise(mission, outcome=outcome, reason=result.reason, t_end=t_end)
+            if args.record:
+                write_record(args.record, mission, summary)
     finally:
         session.close()
     for problem in record.sink_errors:
@@ -108,6 +131,8 @@ def run(args: argparse.Namespace) -> int:
               f"{result.ticks} ticks, {result.t_end:.2f} s {'simulated' if session.simulated else 'wall'} "
               f"time, {record.changes} status changes")
     print(f"{result.reason}: root {result.status.name}" + (" (failsafe landing)" if result.landed_by_failsafe else ""))
+    if summary is not None:
+        print(format_summary(summary))
     if result.reason.startswith("stopped"):
         return 130
     return 0 if result.ok else 1

@@ -1,7 +1,7 @@
 """What a CLI command flies against: the drone factory table, the clock, services and hooks.
 
-`DRONES` maps ``--drone`` names to factories ``f(*, clock, seed, lab) -> Drone``. The stub is the
-default until the simulator lands; switching the default is the one line `DEFAULT_DRONE`.
+`DRONES` maps ``--drone`` names to factories ``f(*, clock, seed, lab) -> Drone``. The simulator
+is the default (`DEFAULT_DRONE`); the stub stays available as ``--drone stub``.
 Simulated drones run on a `SimClock`, the real AR.Drone on a `WallClock`.
 
 `open_session` is the one place that assembles a run: later issues add their services (lab
@@ -66,7 +66,7 @@ DRONES: Mapping[str, DroneChoice] = MappingProxyType({
     "sim": DroneChoice(_sim, simulated=True, needs_lab=True),
     "ardrone": DroneChoice(_ardrone, simulated=False, needs_lab=True),
 })
-DEFAULT_DRONE = "stub"
+DEFAULT_DRONE = "sim"
 
 
 @dataclass
@@ -80,12 +80,18 @@ class Session:
 
     def close(self) -> None:
         """Close the drone link (it does not land: the runner's shutdown does that)."""
+        if self.services.telemetry is not None:
+            self.services.telemetry.close()
         if self.services.drone is not None:
             self.services.drone.close()
 
 
-def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None) -> Session:
+def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None, mission: Any = None) -> Session:
     """Clock, drone, navdata cache and lab description for ``--drone drone_name``.
+
+    With a lab description the mission services are attached too (``labdrone.executive.
+    mission_session``: estimator, autopilot, trackers, telemetry; ``mission`` is its
+    `MissionSetup`, default: the lab's) and their per-tick hooks.
 
     The lab description (``lab_path``, default the shipped ``trees/lab.toml``) is read when the
     drone needs it or when a path is given.
@@ -109,4 +115,16 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None)
     clock = SimClock() if choice.simulated else WallClock()
     drone = choice.factory(clock=clock, seed=seed, lab=lab)
     services = Services(drone=drone, clock=clock, navdata=NavdataCache(), lab=lab)
-    return Session(services, choice.simulated)
+    if lab is None:
+        return Session(services, choice.simulated)
+    from labdrone.lab import LabConfigError
+
+    from .mission_session import MissionSetup, attach_mission
+
+    try:
+        services, context = attach_mission(services, lab=lab, simulated=choice.simulated,
+                                           setup=mission if mission is not None else MissionSetup())
+    except (ValueError, LabConfigError, OSError) as exc:
+        drone.close()
+        raise DroneUnavailable(f"mission services: {exc}") from None
+    return Session(services, choice.simulated, before_tick=[context.before_tick], after_tick=[context.after_tick])
