@@ -13,6 +13,12 @@
   <BehaviorTree ID="GuardedHover">
     <Sequence>
       <Script code="aborted := false"/>
+      <!-- the link is judged only once it has delivered: the first packet takes a few ms -->
+      <Timeout name="wait_for_link" msec="3000">
+        <RetryUntilSuccessful num_attempts="-1">
+          <NavdataAlive max_age="0.5"/>
+        </RetryUntilSuccessful>
+      </Timeout>
       <ReactiveFallback name="mission_or_failsafe">
         <ReactiveSequence name="guarded_mission">
           <ScriptCondition name="not_aborted" code="!aborted"/>
