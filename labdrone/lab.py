@@ -3,7 +3,8 @@
 A lab is one TOML file (``trees/lab.toml`` ships as the default) read with `tomllib` by `load_lab`.
 Every field is validated; a bad file raises `LabConfigError` naming the file, the key as a dotted
 path (``instruments[1].width_m``), what was expected and what came. Unknown keys are refused too
-(a typo must not silently fall back to a default).
+(a typo must not silently fall back to a default). The generic validated reader lives in
+`labdrone.config_reader` (`TableReader`); this module owns the lab schema.
 
 Dataclass fields keep the TOML key's name and unit (``width_m``, ``facing_deg``, ``rate_hz``); the
 properties give the SI/radian values and the transforms the code wants (``plane_to_world``,
@@ -26,6 +27,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
+from labdrone.config_reader import LabConfigError, TableReader  # re-exported: the lab's errors
 from labdrone.estimation.frames import (
     BOTTOM_CAMERA_TO_BODY_ROTATION,
     FRONT_CAMERA_TO_BODY_ROTATION,
@@ -58,10 +60,6 @@ __all__ = [
 ]
 
 INSTRUMENT_KINDS = ("oscilloscope", "multimeter", "signal_generator")
-
-
-class LabConfigError(ValueError):
-    """A lab description that cannot be used; the message names file, key, expected and got."""
 
 
 # --------------------------------------------------------------------------------------------
@@ -240,6 +238,14 @@ class BenchConfig:
     height_m: float
     yaw_deg: float = 0.0
 
+    def corners_xy(self) -> tuple[tuple[float, float], ...]:
+        """The four corners (x, y) of the footprint in the world (m), counter-clockwise."""
+        yaw = math.radians(self.yaw_deg)
+        c, s = math.cos(yaw), math.sin(yaw)
+        hx, hy = self.size_m[0] / 2.0, self.size_m[1] / 2.0
+        return tuple((self.center_m[0] + c * lx - s * ly, self.center_m[1] + s * lx + c * ly)
+                     for lx, ly in ((hx, hy), (-hx, hy), (-hx, -hy), (hx, -hy)))
+
     def contains_xy(self, x: float, y: float) -> bool:
         """Whether the world point (x, y) (m) is over the bench top."""
         yaw = math.radians(self.yaw_deg)
@@ -352,144 +358,6 @@ class LabConfig:
 
 
 # --------------------------------------------------------------------------------------------
-# Validation: a reader over one TOML table that knows its dotted path
-# --------------------------------------------------------------------------------------------
-
-
-class TableReader:
-    """Typed, validated access to one TOML table; every error names file, key, expected, got.
-
-    Used by `parse_lab` and by the simulator's `[sim]` parser. Call `finish` once all keys have
-    been read: any key left over is refused as unknown.
-    """
-
-    def __init__(self, table: dict[str, Any], *, file: Path, path: str = "") -> None:
-        self._table = table
-        self._file = file
-        self._path = path
-        self._used: set[str] = set()
-
-    @property
-    def file(self) -> Path:
-        return self._file
-
-    def key(self, name: str) -> str:
-        return f"{self._path}.{name}" if self._path else name
-
-    def error(self, name: str, expected: str, got: Any) -> LabConfigError:
-        return LabConfigError(f"{self._file}: {self.key(name)}: expected {expected}; got {got!r}")
-
-    def has(self, name: str) -> bool:
-        """Whether the optional key ``name`` is present (it counts as known either way)."""
-        self._used.add(name)
-        return name in self._table
-
-    def _get(self, name: str, default: Any, expected: str) -> Any:
-        self._used.add(name)
-        if name in self._table:
-            return self._table[name]
-        if default is _REQUIRED:
-            raise LabConfigError(f"{self._file}: {self.key(name)}: missing; expected {expected}")
-        return default
-
-    def float(self, name: str, default: Any = None, *, lo: float | None = None, hi: float | None = None,
-              lo_open: bool = False) -> float:
-        """A finite number within [lo, hi] (or (lo, hi] with ``lo_open``); ints accepted."""
-        bounds = _bounds_text(lo, hi, lo_open)
-        default = _REQUIRED if default is None else default
-        v = self._get(name, default, f"a number{bounds}")
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self.error(name, f"a number{bounds}", v)
-        if (lo is not None and (v < lo or (lo_open and v == lo))) or (hi is not None and v > hi):
-            raise self.error(name, f"a number{bounds}", v)
-        return float(v)
-
-    def int(self, name: str, default: Any = None, *, lo: int | None = None, hi: int | None = None) -> int:
-        """An integer within [lo, hi]."""
-        bounds = _bounds_text(lo, hi, False)
-        default = _REQUIRED if default is None else default
-        v = self._get(name, default, f"an integer{bounds}")
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.error(name, f"an integer{bounds}", v)
-        if (lo is not None and v < lo) or (hi is not None and v > hi):
-            raise self.error(name, f"an integer{bounds}", v)
-        return int(v)
-
-    def bool(self, name: str, default: Any = None) -> bool:
-        v = self._get(name, _REQUIRED if default is None else default, "true or false")
-        if not isinstance(v, bool):
-            raise self.error(name, "true or false", v)
-        return v
-
-    def str(self, name: str, default: Any = None, *, choices: tuple[str, ...] | None = None) -> str:
-        expected = f"one of {', '.join(repr(c) for c in choices)}" if choices else "a non-empty string"
-        v = self._get(name, _REQUIRED if default is None else default, expected)
-        if not isinstance(v, str) or not v or (choices is not None and v not in choices):
-            raise self.error(name, expected, v)
-        return v
-
-    def vec(self, name: str, n: int, default: Any = None, *, lo: float | None = None,
-            hi: float | None = None) -> tuple[float, ...]:
-        """An array of ``n`` finite numbers, each within [lo, hi]."""
-        bounds = _bounds_text(lo, hi, False)
-        expected = f"an array of {n} numbers{bounds}"
-        v = self._get(name, _REQUIRED if default is None else default, expected)
-        if not isinstance(v, (list, tuple)) or len(v) != n:
-            raise self.error(name, expected, v)
-        for x in v:
-            if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
-                raise self.error(name, expected, v)
-            if (lo is not None and x < lo) or (hi is not None and x > hi):
-                raise self.error(name, expected, v)
-        return tuple(float(x) for x in v)
-
-    def path(self, name: str, default: Any = None) -> Path:
-        """A file path relative to the TOML file; the file must exist."""
-        rel = self.str(name, default)
-        p = (self._file.parent / rel).resolve()
-        if not p.is_file():
-            raise self.error(name, f"an existing file (relative to {self._file.parent})", rel)
-        return p
-
-    def table(self, name: str, *, required: bool = True) -> "TableReader":
-        """The sub-table ``name`` (an empty one if absent and not required)."""
-        v = self._get(name, _REQUIRED if required else {}, "a table")
-        if not isinstance(v, dict):
-            raise self.error(name, "a table", v)
-        return TableReader(v, file=self._file, path=self.key(name))
-
-    def tables(self, name: str, *, min_count: int = 0) -> list["TableReader"]:
-        """The array of tables ``name`` (``[[name]]``), each with its indexed path."""
-        expected = f"an array of at least {min_count} tables" if min_count else "an array of tables"
-        v = self._get(name, _REQUIRED if min_count else [], expected)
-        if not isinstance(v, list) or len(v) < min_count or not all(isinstance(t, dict) for t in v):
-            raise self.error(name, expected, v)
-        return [TableReader(t, file=self._file, path=f"{self.key(name)}[{i}]") for i, t in enumerate(v)]
-
-    def finish(self) -> None:
-        """Refuse keys that were never read (typos, misplaced settings)."""
-        unknown = sorted(set(self._table) - self._used)
-        if unknown:
-            raise LabConfigError(
-                f"{self._file}: {self.key(unknown[0])}: unknown key; expected one of "
-                f"{', '.join(sorted(self._used)) or '(none)'}; got {unknown[0]!r}"
-            )
-
-
-_REQUIRED = object()
-
-
-def _bounds_text(lo: float | None, hi: float | None, lo_open: bool) -> str:
-    if lo is not None and hi is not None:
-        return f" in {'(' if lo_open else '['}{lo}, {hi}]"
-    if lo is not None:
-        return f" {'>' if lo_open else '>='} {lo}"
-    if hi is not None:
-        return f" <= {hi}"
-    return ""
-
-
-# --------------------------------------------------------------------------------------------
 # Parsing
 # --------------------------------------------------------------------------------------------
 
@@ -534,12 +402,17 @@ def parse_lab(data: dict[str, Any], *, file: Path) -> LabConfig:
     pad = _parse_pad(top.table("pad"))
     teacher = _parse_teacher(top.table("teacher"))
     for i, b in enumerate(benches):
-        _check_inside(file, f"benches[{i}].center_m", (*b.center_m, 0.0), room)
+        _check_footprint_inside(file, f"benches[{i}]", b, room)
     for i, inst in enumerate(instruments):
         _check_inside(file, f"instruments[{i}].center_m", inst.center_m, room)
         for j, k in enumerate(inst.path):
             _check_inside(file, f"instruments[{i}].path[{j}].center_m", k.center_m, room)
     _check_inside(file, "pad.center_m", pad.center_m, room)
+    if pad.center_m[0] != 0.0 or pad.center_m[1] != 0.0:
+        raise LabConfigError(
+            f"{file}: pad.center_m: expected x = y = 0 (the world origin is the landing-pad centre, "
+            f"DESIGN.md 'Frames and units'; move the room and everything in it instead); got {list(pad.center_m)}"
+        )
     _check_inside(file, "teacher.center_m", teacher.center_m, room)
     cams = top.table("cameras")
     front = _parse_camera(cams.table("front"), "front")
@@ -567,6 +440,18 @@ def _check_inside(file: Path, key: str, point: tuple[float, ...], room: RoomConf
             f"{file}: {key}: expected a point inside the room (x in ({x0}, {x1}), y in ({y0}, {y1}), "
             f"z in [0, {room.height_m})); got {list(point)}"
         )
+
+
+def _check_footprint_inside(file: Path, key: str, bench: BenchConfig, room: RoomConfig) -> None:
+    """All four corners of a bench's footprint inside the room, not only its centre."""
+    (x0, x1), (y0, y1) = room.x_range_m, room.y_range_m
+    for j, (x, y) in enumerate(bench.corners_xy()):
+        if not (x0 < x < x1 and y0 < y < y1):
+            raise LabConfigError(
+                f"{file}: {key}.size_m: expected the footprint (center_m {list(bench.center_m)}, size_m "
+                f"{list(bench.size_m)}, yaw_deg {bench.yaw_deg}) inside the room (x in ({x0}, {x1}), y in "
+                f"({y0}, {y1})); got corner {j} at [{x:.3f}, {y:.3f}]"
+            )
 
 
 def _check_unique(r: TableReader, key: str, names: list[str]) -> None:

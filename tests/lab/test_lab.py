@@ -167,6 +167,11 @@ def _refused(tmp_path, doc) -> str:
         (lambda d: d["instruments"][0].__setitem__("path", [{"t_s": 5.0, "center_m": [1.0, 1.0, 1.0], "facing_deg": 0.0},
                                                             {"t_s": 2.0, "center_m": [1.0, 1.0, 1.0], "facing_deg": 0.0}]),
          "instruments[0].path[1].t_s", "times increasing"),
+        (lambda d: d["pad"].__setitem__("center_m", [0.4, 0.0, 0.005]), "pad.center_m", "x = y = 0"),
+        # centre inside (5.9 < 6.5) but the far edge at 5.9 + 1.4 / 2 = 6.6 is through the wall
+        (lambda d: d["benches"][0].__setitem__("size_m", [1.4, 2.6]), "benches[0].size_m", "corner 0 at [6.600"),
+        # a yawed bench: 45 deg turns a corner of the 0.8 x 2.6 top to x = 5.9 + 1.2 = 7.1
+        (lambda d: d["benches"][0].__setitem__("yaw_deg", 45.0), "benches[0].size_m", "inside the room"),
     ],
 )
 def test_malformed_lab_is_refused_with_file_key_and_expectation(tmp_path, mutate, key, expected):

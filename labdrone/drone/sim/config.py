@@ -11,10 +11,8 @@ are a plausible AR.Drone 2.0 in an indoor lab. Keys and units follow the TOML (`
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
 
-if TYPE_CHECKING:  # the lab loader imports this module lazily; no import cycle at run time
-    from labdrone.lab import TableReader
+from labdrone.config_reader import TableReader
 
 __all__ = [
     "DynamicsConfig",
@@ -185,20 +183,20 @@ class SimConfig:
     slam: SlamSensorConfig = field(default_factory=SlamSensorConfig)
 
 
-def _nonneg(r: "TableReader", name: str, default: float, hi: float | None = None) -> float:
+def _nonneg(r: TableReader, name: str, default: float, hi: float | None = None) -> float:
     return r.float(name, default, lo=0.0, hi=hi)
 
 
-def _pos(r: "TableReader", name: str, default: float, hi: float | None = None) -> float:
+def _pos(r: TableReader, name: str, default: float, hi: float | None = None) -> float:
     return r.float(name, default, lo=0.0, hi=hi, lo_open=True)
 
 
-def _prob(r: "TableReader", name: str, default: float) -> float:
+def _prob(r: TableReader, name: str, default: float) -> float:
     return r.float(name, default, lo=0.0, hi=0.5)
 
 
-def parse_sim_config(r: "TableReader") -> SimConfig:
-    """Validate the ``[sim]`` table (a `labdrone.lab.TableReader`); absent keys take defaults."""
+def parse_sim_config(r: TableReader) -> SimConfig:
+    """Validate the ``[sim]`` table (a `labdrone.config_reader.TableReader`); absent keys take defaults."""
     d = r.table("dynamics", required=False)
     dd = DynamicsConfig()
     dyn = DynamicsConfig(
