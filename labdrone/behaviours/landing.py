@@ -68,6 +68,7 @@ class AlignOverPad(FlightLeaf):
         PortSpec("altitude", "float", default="1.2", minimum=0.5, maximum=3.0, description="height above the pad (m)"),
         PortSpec("tolerance", "float", default="0.05", minimum=0.01, maximum=0.5, description="horizontal error (m)"),
         PortSpec("hold", "duration", default="1.0", description="time within tolerance (s)"),
+        PortSpec("max_speed", "float", default="0.1", minimum=0.0, description="largest horizontal speed (m/s)"),
         PortSpec("timeout", "duration", default="25", description="FAILURE after this long (s)"),
     )
     DESCRIPTION = "Align above the pad centre (pad homography localises); SUCCESS when held within tolerance"
@@ -76,6 +77,7 @@ class AlignOverPad(FlightLeaf):
         m = self.mission
         p = self.ports
         self.tolerance, self.hold, self.timeout = p.get("tolerance"), p.get("hold"), p.get("timeout")
+        self.max_speed = p.get("max_speed")
         self.t0 = m.now()
         self.t_in = math.nan
         pad = m.landmarks[PAD]
@@ -91,7 +93,7 @@ class AlignOverPad(FlightLeaf):
         x = m.state().x
         err = math.hypot(x[0] - self.setpoint.x, x[1] - self.setpoint.y)
         tracked = m.fresh_track(PAD, 0.5) is not None
-        ok = tracked and err <= self.tolerance and abs(x[2] - self.setpoint.z) < 0.15 and math.hypot(x[3], x[4]) < 0.15
+        ok = tracked and err <= self.tolerance and abs(x[2] - self.setpoint.z) < 0.15 and math.hypot(x[3], x[4]) <= self.max_speed
         if ok:
             if math.isnan(self.t_in):
                 self.t_in = now

@@ -32,7 +32,10 @@ from .mission import MissionContext, MissionLog
 
 __all__ = ["CENTRED_M", "CENTRED_DEG", "MissionSummary", "summarise", "settle", "write_record", "format_summary"]
 
-CENTRED_M = 0.05  # issue 7: held centred = within 5 cm and 5 deg of the stand-off view
+# issue 7: "held centred" = the instrument's centre within 5 cm of the optical axis (the camera's
+# lateral offset from the panel normal through its centre) and the view within 5 deg of square
+# on; the stand-off distance error is reported beside it, not part of "centred".
+CENTRED_M = 0.05
 CENTRED_DEG = 5.0
 
 
@@ -54,6 +57,7 @@ class MissionSummary:
     centred_s: float = math.nan
     median_centre_error_m: float = math.nan
     median_centre_error_deg: float = math.nan
+    median_standoff_error_m: float = math.nan
     tracking_losses: int = 0
     source_switches: int = 0
     landed: bool | None = None
@@ -87,22 +91,25 @@ def _inspection_interval(log: MissionLog) -> tuple[float, float, str, float] | N
 
 
 def _centring(context: MissionContext, truth: Any, t0: float, t1: float, instrument: str, standoff: float):
-    """(errors m, errors deg) of the true camera against the stand-off view of the true instrument,
-    at every truth record in [t0, t1]."""
+    """(lateral errors m, angle errors deg, stand-off errors m, sample period s) of the true camera
+    against the stand-off view of the true instrument, every 30 ms of truth in [t0, t1]."""
     inst = context.lab.instrument(instrument)
     c2b = context.camera_to_body[CameraId.FRONT]
     desired = fronto_parallel_camera_to_object(standoff)
     times = truth.t
     states = truth.states
     sel = np.nonzero((times >= t0) & (times <= t1))[0][::6]  # every 30 ms (truth is 5 ms)
-    dist, ang = [], []
+    dist, ang, off = [], [], []
     for i in sel:
         s = states[i]
         c2w = pose_to_transform(s[0:3], s[6], s[7], s[8]) @ c2b
         c2o = invert_transform(inst.plane_to_world(float(times[i]))) @ c2w
-        dist.append(float(np.linalg.norm(c2o[:3, 3] - desired[:3, 3])))
+        err = c2o[:3, 3] - desired[:3, 3]
+        dist.append(float(math.hypot(err[0], err[1])))  # in the panel plane: off the optical axis
+        off.append(float(abs(err[2])))
         ang.append(math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3])))
-    return np.array(dist), np.array(ang), float(np.median(np.diff(times[sel]))) if len(sel) > 1 else 0.0
+    dt = float(np.median(np.diff(times[sel]))) if len(sel) > 1 else 0.0
+    return np.array(dist), np.array(ang), np.array(off), dt
 
 
 def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: float) -> MissionSummary:
@@ -127,12 +134,13 @@ def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: floa
     truth = getattr(context.drone, "truth", None)
     if truth is not None and len(truth) > 0:
         if interval is not None:
-            dist, ang, dt = _centring(context, truth, *interval)
+            dist, ang, off, dt = _centring(context, truth, *interval)
             if dist.size:
                 ok = (dist <= CENTRED_M) & (ang <= CENTRED_DEG)
                 fields.update(centred_fraction=float(ok.mean()), centred_s=float(ok.sum() * dt),
                               median_centre_error_m=float(np.median(dist)),
-                              median_centre_error_deg=float(np.median(ang)))
+                              median_centre_error_deg=float(np.median(ang)),
+                              median_standoff_error_m=float(np.median(off)))
         final = truth.states[-1]
         pad = np.asarray(context.lab.pad.center_m, dtype=float)
         fields["landed"] = truth.control_states[-1] == ControlState.LANDED
@@ -147,7 +155,8 @@ def format_summary(s: MissionSummary) -> str:
     if s.inspection_s:
         centred = ("" if math.isnan(s.centred_fraction) else
                    f", held centred {s.centred_s:.1f} s ({100 * s.centred_fraction:.0f} %; median error "
-                   f"{100 * s.median_centre_error_m:.1f} cm / {s.median_centre_error_deg:.1f} deg)")
+                   f"{100 * s.median_centre_error_m:.1f} cm / {s.median_centre_error_deg:.1f} deg; stand-off "
+                   f"error {100 * s.median_standoff_error_m:.1f} cm)")
         lines.append(f"  inspection {s.inspection_s:.1f} s{centred}")
     lines.append(f"  tracking losses {s.tracking_losses}, source hand-overs {s.source_switches}, "
                  f"battery at the end {100 * s.battery_end:.0f} %")

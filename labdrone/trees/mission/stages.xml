@@ -12,7 +12,7 @@
       <SetStage stage="DETECT"/>
       <SearchInstrument instrument="{@instrument}" distance="2.8" sweep_deg="60" step_deg="20"/>
       <LocaliseInstrument instrument="{@instrument}" samples="15"/>
-      <ApproachInstrument instrument="{@instrument}" standoff="{@standoff_m}"/>
+      <ApproachInstrument instrument="{@instrument}" standoff="{@standoff_m}" tolerance="0.04" hold="1.0"/>
       <!-- 3. inspect: hold it centred -->
       <SetStage stage="INSPECT"/>
       <InspectInstrument instrument="{@instrument}" standoff="{@standoff_m}" duration="{@inspect_s}"/>
@@ -28,7 +28,7 @@
       <SetStage stage="FIND_PAD"/>
       <FindPad confirm="3" timeout="15"/>
       <AlignOverPad name="align_high" altitude="{@pad_search_altitude_m}" tolerance="0.10" hold="0.5"/>
-      <AlignOverPad name="align_low" altitude="1.0" tolerance="0.05" hold="0.5"/>
+      <AlignOverPad name="align_low" altitude="1.0" tolerance="0.05" hold="0.3" max_speed="0.06"/>
       <SetStage stage="LAND"/>
       <Land timeout="10"/>
     </Sequence>
