@@ -27,6 +27,7 @@ COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "nodes": ("labdrone.executive.nodes_command", "list the registered nodes; write a Groot2 TreeNodesModel"),
     "tune": ("labdrone.autopilot.tune_command", "analyse and check the autopilot loops"),
     "template": ("labdrone.perception.template_command", "make an instrument/pad template from a photograph"),
+    "report": ("labdrone.executive.report_command", "plot a mission flight record (PNGs) and print its summary"),
 })
 
 
