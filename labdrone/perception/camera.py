@@ -19,6 +19,8 @@ __all__ = [
     "CameraModel",
     "ARDRONE2_FRONT_640X360",
     "check_points2d",
+    "check_finite",
+    "check_positive",
 ]
 
 # ardrone_autonomy's sample front calibration at 640x360 (reference/ardrone2-protocol.md).
@@ -46,10 +48,22 @@ def check_points2d(name: str, points: Any) -> NDArray[np.float64]:
     return p
 
 
-def _check_positive(name: str, value: Any) -> float:
-    v = float(value)
-    if not math.isfinite(v) or v <= 0.0:
-        raise ValueError(f"CameraModel.{name} must be a finite positive number; got {value!r}")
+def check_finite(name: str, value: Any) -> float:
+    """``value`` as a finite float; raise ValueError naming ``name`` otherwise."""
+    try:
+        v = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a finite number; got {value!r}") from None
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be a finite number; got {value!r}")
+    return v
+
+
+def check_positive(name: str, value: Any) -> float:
+    """``value`` as a finite float > 0; raise ValueError naming ``name`` otherwise."""
+    v = check_finite(name, value)
+    if v <= 0.0:
+        raise ValueError(f"{name} must be a finite positive number; got {value!r}")
     return v
 
 
@@ -83,16 +97,13 @@ class CameraModel:
     def __post_init__(self) -> None:
         for key in ("width", "height"):
             v = getattr(self, key)
-            if int(v) != v or int(v) <= 0:
+            if check_positive(f"CameraModel.{key}", v) != int(v):
                 raise ValueError(f"CameraModel.{key} must be a positive integer (px); got {v!r}")
             object.__setattr__(self, key, int(v))
         for key in ("fx", "fy"):
-            object.__setattr__(self, key, _check_positive(key, getattr(self, key)))
+            object.__setattr__(self, key, check_positive(f"CameraModel.{key}", getattr(self, key)))
         for key in ("cx", "cy"):
-            v = float(getattr(self, key))
-            if not math.isfinite(v):
-                raise ValueError(f"CameraModel.{key} must be finite; got {v!r}")
-            object.__setattr__(self, key, v)
+            object.__setattr__(self, key, check_finite(f"CameraModel.{key}", getattr(self, key)))
         d = np.asarray(self.distortion, dtype=float).reshape(-1)
         if d.shape != (5,) or not np.all(np.isfinite(d)):
             raise ValueError(
@@ -109,16 +120,40 @@ class CameraModel:
         return cls(**ARDRONE2_FRONT_640X360)
 
     @classmethod
-    def from_config(cls, cfg: Any) -> "CameraModel":
+    def from_config(cls, cfg: Any, *, images_are_pinhole: bool | None = False) -> "CameraModel":
         """From a lab description camera (``labdrone.lab.CameraConfig``: name, width, height, fx,
-        fy, cx, cy, distortion, ...); extra fields (rate, extrinsics) are ignored here."""
+        fy, cx, cy, distortion, render_distortion, ...); extra fields (rate, extrinsics) are
+        ignored here.
+
+        Parameters
+        ----------
+        cfg : CameraConfig
+            One camera of the lab description.
+        images_are_pinhole : bool or None
+            Whether the images this model will be given are already pinhole (undistorted):
+            ``False`` (default) for a real camera, whose images carry the calibrated distortion
+            (the model keeps it and the tracker undistorts); ``True`` for undistorted images (the
+            model has zero distortion); ``None`` to follow the simulator's rendering of this
+            camera, ``not cfg.render_distortion``. Decided per camera: the simulator may render
+            the front camera distorted and the bottom one pinhole.
+        """
         missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy") if not hasattr(cfg, k)]
         if missing:
             raise ValueError(
                 f"CameraModel.from_config: camera config {type(cfg).__name__} lacks {missing}; "
                 "expected fields name, width, height, fx, fy, cx, cy, distortion"
             )
+        name = str(getattr(cfg, "name", "camera"))
+        if images_are_pinhole is None:
+            if not hasattr(cfg, "render_distortion"):
+                raise ValueError(
+                    f"CameraModel.from_config({name}): images_are_pinhole=None follows cfg.render_distortion, "
+                    f"which {type(cfg).__name__} lacks; pass True or False"
+                )
+            images_are_pinhole = not bool(cfg.render_distortion)
         distortion = getattr(cfg, "distortion", None)
+        if images_are_pinhole or distortion is None:
+            distortion = np.zeros(5)
         return cls(
             width=cfg.width,
             height=cfg.height,
@@ -126,8 +161,8 @@ class CameraModel:
             fy=cfg.fy,
             cx=cfg.cx,
             cy=cfg.cy,
-            distortion=np.zeros(5) if distortion is None else np.asarray(distortion, dtype=float),
-            name=str(getattr(cfg, "name", "camera")),
+            distortion=np.asarray(distortion, dtype=float),
+            name=name,
         )
 
     def without_distortion(self) -> "CameraModel":

@@ -30,14 +30,25 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.perception.camera import CameraModel
-from labdrone.perception.ecc import pixel_scaling
+from labdrone.perception.ecc import pixel_scaling, pixel_translation
 from labdrone.perception.template import Template
 
-__all__ = ["Detection", "TemplateDetector"]
+__all__ = ["Detection", "TemplateDetector", "usable_distance"]
 
 
-def _translation(dx: float, dy: float) -> NDArray[np.float64]:
-    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
+def usable_distance(distance_m: object) -> float | None:
+    """``distance_m`` (m) as a float when it is a finite positive number, else None.
+
+    A predicted distance comes from the estimator in flight: NaN, infinite, zero or negative
+    values (a diverged filter, a landmark behind the camera) carry no information and must not
+    steer the search; an infinite one would narrow it to the far end of the range."""
+    if distance_m is None:
+        return None
+    try:
+        d = float(distance_m)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        return None
+    return d if math.isfinite(d) and d > 0.0 else None
 
 
 def _resize_to(image: NDArray[np.uint8], scale: float) -> tuple[NDArray[np.uint8], float, float]:
@@ -179,9 +190,11 @@ class TemplateDetector:
         return np.linspace(self.scale_range[0], self.scale_range[1], self.levels)
 
     def coarse_scales(self, predicted_distance: float | None = None) -> NDArray[np.float64]:
-        """Geometric scales of the coarse stage, narrowed around a predicted distance if given."""
+        """Geometric scales of the coarse stage, narrowed around a predicted distance (m) if given;
+        a distance that is not finite and positive is ignored (`usable_distance`)."""
         lo, hi = self.scale_range
-        if predicted_distance is not None and predicted_distance > 0.0:
+        predicted_distance = usable_distance(predicted_distance)
+        if predicted_distance is not None:
             s = self.scale_for_distance(predicted_distance)
             lo, hi = max(lo, s / self.distance_tolerance), min(hi, s * self.distance_tolerance)
             if lo > hi:  # predicted outside the searchable range: search the nearest end
@@ -192,7 +205,7 @@ class TemplateDetector:
     def _detection(self, score: float, scale_xy: tuple[float, float], x: float, y: float, calls: int) -> Detection:
         sx, sy = scale_xy
         # match-template px -> level px (translation) -> full image px (undo the resize)
-        h = np.linalg.inv(pixel_scaling(sx, sy)) @ _translation(x, y) @ self._s_tpl
+        h = np.linalg.inv(pixel_scaling(sx, sy)) @ pixel_translation(x, y) @ self._s_tpl
         th, tw = self.match_template.shape
         corners = np.array([[-0.5, -0.5], [tw - 0.5, th - 0.5]])
         full = (corners + np.array([x, y]) + 0.5) / np.array([sx, sy]) - 0.5
@@ -282,7 +295,7 @@ class TemplateDetector:
                 _, score, _, loc = cv2.minMaxLoc(res)
                 if best is None or score > best.score:
                     det = self._detection(score, (sx, sy), loc[0], loc[1], 0)
-                    hh = _translation(x0, y0) @ det.homography  # crop -> full image pixels
+                    hh = pixel_translation(x0, y0) @ det.homography  # crop -> full image pixels
                     bx, by, bw, bh = det.box
                     best = Detection(det.score, det.detected, det.scale, (bx + x0, by + y0, bw, bh), hh / hh[2, 2], 0)
             if best is not None:

@@ -28,7 +28,7 @@ from numpy.typing import NDArray
 
 from labdrone.perception.template import Template
 
-__all__ = ["EccResult", "EccAligner", "pixel_scaling"]
+__all__ = ["EccResult", "EccAligner", "pixel_scaling", "pixel_translation"]
 
 
 def pixel_scaling(sx: float, sy: float | None = None) -> NDArray[np.float64]:
@@ -36,6 +36,12 @@ def pixel_scaling(sx: float, sy: float | None = None) -> NDArray[np.float64]:
     ``u' = s (u + 0.5) - 0.5``."""
     sy = sx if sy is None else sy
     return np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5], [0.0, 0.0, 1.0]])
+
+
+def pixel_translation(dx: float, dy: float) -> NDArray[np.float64]:
+    """(3, 3) map of pixel coordinates under a shift of the origin: ``u' = u + dx, v' = v + dy``
+    (a crop at (x0, y0) is ``pixel_translation(-x0, -y0)``)."""
+    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 
 def _line_fit(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, float]:
@@ -50,10 +56,6 @@ def _line_fit(x: NDArray[np.float32], y: NDArray[np.float32]) -> tuple[float, fl
 
 def _ones_like(image: NDArray[np.uint8]) -> NDArray[np.uint8]:
     return np.full(image.shape[:2], 255, np.uint8)
-
-
-def _translation(dx: float, dy: float) -> NDArray[np.float64]:
-    return np.array([[1.0, 0.0, dx], [0.0, 1.0, dy], [0.0, 0.0, 1.0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -310,7 +312,7 @@ class EccAligner:
         # needs fewer iterations. (A resize by a factor close to 1 biases the fit by a few tenths
         # of a pixel, INTER_AREA degenerating to a shifted resampling; hence the 1.5x threshold.)
         shrink = fine_width / projected_width if projected_width > 1.5 * fine_width else 1.0
-        h_roi = _translation(-x0, -y0) @ h_init
+        h_roi = pixel_translation(-x0, -y0) @ h_init
         if shrink < 1.0:
             # dsize given explicitly: with fx/fy OpenCV maps by fx, not by the rounded size ratio.
             size = (max(1, round(roi.shape[1] * shrink)), max(1, round(roi.shape[0] * shrink)))
@@ -371,7 +373,7 @@ class EccAligner:
             if best is None or best[1] < self.robust_min_correlation:
                 return EccResult(False, h_init, 0.0, "occluded: no robust fit")
             h, rho, inlier_fraction = best
-        h_full = _translation(x0, y0) @ h
+        h_full = pixel_translation(x0, y0) @ h
         h_full /= h_full[2, 2]
         if not np.all(np.isfinite(h_full)):
             return EccResult(False, h_init, 0.0, "ECC diverged (non-finite homography)")

@@ -34,6 +34,8 @@ __all__ = [
     "homography_from_pose",
     "predict_homography",
     "check_homography",
+    "check_rigid_transform",
+    "skew",
     "pose_difference",
 ]
 
@@ -46,6 +48,31 @@ def check_homography(name: str, h: object) -> NDArray[np.float64]:
     if abs(np.linalg.det(a)) < 1e-12 * max(1.0, float(np.abs(a).max()) ** 3):
         raise ValueError(f"{name} is singular: {a.tolist()}")
     return a
+
+
+def check_rigid_transform(name: str, t: object, *, tol: float = 1e-6) -> NDArray[np.float64]:
+    """``t`` as a finite (4, 4) rigid transform: rotation block orthonormal with det +1 (to
+    ``tol``), last row (0, 0, 0, 1); raise ValueError naming ``name`` and what is wrong."""
+    a = np.asarray(t, dtype=float)
+    if a.shape != (4, 4):
+        raise ValueError(f"{name} must be a (4, 4) rigid transform; got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite; got {a.tolist()}")
+    r = a[:3, :3]
+    orth = float(np.abs(r.T @ r - np.eye(3)).max())
+    if orth > tol or np.linalg.det(r) < 0.0:
+        raise ValueError(
+            f"{name} must have a rotation block (orthonormal, det +1); got |R'R - I| = {orth:.2g}, "
+            f"det {np.linalg.det(r):.3f}"
+        )
+    if np.abs(a[3] - np.array([0.0, 0.0, 0.0, 1.0])).max() > tol:
+        raise ValueError(f"{name} must have (0, 0, 0, 1) as last row; got {a[3].tolist()}")
+    return a
+
+
+def skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
+    """(3, 3) cross-product matrix of a (3,) vector: ``skew(a) @ b == a x b``."""
+    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 @dataclass(frozen=True, eq=False)
@@ -139,8 +166,23 @@ def predict_homography(
         The camera's motion between the two frames: maps points of the previous camera frame into
         the current one, e.g. ``concat(camera_to_world_prev, world_to_camera_now)`` from the
         estimator's delay-compensated poses at the two capture times.
+
+    Raises
+    ------
+    ValueError
+        When either transform is not a finite rigid transform (`check_rigid_transform`), or the
+        object ends up behind or in the plane of the camera (no homography exists). A tracker in
+        flight uses `PlanarTracker.predict_homography`, which reports such a motion as no
+        prediction instead.
     """
-    return homography_from_pose(np.asarray(previous_camera_to_camera, dtype=float) @ object_to_camera, camera, template)
+    motion = check_rigid_transform("previous_camera_to_camera", previous_camera_to_camera)
+    o2c = motion @ check_rigid_transform("object_to_camera", object_to_camera)
+    if o2c[2, 3] <= 0.0:
+        raise ValueError(
+            f"predict_homography: after the motion the object centre is at depth {o2c[2, 3]:.3f} m, "
+            "expected in front of the camera (> 0)"
+        )
+    return homography_from_pose(o2c, camera, template)
 
 
 def project_object_corners(h_template_to_image: NDArray[np.float64], template: Template) -> NDArray[np.float64]:
@@ -168,10 +210,6 @@ def _closed_form_pose(h_template_to_image, template, camera):
 def _cross(a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     # np.cross is ~10x slower than this for 3-vectors (axis handling); it runs per frame.
     return np.array([a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]])
-
-
-def _skew(v: NDArray[np.float64]) -> NDArray[np.float64]:
-    return np.array([[0.0, -v[2], v[1]], [v[2], 0.0, -v[0]], [-v[1], v[0], 0.0]])
 
 
 def pose_covariance(
@@ -208,7 +246,7 @@ def pose_covariance(
     jac = np.zeros((n, 2, 6))
     for i in range(n):
         jac[i, :, :3] = d_proj[i] @ (-r_oc)
-        jac[i, :, 3:] = d_proj[i] @ (r_oc @ _skew(pts[i] - c))
+        jac[i, :, 3:] = d_proj[i] @ (r_oc @ skew(pts[i] - c))
     j = jac.reshape(2 * n, 6)
     info = j.T @ j
     cov = corner_sigma_px**2 * np.linalg.pinv(info)

@@ -12,6 +12,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.estimation.frames import concat, invert_transform
+from labdrone.perception.homography_pose import check_rigid_transform, skew
 
 __all__ = [
     "object_to_world_from_drone",
@@ -23,29 +24,22 @@ __all__ = [
 Mat4 = NDArray[np.float64]
 
 
-def _check4(name: str, t: object) -> Mat4:
-    a = np.asarray(t, dtype=float)
-    if a.shape != (4, 4) or not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} must be a finite (4, 4) rigid transform; got shape {a.shape}")
-    return a
-
-
 def object_to_world_from_drone(object_to_camera: Mat4, camera_to_body: Mat4, body_to_world: Mat4) -> Mat4:
     """``object_to_world`` of an object seen by a camera on a drone whose pose is known."""
-    o2c = _check4("object_to_camera", object_to_camera)
-    c2b = _check4("camera_to_body", camera_to_body)
-    b2w = _check4("body_to_world", body_to_world)
+    o2c = check_rigid_transform("object_to_camera", object_to_camera)
+    c2b = check_rigid_transform("camera_to_body", camera_to_body)
+    b2w = check_rigid_transform("body_to_world", body_to_world)
     return concat(concat(o2c, c2b), b2w)
 
 
 def camera_to_world_from_object(camera_to_object: Mat4, object_to_world: Mat4) -> Mat4:
     """``camera_to_world`` from the camera's pose relative to an object placed in the world."""
-    return concat(_check4("camera_to_object", camera_to_object), _check4("object_to_world", object_to_world))
+    return concat(check_rigid_transform("camera_to_object", camera_to_object), check_rigid_transform("object_to_world", object_to_world))
 
 
 def body_to_world_from_object(camera_to_object: Mat4, camera_to_body: Mat4, object_to_world: Mat4) -> Mat4:
     """``body_to_world`` of the drone from the homography pose and a known ``object_to_world``."""
-    body_to_camera = invert_transform(_check4("camera_to_body", camera_to_body))
+    body_to_camera = invert_transform(check_rigid_transform("camera_to_body", camera_to_body))
     return concat(body_to_camera, camera_to_world_from_object(camera_to_object, object_to_world))
 
 
@@ -68,12 +62,12 @@ def body_covariance_in_world(
     cov = np.asarray(covariance_object, dtype=float)
     if cov.shape != (6, 6) or not np.all(np.isfinite(cov)):
         raise ValueError(f"covariance_object must be a finite (6, 6) matrix; got shape {cov.shape}")
-    o2w = _check4("object_to_world", object_to_world)
+    o2w = check_rigid_transform("object_to_world", object_to_world)
     c2w = camera_to_world_from_object(camera_to_object, o2w)
-    b2c = invert_transform(_check4("camera_to_body", camera_to_body))
+    b2c = invert_transform(check_rigid_transform("camera_to_body", camera_to_body))
     r = o2w[:3, :3]
     b = c2w[:3, :3] @ b2c[:3, 3]  # body origin minus camera centre, world axes
-    skew_b = np.array([[0.0, -b[2], b[1]], [b[2], 0.0, -b[0]], [-b[1], b[0], 0.0]])
+    skew_b = skew(b)
     jac = np.zeros((6, 6))
     jac[:3, :3] = r
     jac[:3, 3:] = -skew_b @ r

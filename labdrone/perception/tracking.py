@@ -6,12 +6,25 @@ Per frame (`PlanarTracker.process`):
   drone's motion); the frame is *tracked* when ECC converges with enough correlation, the
   homography is a plausible rigid view, and the pose moved less than D = 30 cm and beta = 15 deg
   from the previous (or predicted) pose;
-- otherwise tracking is lost and recovery runs in the same frame: SIFT (ratio 0.8, RANSAC, at
-  least N = 8 inliers) first when the object is near, template matching on the image pyramid
-  (correlation above alpha = 0.8) first when it is far or its distance is unknown, the other
-  method second; a candidate is accepted after ECC refinement, with a verification correlation and the
-  plausibility checks (a false match rarely survives both);
+- when ECC does not converge or gives an implausible view, recovery runs in the same frame: SIFT
+  (ratio 0.8, RANSAC, at least N = 8 inliers) first when the object is near, template matching on
+  the image pyramid (correlation above alpha = 0.8) first when it is far or its distance is
+  unknown, the other method second; a candidate is accepted after ECC refinement, with a
+  verification correlation and the plausibility checks (a false match rarely survives both);
 - the frame is *detected* when recovery succeeds, *lost* when it does not.
+
+The jump test (D, beta) applies to every pose that follows a found frame, tracked or recovered:
+two consecutive estimates that far apart mean one of them is wrong, and which one cannot be told
+from this frame. Following Fig. 3.9, the frame is then *lost* (reason ``"ecc: jump 0.42 m / 3°"``
+or ``"template: jump ..."``), the track is dropped, and the next frame runs a fresh detection,
+whose pose is accepted without a prior. A consumer (the estimator) thus sees LOST then DETECTED
+around every discontinuity, never a silent jump.
+
+In flight `process` does not raise on the frame's data: an image of the wrong size, type or empty,
+a non-finite or singular predicted homography, a numerical failure inside OpenCV are faults of
+this frame, reported as a LOST result (or, for a bad prediction, by tracking from the previous
+homography instead) with ``fault`` naming it, and counted (`PlanarTracker.counts`). Only the
+construction of the tracker raises (programming or configuration errors).
 
 Homographies map template pixels to *ideal* (undistorted) pixels of the camera's K. When the camera
 has distortion the tracker undistorts each image first (remap tables computed once); for a camera
@@ -31,7 +44,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.perception.camera import CameraModel
-from labdrone.perception.detection import TemplateDetector
+from labdrone.perception.detection import TemplateDetector, usable_distance
 from labdrone.perception.ecc import EccAligner
 from labdrone.perception.homography_pose import (
     ObjectPose,
@@ -89,7 +102,14 @@ class TrackResult:
     elapsed_s : float
         Processing time of this frame (s), measured with the tracker's timer.
     reason : str
-        Why the frame was lost, or which failure preceded a recovery; empty when tracked.
+        Why the frame was lost, or which failure preceded a recovery; empty when tracked. A pose
+        jump reads ``"<method>: jump 0.42 m / 3°"``.
+    fault : str
+        The data fault met in this frame (bad image, unusable prediction, numerical failure),
+        empty when none (module docstring).
+    jumped : bool
+        The frame is LOST because its pose failed the jump test (D, beta of Fig. 3.9) against
+        the previous (or predicted) one; the next frame runs a fresh detection.
     """
 
     status: TrackStatus
@@ -101,6 +121,8 @@ class TrackResult:
     corners_px: NDArray[np.float64] | None = field(repr=False)
     elapsed_s: float
     reason: str = ""
+    fault: str = ""
+    jumped: bool = False
 
     @property
     def found(self) -> bool:
@@ -237,24 +259,43 @@ class PlanarTracker:
         self._h: NDArray[np.float64] | None = None
         self._pose: ObjectPose | None = None
         self._last_distance: float | None = None
+        self._pending_fault = ""
+        self._counts = dict.fromkeys(
+            ("frames", "tracked", "detected", "lost", "jumps", "bad_image", "bad_prediction", "numerical"), 0)
 
     # ------------------------------------------------------------------ state
     @property
     def tracking(self) -> bool:
-        """True while the previous frame found the object."""
+        """True while the tracker holds a homography to start ECC from: the last found frame (a
+        frame rejected for bad data keeps it; a loss or a jump drops it)."""
         return self._h is not None
 
     @property
     def last_homography(self) -> NDArray[np.float64] | None:
         return None if self._h is None else self._h.copy()
 
+    @property
+    def counts(self) -> dict[str, int]:
+        """Frames and outcomes since construction (a copy): ``frames``, ``tracked``, ``detected``,
+        ``lost``, ``jumps`` (lost by the jump test), and the data faults ``bad_image``,
+        ``bad_prediction``, ``numerical`` (module docstring)."""
+        return dict(self._counts)
+
     def predict_homography(self, previous_camera_to_camera: NDArray[np.float64]) -> NDArray[np.float64] | None:
         """The homography to pass as ``predicted_homography`` after the camera moved by
         ``previous_camera_to_camera`` (4x4, previous camera frame -> current one) since the last
-        found frame; None when the object is not being tracked."""
+        found frame; None when the object is not being tracked, or when the motion is not a finite
+        rigid transform (a fault: counted as ``bad_prediction`` and named in the next result's
+        ``fault``; the next frame then tracks from the previous homography)."""
         if self._pose is None:
             return None
-        return predict_homography(self._pose.object_to_camera, previous_camera_to_camera, self.model, self.template)
+        try:
+            h = predict_homography(self._pose.object_to_camera, previous_camera_to_camera, self.model, self.template)
+            return check_homography("predicted homography", h)
+        except (ValueError, np.linalg.LinAlgError) as exc:
+            self._counts["bad_prediction"] += 1
+            self._pending_fault = f"prediction: {exc}"
+            return None
 
     def reset(self) -> None:
         """Forget the object (next frame runs a full detection)."""
@@ -263,16 +304,30 @@ class PlanarTracker:
         self._last_distance = None
 
     # ------------------------------------------------------------------ helpers
-    def _prepare(self, image: NDArray[np.uint8]) -> NDArray[np.uint8]:
-        gray = to_gray(image, name="PlanarTracker.process image")
+    def _prepare(self, image: object) -> tuple[NDArray[np.uint8] | None, str]:
+        """(ideal-pixel grayscale image, "") or (None, what is wrong with the frame)."""
+        try:
+            gray = to_gray(image, name="image")
+        except (ValueError, TypeError) as exc:
+            return None, str(exc)
         if gray.shape != (self.camera.height, self.camera.width):
-            raise ValueError(
-                f"PlanarTracker({self.template.name}): image is {gray.shape[1]}x{gray.shape[0]}, expected "
-                f"{self.camera.width}x{self.camera.height} for camera {self.camera.name!r}"
+            return None, (
+                f"image is {gray.shape[1]}x{gray.shape[0]}, expected {self.camera.width}x{self.camera.height} "
+                f"for camera {self.camera.name!r}"
             )
         if self._maps is not None:
             gray = cv2.remap(gray, self._maps[0], self._maps[1], cv2.INTER_LINEAR)
-        return gray
+        return gray, ""
+
+    def _jump(self, pose: ObjectPose, ref_pose: ObjectPose | None) -> str:
+        """The jump test of Fig. 3.9: "" when ``pose`` is within D and beta of ``ref_pose`` (or
+        there is no reference), else ``"jump 0.42 m / 3°"``."""
+        if ref_pose is None:
+            return ""
+        dt, da = pose_difference(pose.camera_to_object, ref_pose.camera_to_object)
+        if dt > self.params.jump_distance_m or da > math.radians(self.params.jump_angle_deg):
+            return f"jump {dt:.2f} m / {math.degrees(da):.0f}°"
+        return ""
 
     def _verify(self, gray: NDArray[np.uint8], h_init: NDArray[np.float64], min_corr: float, *,
                 robust: bool = False) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, float, str]:
@@ -304,8 +359,18 @@ class PlanarTracker:
         return res.homography, pose, res.correlation, corr, ""
 
     def _result(self, status: TrackStatus, method: TrackMethod, score: float, corr: float,
-                h: NDArray[np.float64] | None, pose: ObjectPose | None, t0: float, reason: str) -> TrackResult:
-        if h is not None and pose is not None:
+                h: NDArray[np.float64] | None, pose: ObjectPose | None, t0: float, reason: str, *,
+                fault: str = "", jumped: bool = False, keep_track: bool = False) -> TrackResult:
+        """The frame's result; updates the track (kept as it was with ``keep_track``: a frame
+        rejected for bad data) and the counts."""
+        self._counts[status.value] += 1
+        self._counts["jumps"] += int(jumped)
+        if self._pending_fault:
+            fault = "; ".join(f for f in (self._pending_fault, fault) if f)
+            self._pending_fault = ""
+        if keep_track:
+            corners = None
+        elif h is not None and pose is not None:
             self._h, self._pose, self._last_distance = h, pose, pose.distance
             corners = project_object_corners(h, self.template)
             if self.undistort:
@@ -314,7 +379,8 @@ class PlanarTracker:
             self._h = None
             self._pose = None
             corners = None
-        return TrackResult(status, method, float(score), float(corr), h, pose, corners, self._timer() - t0, reason)
+        return TrackResult(status, method, float(score), float(corr), h, pose, corners, self._timer() - t0, reason,
+                           fault, jumped)
 
     def _try_template(self, gray, predicted_distance):
         """(h, pose, score, correlation, reason) of the best verified template candidate."""
@@ -364,32 +430,60 @@ class PlanarTracker:
         Parameters
         ----------
         image : ndarray (H, W) or (H, W, 3) uint8
-            The camera image as captured (distorted if the camera is).
+            The camera image as captured (distorted if the camera is). Anything else (wrong size,
+            type, empty) gives a LOST result with ``fault`` set; the track is kept for the next
+            frame.
         predicted_homography : ndarray (3, 3), optional
             Template px -> ideal px expected in this frame (the previous one moved by the drone's
             motion); used as ECC's start and as the reference of the jump test.
         predicted_distance : float, optional
             Expected camera-object distance (m): narrows the template search and chooses
-            SIFT (near) or template matching (far) for recovery.
+            SIFT (near) or template matching (far) for recovery. Ignored unless finite and
+            positive.
         """
         t0 = self._timer()
-        gray = self._prepare(image)
+        self._counts["frames"] += 1
+        gray, why = self._prepare(image)
+        if gray is None:
+            self._counts["bad_image"] += 1
+            return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0, f"bad image: {why}",
+                                fault=f"image: {why}", keep_track=True)
+        fault = ""
+        if predicted_homography is not None and self._h is not None:
+            try:
+                predicted_homography = check_homography("predicted_homography", predicted_homography)
+            except ValueError as exc:
+                self._counts["bad_prediction"] += 1
+                fault = f"prediction ignored: {exc}"
+                predicted_homography = None
+        try:
+            return self._track_or_recover(gray, predicted_homography, usable_distance(predicted_distance), t0, fault)
+        except (cv2.error, np.linalg.LinAlgError) as exc:
+            # OpenCV or LAPACK failing on this frame's numbers: a fault of the frame, not of the flight
+            self._counts["numerical"] += 1
+            text = str(exc).strip().splitlines()
+            msg = f"{type(exc).__name__}: {text[-1] if text else ''}"
+            return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0, f"numerical failure ({msg})",
+                                fault="; ".join(f for f in (fault, f"numerical: {msg}") if f))
+
+    def _track_or_recover(self, gray: NDArray[np.uint8], predicted_homography: NDArray[np.float64] | None,
+                          predicted_distance: float | None, t0: float, fault: str) -> TrackResult:
+        """Fig. 3.9 on a prepared image (see `process`)."""
         p = self.params
         lost_reason = ""
+        ref_pose = None
         if self._h is not None:
-            h_start = self._h if predicted_homography is None else check_homography("predicted_homography",
-                                                                                    predicted_homography)
+            h_start = self._h if predicted_homography is None else predicted_homography
             ref_pose = self._pose
             if predicted_homography is not None:
                 ref_pose = pose_from_homography(h_start, self.template, self.model, refine=False)
             h, pose, rho, corr, why = self._verify(gray, h_start, p.min_track_correlation, robust=True)
-            if h is not None and ref_pose is not None:
-                dt, da = pose_difference(pose.camera_to_object, ref_pose.camera_to_object)
-                if dt > p.jump_distance_m or da > math.radians(p.jump_angle_deg):
-                    why = f"pose jumped {100 * dt:.0f} cm / {math.degrees(da):.0f} deg"
-                    h = None
             if h is not None:
-                return self._result(TrackStatus.TRACKED, TrackMethod.ECC, rho, corr, h, pose, t0, "")
+                jump = self._jump(pose, ref_pose)
+                if jump:  # Fig. 3.9: tracking lost; a fresh detection on the next frame
+                    return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0, f"ecc: {jump}",
+                                        fault=fault, jumped=True)
+                return self._result(TrackStatus.TRACKED, TrackMethod.ECC, rho, corr, h, pose, t0, "", fault=fault)
             lost_reason = f"ecc: {why}"
         # Detection / recovery.
         hint = predicted_distance if predicted_distance is not None else self._last_distance
@@ -410,6 +504,13 @@ class PlanarTracker:
             else:
                 h, pose, score, corr, why = self._try_template(gray, predicted_distance)
             if h is not None:
-                return self._result(TrackStatus.DETECTED, method, score, corr, h, pose, t0, "; ".join(reasons))
+                # a recovery right after a found frame is a consecutive estimate too
+                jump = self._jump(pose, ref_pose)
+                if jump:
+                    return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0,
+                                        "; ".join(reasons + [f"{method.value}: {jump}"]), fault=fault, jumped=True)
+                return self._result(TrackStatus.DETECTED, method, score, corr, h, pose, t0, "; ".join(reasons),
+                                    fault=fault)
             reasons.append(why)
-        return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0, "; ".join(reasons))
+        return self._result(TrackStatus.LOST, TrackMethod.NONE, 0.0, 0.0, None, None, t0, "; ".join(reasons),
+                            fault=fault)

@@ -2,11 +2,15 @@
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from types import SimpleNamespace
+
 import numpy as np
 import pytest
 
 from labdrone.lab import load_lab, default_lab_path
-from labdrone.perception.camera import CameraModel
+from labdrone.perception.camera import CameraModel, check_finite, check_positive
 
 
 def test_front_default_is_the_ardrone2_calibration():
@@ -54,3 +58,31 @@ def test_invalid_intrinsics_are_refused_with_the_field_named():
         CameraModel(640, 360, 500.0, 500.0, 320.0, 180.0, np.zeros(4))
     with pytest.raises(ValueError, match="z > 0"):
         CameraModel.ardrone2_front().project([0.0, 0.0, -1.0])
+
+
+def test_from_config_decides_distortion_per_camera():
+    """images_are_pinhole: False keeps the calibration, True drops it, None follows each camera's render_distortion."""
+    lab = load_lab(default_lab_path())
+    front = dataclasses.replace(lab.front_camera, render_distortion=True)
+    bottom = dataclasses.replace(lab.bottom_camera, distortion=(0.1, -0.05, 0.0, 0.0, 0.0), render_distortion=False)
+    np.testing.assert_allclose(CameraModel.from_config(front).distortion, front.dist_coeffs)  # default: real camera
+    assert not CameraModel.from_config(front, images_are_pinhole=True).has_distortion
+    np.testing.assert_allclose(CameraModel.from_config(front, images_are_pinhole=None).distortion, front.dist_coeffs)
+    assert not CameraModel.from_config(bottom, images_are_pinhole=None).has_distortion
+    np.testing.assert_allclose(CameraModel.from_config(bottom, images_are_pinhole=False).distortion, bottom.dist_coeffs)
+    with pytest.raises(ValueError, match="render_distortion"):
+        CameraModel.from_config(SimpleNamespace(width=4, height=4, fx=1, fy=1, cx=2, cy=2), images_are_pinhole=None)
+
+
+def test_finite_and_positive_checks_name_the_value():
+    """check_finite / check_positive convert, and refuse NaN, inf, non-numbers and (positive) zero with the name."""
+    assert check_finite("a", "1.5") == 1.5 and check_positive("b", 2) == 2.0
+    for bad in (math.nan, math.inf, "x", None):
+        with pytest.raises(ValueError, match="^a must be a finite number"):
+            check_finite("a", bad)
+    with pytest.raises(ValueError, match="^b must be a finite positive"):
+        check_positive("b", 0.0)
+    with pytest.raises(ValueError, match="CameraModel.cx"):
+        CameraModel(640, 360, 500.0, 500.0, math.nan, 180.0)
+    with pytest.raises(ValueError, match="CameraModel.width"):
+        CameraModel(640.5, 360, 500.0, 500.0, 320.0, 180.0)

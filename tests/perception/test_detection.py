@@ -2,9 +2,11 @@
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
-from labdrone.perception.detection import TemplateDetector
+from labdrone.perception.detection import TemplateDetector, usable_distance
 from labdrone.perception.homography_pose import project_object_corners
 
 
@@ -63,3 +65,12 @@ def test_no_detection_on_frames_without_the_object(panel, camera, synth):
     det = TemplateDetector(panel, camera)
     false = sum(det.detect(synth.draw_background(np.random.default_rng(900 + k))).detected for k in range(20))
     assert false <= 2  # raw template matching; the tracker's verification brings this to 0 (test_tracking)
+
+
+def test_predicted_distance_that_is_not_finite_and_positive_is_ignored(panel, camera):
+    """inf, NaN, 0, -1 give the full coarse ladder (an infinite distance used to narrow it to the far end)."""
+    det = TemplateDetector(panel, camera)
+    full = det.coarse_scales(None)
+    for d in (math.inf, math.nan, 0.0, -1.0):
+        np.testing.assert_array_equal(det.coarse_scales(d), full)
+    assert usable_distance(math.inf) is None and usable_distance("1.5") == 1.5 and usable_distance(2) == 2.0

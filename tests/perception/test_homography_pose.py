@@ -6,14 +6,18 @@ import math
 
 import cv2
 import numpy as np
+import pytest
 
 from labdrone.estimation.frames import invert_transform, make_transform, quaternion_to_matrix, rotation_angle
+from labdrone.perception.ecc import pixel_translation
 from labdrone.perception.homography_pose import (
+    check_rigid_transform,
     homography_from_pose,
     pose_covariance,
     pose_from_homography,
     project_object_corners,
     rotation_from_homography,
+    skew,
 )
 
 
@@ -88,3 +92,23 @@ def test_covariance_matches_monte_carlo_of_corner_noise(panel, camera):
     w_s, v_s = np.linalg.eigh(sample)
     w_p, v_p = np.linalg.eigh(predicted)
     assert abs(float(v_s[:, -1] @ v_p[:, -1])) > 0.95
+
+
+def test_skew_is_the_cross_product_and_pixel_translation_shifts():
+    """skew(a) @ b == a x b for random vectors; pixel_translation maps (u, v) to (u + dx, v + dy)."""
+    rng = np.random.default_rng(3)
+    for _ in range(5):
+        a, b = rng.normal(size=3), rng.normal(size=3)
+        np.testing.assert_allclose(skew(a) @ b, np.cross(a, b), atol=1e-12)
+    np.testing.assert_allclose(pixel_translation(3.0, -2.0) @ [10.0, 20.0, 1.0], [13.0, 18.0, 1.0])
+
+
+def test_check_rigid_transform_refuses_what_is_not_a_pose():
+    """A reflection, a scaled rotation, a wrong last row or NaN are refused with what is wrong."""
+    good = np.eye(4)
+    good[:3, 3] = [1.0, 2.0, 3.0]
+    np.testing.assert_array_equal(check_rigid_transform("t", good), good)
+    for bad, match in ((np.diag([1.0, 1.0, -1.0, 1.0]), "det"), (np.diag([1.1, 1.0, 1.0, 1.0]), "R'R"),
+                       (np.vstack([good[:3], [0.0, 0.0, 1.0, 1.0]]), "last row"), (np.full((4, 4), np.nan), "finite")):
+        with pytest.raises(ValueError, match=match):
+            check_rigid_transform("t", bad)

@@ -3,12 +3,19 @@
 from __future__ import annotations
 
 import math
+import re
 
+import cv2
 import numpy as np
 import pytest
 
 from labdrone.estimation.frames import invert_transform
-from labdrone.perception.homography_pose import homography_from_pose, pose_difference, pose_from_homography
+from labdrone.perception.homography_pose import (
+    homography_from_pose,
+    pose_difference,
+    pose_from_homography,
+    predict_homography,
+)
 from labdrone.perception.tracking import PlanarTracker, TrackMethod, TrackStatus
 
 
@@ -62,17 +69,35 @@ def test_loss_when_the_object_leaves_and_redetection_when_it_returns(panel, came
     assert statuses[-1] is TrackStatus.TRACKED
 
 
-def test_pose_jump_declares_loss_and_recovers_in_the_same_frame(panel, camera, background, synth):
-    """A 40 cm jump in depth between frames: the ECC pose is rejected (D = 30 cm) and recovery detects."""
+def test_pose_jump_is_reported_lost_then_redetected_on_the_next_frame(panel, camera, background, synth):
+    """A 40 cm jump in depth: that frame is LOST with "ecc: jump 0.40 m / ..°" (D = 30 cm), the next DETECTED."""
     rng = np.random.default_rng(8)
     tracker = PlanarTracker(panel, camera)
     for d in (1.5, 1.5, 1.5):
         tracker.process(_noisy(synth.render(panel, camera, synth.view_pose(d), background)[0], rng))
     pose = synth.view_pose(1.1)
     r = tracker.process(_noisy(synth.render(panel, camera, pose, background)[0], rng))
-    assert r.status is TrackStatus.DETECTED, r.reason
-    assert r.reason.startswith("ecc:")
+    assert r.status is TrackStatus.LOST and r.jumped and r.pose is None, r.reason
+    assert re.fullmatch(r"ecc: jump 0\.(39|40|41) m / \d+°", r.reason), r.reason
+    assert not tracker.tracking and tracker.counts["jumps"] == 1
+    r = tracker.process(_noisy(synth.render(panel, camera, pose, background)[0], rng))
+    assert r.status is TrackStatus.DETECTED and not r.jumped, r.reason
     assert _error(r, pose)[0] < 0.03
+
+
+def test_recovery_after_an_ecc_failure_is_jump_tested_too(panel, camera, background, synth):
+    """ECC loses a 40 cm sideways jump; SIFT finds the panel, but 40 cm > D: LOST (jump), then DETECTED."""
+    rng = np.random.default_rng(10)
+    tracker = PlanarTracker(panel, camera)
+    tracker.process(_noisy(synth.render(panel, camera, synth.view_pose(1.0, offset=(-0.1, 0.0)), background)[0], rng))
+    pose = synth.view_pose(1.0, offset=(0.3, 0.0))
+    image = synth.render(panel, camera, pose, background)[0]
+    r = tracker.process(_noisy(image, rng))
+    assert r.status is TrackStatus.LOST and r.jumped, r.reason
+    assert r.reason.startswith("ecc:") and re.search(r"(sift|template): jump 0\.(39|40|41) m / [01]°$", r.reason), r.reason
+    r = tracker.process(_noisy(image, rng))
+    assert r.status is TrackStatus.DETECTED, r.reason
+    assert _error(r, pose)[0] < 0.02
 
 
 def test_prediction_keeps_tracking_through_a_fast_motion(panel, camera, background, synth):
@@ -96,10 +121,11 @@ def tracker_pose(tracker):
 
 
 def test_sift_recovers_near_after_a_loss(panel, camera, background, synth):
-    """Tracking at 0.6 m, then a 35 deg roll breaks ECC: recovery near uses SIFT."""
+    """Tracking at 0.6 m, a frame without the panel (LOST), then the panel rolled 35 deg: recovery near uses SIFT."""
     rng = np.random.default_rng(10)
     tracker = PlanarTracker(panel, camera)
     tracker.process(_noisy(synth.render(panel, camera, synth.view_pose(0.6), background)[0], rng))
+    assert tracker.process(_noisy(background, rng)).status is TrackStatus.LOST
     pose = synth.view_pose(0.6, roll_deg=35.0)
     r = tracker.process(_noisy(synth.render(panel, camera, pose, background)[0], rng))
     assert (r.status, r.method) == (TrackStatus.DETECTED, TrackMethod.SIFT), r.reason
@@ -115,7 +141,76 @@ def test_no_false_detection_on_clutter(panel, camera, synth):
     assert all(r.reason for r in results)
 
 
-def test_wrong_image_size_is_refused(panel, camera):
-    """An image that is not the camera's size raises ValueError naming both sizes."""
-    with pytest.raises(ValueError, match="320x240.*640x360"):
-        PlanarTracker(panel, camera).process(np.zeros((240, 320), np.uint8))
+def _tracking(panel, camera, background, synth, rng):
+    """A tracker locked on the panel at 1 m, and that frame's image."""
+    tracker = PlanarTracker(panel, camera)
+    image = _noisy(synth.render(panel, camera, synth.view_pose(1.0), background)[0], rng)
+    assert tracker.process(image).found
+    return tracker, image
+
+
+def test_bad_frames_are_lost_with_a_fault_and_keep_the_track(panel, camera, background, synth):
+    """Wrong size, empty, float, None images: LOST with the fault named and counted, never an exception;
+    the track survives them (the next good frame is TRACKED)."""
+    tracker, image = _tracking(panel, camera, background, synth, np.random.default_rng(12))
+    bad = [np.zeros((240, 320), np.uint8), np.zeros((0, 0), np.uint8), image.astype(np.float32), None]
+    results = [tracker.process(b) for b in bad]
+    assert all(r.status is TrackStatus.LOST and r.pose is None for r in results)
+    assert all(r.fault.startswith("image:") and r.reason.startswith("bad image:") for r in results)
+    assert "320x240" in results[0].fault and "640x360" in results[0].fault
+    assert "float32" in results[2].fault
+    assert tracker.counts["bad_image"] == 4 and tracker.counts["lost"] == 4
+    r = tracker.process(image)
+    assert (r.status, r.fault) == (TrackStatus.TRACKED, "")
+
+
+def test_bad_predicted_homography_is_ignored_and_counted(panel, camera, background, synth):
+    """A NaN or singular predicted homography: tracking continues from the last homography, fault named."""
+    tracker, image = _tracking(panel, camera, background, synth, np.random.default_rng(13))
+    nan = np.full((3, 3), np.nan)
+    singular = np.array([[1.0, 2.0, 3.0], [2.0, 4.0, 6.0], [0.0, 0.0, 1.0]])
+    for h in (nan, singular, np.eye(2)):
+        r = tracker.process(image, predicted_homography=h)
+        assert r.status is TrackStatus.TRACKED and r.fault.startswith("prediction ignored:"), (r.reason, r.fault)
+    assert tracker.counts["bad_prediction"] == 3
+
+
+def test_predict_homography_validates_the_motion(panel, camera, background, synth):
+    """predict_homography raises on a NaN, non-rigid or misshaped motion; the tracker's returns None and counts."""
+    tracker, image = _tracking(panel, camera, background, synth, np.random.default_rng(14))
+    o2c = synth.view_pose(1.0)
+    for motion, what in ((np.full((4, 4), np.nan), "finite"), (2.0 * np.eye(4), "rotation"), (np.eye(3), "shape")):
+        with pytest.raises(ValueError, match=what):
+            predict_homography(o2c, motion, camera, panel)
+    behind = np.eye(4)
+    behind[2, 3] = -2.0  # the camera moved 2 m forward, past the object
+    with pytest.raises(ValueError, match="depth"):
+        predict_homography(o2c, behind, camera, panel)
+    assert tracker.predict_homography(np.full((4, 4), np.nan)) is None
+    assert tracker.counts["bad_prediction"] == 1
+    r = tracker.process(image)
+    assert r.status is TrackStatus.TRACKED and r.fault.startswith("prediction:")
+
+
+def test_numerical_failure_inside_opencv_is_a_lost_frame(panel, camera, background, synth, monkeypatch):
+    """A cv2.error raised while processing a frame gives LOST with a 'numerical' fault, not an exception."""
+    tracker, image = _tracking(panel, camera, background, synth, np.random.default_rng(15))
+
+    def failing_align(*args, **kwargs):
+        raise cv2.error("OpenCV(5.1) error: (-7:Iterations do not converge)")
+
+    monkeypatch.setattr(tracker.ecc, "align", failing_align)
+    r = tracker.process(image)
+    assert r.status is TrackStatus.LOST and r.fault.startswith("numerical: error:"), r.fault
+    assert tracker.counts["numerical"] == 1
+
+
+def test_non_finite_predicted_distance_is_ignored(panel, camera, background, synth):
+    """predicted_distance = inf, NaN, 0 or -1 does not narrow the search: the panel at 1.3 m is still detected."""
+    rng = np.random.default_rng(16)
+    pose = synth.view_pose(1.3)
+    image = _noisy(synth.render(panel, camera, pose, background)[0], rng)
+    for d in (math.inf, math.nan, 0.0, -1.0):
+        r = PlanarTracker(panel, camera).process(image, predicted_distance=d)
+        assert r.status is TrackStatus.DETECTED, (d, r.reason)
+        assert _error(r, pose)[0] < 0.03
