@@ -16,10 +16,18 @@ __all__ = ["Clock", "SimClock", "WallClock"]
 
 @runtime_checkable
 class Clock(Protocol):
-    """Source of the executive's time (s)."""
+    """Source of the executive's time (s): what the runner and every behaviour use.
+
+    Behaviours only read `now`; the runner also waits for each tick slot with `sleep_until`.
+    """
 
     def now(self) -> float:
         """Current time (s); never decreases."""
+        ...
+
+    def sleep_until(self, t: float) -> None:
+        """Return once ``now() >= t`` (s): a simulated clock jumps there, a wall clock sleeps;
+        at once when ``t`` has already passed."""
         ...
 
 
@@ -47,8 +55,12 @@ class SimClock:
         self._t = float(t)
 
     def sleep_until(self, t: float) -> None:
-        """Jump to ``t``: simulated waits take no wall time."""
-        self.advance_to(t)
+        """Jump to ``t``: simulated waits take no wall time; a time already passed is a no-op
+        (as for `WallClock`), not an error."""
+        if not math.isfinite(t):
+            raise ValueError(f"SimClock.sleep_until: time must be finite; got {t!r}")
+        if t > self._t:
+            self.advance_to(t)
 
 
 class WallClock:

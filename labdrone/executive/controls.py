@@ -12,6 +12,10 @@ the classes here are the ones that need their own tick (docs/bt_mapping.md has t
 - `Switch` (BT.CPP ``Switch2``..``Switch6``): the child whose ``case_i`` equals ``variable``,
   else the last (default) child.
 
+A port that cannot be read while ticking (a ``case_i`` or count bound to an entry never
+written, a wrong type) makes the node FAILURE with the reason as feedback, halting its running
+children (`labdrone.behaviours.base.fail_on_port_error`), as it does a leaf.
+
 Each follows the py_trees composite contract: ``tick()`` is a generator yielding every ticked
 node and finally itself; ``stop(INVALID)`` halts running children (``Composite.stop``).
 """
@@ -24,6 +28,7 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
+from labdrone.behaviours.base import fail_on_port_error
 from labdrone.behaviours.ports import PortError, PortValues
 
 __all__ = ["SequenceWithMemory", "ParallelCounts", "ParallelAll", "IfThenElse", "WhileDoElse", "Switch",
@@ -125,6 +130,7 @@ class _Counted(py_trees.composites.Composite):
         super().stop(new_status)
 
 
+@fail_on_port_error
 class ParallelCounts(_Counted):
     """BT.CPP ``Parallel``: SUCCESS once ``success_count`` children succeeded, FAILURE once
     ``failure_count`` failed or success became impossible; finished children are not re-ticked.
@@ -142,11 +148,11 @@ class ParallelCounts(_Counted):
         n = len(self.children)
         if self.status != Status.RUNNING:
             self._start()
+            success_count = self.ports.get("success_count")  # a PortError: fail_on_port_error
+            failure_count = self.ports.get("failure_count")
             try:
-                self.success_threshold = resolve_threshold(self.ports.get("success_count"), n,
-                                                           what="success_count")
-                self.failure_threshold = resolve_threshold(self.ports.get("failure_count"), n,
-                                                           what="failure_count")
+                self.success_threshold = resolve_threshold(success_count, n, what="success_count")
+                self.failure_threshold = resolve_threshold(failure_count, n, what="failure_count")
             except ValueError as exc:
                 self.feedback_message = str(exc)
                 self._finish(Status.FAILURE)
@@ -172,6 +178,7 @@ class ParallelCounts(_Counted):
         yield self
 
 
+@fail_on_port_error
 class ParallelAll(_Counted):
     """BT.CPP ``ParallelAll``: every child runs to completion; FAILURE if at least
     ``max_failures`` of them failed (default 1; negative counts from the end), else SUCCESS."""
@@ -180,9 +187,9 @@ class ParallelAll(_Counted):
         n = len(self.children)
         if self.status != Status.RUNNING:
             self._start()
+            max_failures = self.ports.get("max_failures")  # a PortError: fail_on_port_error
             try:
-                self.failure_threshold = resolve_threshold(self.ports.get("max_failures"), n,
-                                                           what="max_failures")
+                self.failure_threshold = resolve_threshold(max_failures, n, what="max_failures")
             except ValueError as exc:
                 self.feedback_message = str(exc)
                 self._finish(Status.FAILURE)
@@ -289,6 +296,7 @@ def switch_values_equal(variable: object, case: object) -> bool:
         return False
 
 
+@fail_on_port_error
 class Switch(py_trees.composites.Composite):
     """BT.CPP ``SwitchN``: tick the child of the first ``case_i`` equal to ``variable`` (the last
     child when none matches or the entry is unset); a running child of another case is halted."""

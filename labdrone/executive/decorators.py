@@ -6,8 +6,8 @@ classes here read their ports when they start and take the executive's clock ins
 ``time.monotonic`` (py_trees' own Timeout reads the wall clock, which a simulated mission
 cannot use):
 
-- `Repeat` (``num_cycles``, -1 = forever) and `Retry` (``num_attempts``, -1 = forever): one
-  child run per tick (BT.CPP loops within one tick when the child finishes at once; a
+- `Repeat` (``num_cycles``, -1 = forever) and `Retry` (``num_attempts``, -1 = forever), both
+  a `_Counting` decorator (one counts successes, the other failures): one child run per tick (BT.CPP loops within one tick when the child finishes at once; a
   non-blocking tick loop should not, so this is an intended difference);
 - `Timeout` (``msec``): FAILURE, halting the child, once the time has passed;
 - `Delay` (``delay_msec``): RUNNING for that long, then the child's own status;
@@ -16,6 +16,9 @@ cannot use):
 - `Precondition` (``if``, ``else``): ticks the child while the script is true when it starts;
   not re-checked while the child runs (as BT.CPP 4);
 - `SubTree`: marks a SubTree instance in the py_trees tree (its child has its own blackboard).
+
+A port that cannot be read while ticking (an entry never written, a wrong type) makes the node
+FAILURE with the reason as feedback (`fail_on_port_error`), as it does a leaf.
 """
 
 from __future__ import annotations
@@ -27,7 +30,7 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.base import SupportsNow
+from labdrone.behaviours.base import SupportsNow, fail_on_port_error
 from labdrone.behaviours.blackboard import Blackboard
 from labdrone.behaviours.ports import PortValues
 
@@ -36,80 +39,126 @@ from .script import ScriptError, compile_script
 __all__ = ["Repeat", "Retry", "Timeout", "Delay", "RunOnce", "Precondition", "SubTree"]
 
 
-class Repeat(py_trees.decorators.Decorator):
+class _Counting(py_trees.decorators.Decorator):
+    """One child run per tick, counting the runs that ended in ``COUNTED``.
+
+    The node finishes with ``COUNTED`` once ``LIMIT_PORT`` runs have ended so (-1: never), and
+    with the other status as soon as a run ends in it; a limit of 0 finishes at once with
+    ``ZERO_STATUS`` without ticking the child (as BT.CPP). `Repeat` counts successes, `Retry`
+    failures; the subclasses give the port, the statuses and the wording.
+    """
+
+    LIMIT_PORT: typing.ClassVar[str] = ""
+    COUNTED: typing.ClassVar[Status] = Status.SUCCESS
+    ZERO_STATUS: typing.ClassVar[Status] = Status.SUCCESS
+
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
+        super().__init__(name=name, child=child)
+        self.ports = ports
+        self.limit = 0
+        self.count = 0
+
+    def initialise(self) -> None:
+        self.limit = self.ports.get(self.LIMIT_PORT)
+        self.count = 0
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        if self.status != Status.RUNNING and self.ports.get(self.LIMIT_PORT) == 0:
+            self.feedback_message = self._zero_message()  # BT.CPP does not tick the child
+            self.stop(self.ZERO_STATUS)
+            yield self
+            return
+        yield from super().tick()
+
+    def update(self) -> Status:
+        status = self.decorated.status
+        if status in (Status.SUCCESS, Status.FAILURE) and status != self.COUNTED:
+            self.feedback_message = self._other_message()
+            return status
+        if status == self.COUNTED:
+            self.count += 1
+            if 0 <= self.limit <= self.count:
+                self.feedback_message = self._done_message()
+                return self.COUNTED
+        self.feedback_message = self._progress_message()
+        return Status.RUNNING
+
+    def _zero_message(self) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _other_message(self) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _done_message(self) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+    def _progress_message(self) -> str:  # pragma: no cover - overridden
+        raise NotImplementedError
+
+
+@fail_on_port_error
+class Repeat(_Counting):
     """SUCCESS after the child succeeded ``num_cycles`` times (RUNNING in between; -1: never);
     FAILURE as soon as the child fails."""
 
-    def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
-        super().__init__(name=name, child=child)
-        self.ports = ports
-        self.num_cycles = 0
-        self.successes = 0
+    LIMIT_PORT = "num_cycles"
+    COUNTED = Status.SUCCESS
+    ZERO_STATUS = Status.SUCCESS
 
-    def initialise(self) -> None:
-        self.num_cycles = self.ports.get("num_cycles")
-        self.successes = 0
+    @property
+    def num_cycles(self) -> int:
+        return self.limit
 
-    def tick(self) -> typing.Iterator[Behaviour]:
-        if self.status != Status.RUNNING and self.ports.get("num_cycles") == 0:
-            self.feedback_message = "num_cycles=0: nothing to repeat"  # BT.CPP does not tick the child
-            self.stop(Status.SUCCESS)
-            yield self
-            return
-        yield from super().tick()
+    @property
+    def successes(self) -> int:
+        return self.count
 
-    def update(self) -> Status:
-        status = self.decorated.status
-        if status == Status.FAILURE:
-            self.feedback_message = f"child failed after {self.successes} successful cycles"
-            return Status.FAILURE
-        if status == Status.SUCCESS:
-            self.successes += 1
-            if 0 <= self.num_cycles <= self.successes:
-                self.feedback_message = f"{self.successes} cycles done"
-                return Status.SUCCESS
-        total = "forever" if self.num_cycles < 0 else str(self.num_cycles)
-        self.feedback_message = f"cycle {self.successes + 1} of {total}"
-        return Status.RUNNING
+    def _zero_message(self) -> str:
+        return "num_cycles=0: nothing to repeat"
+
+    def _other_message(self) -> str:
+        return f"child failed after {self.count} successful cycles"
+
+    def _done_message(self) -> str:
+        return f"{self.count} cycles done"
+
+    def _progress_message(self) -> str:
+        total = "forever" if self.limit < 0 else str(self.limit)
+        return f"cycle {self.count + 1} of {total}"
 
 
-class Retry(py_trees.decorators.Decorator):
+@fail_on_port_error
+class Retry(_Counting):
     """BT.CPP ``RetryUntilSuccessful``: SUCCESS when the child succeeds; a failed child is run
     again (next tick) until ``num_attempts`` runs have failed (-1: forever), then FAILURE."""
 
-    def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
-        super().__init__(name=name, child=child)
-        self.ports = ports
-        self.num_attempts = 0
-        self.failures = 0
+    LIMIT_PORT = "num_attempts"
+    COUNTED = Status.FAILURE
+    ZERO_STATUS = Status.FAILURE
 
-    def initialise(self) -> None:
-        self.num_attempts = self.ports.get("num_attempts")
-        self.failures = 0
+    @property
+    def num_attempts(self) -> int:
+        return self.limit
 
-    def tick(self) -> typing.Iterator[Behaviour]:
-        if self.status != Status.RUNNING and self.ports.get("num_attempts") == 0:
-            self.feedback_message = "num_attempts=0: no attempt allowed"  # BT.CPP does not tick the child
-            self.stop(Status.FAILURE)
-            yield self
-            return
-        yield from super().tick()
+    @property
+    def failures(self) -> int:
+        return self.count
 
-    def update(self) -> Status:
-        status = self.decorated.status
-        if status == Status.SUCCESS:
-            self.feedback_message = f"succeeded after {self.failures} failed attempts"
-            return Status.SUCCESS
-        if status == Status.FAILURE:
-            self.failures += 1
-            if 0 <= self.num_attempts <= self.failures:
-                self.feedback_message = f"all {self.failures} attempts failed"
-                return Status.FAILURE
-        total = "unlimited" if self.num_attempts < 0 else str(self.num_attempts)
-        self.feedback_message = f"attempt {self.failures + 1} of {total}"
-        return Status.RUNNING
+    def _zero_message(self) -> str:
+        return "num_attempts=0: no attempt allowed"
+
+    def _other_message(self) -> str:
+        return f"succeeded after {self.count} failed attempts"
+
+    def _done_message(self) -> str:
+        return f"all {self.count} attempts failed"
+
+    def _progress_message(self) -> str:
+        total = "unlimited" if self.limit < 0 else str(self.limit)
+        return f"attempt {self.count + 1} of {total}"
 
 
+@fail_on_port_error
 class Timeout(py_trees.decorators.Decorator):
     """FAILURE (halting the child) once ``msec`` have passed since the node started and the
     child is still running; otherwise the child's status."""
@@ -140,6 +189,7 @@ class Timeout(py_trees.decorators.Decorator):
         return status
 
 
+@fail_on_port_error
 class Delay(py_trees.decorators.Decorator):
     """RUNNING for ``delay_msec`` after the node starts, then ticks the child and returns its
     status."""
@@ -172,20 +222,22 @@ class Delay(py_trees.decorators.Decorator):
         return self.decorated.status
 
 
+@fail_on_port_error
 class RunOnce(py_trees.decorators.Decorator):
     """Run the child to completion once; later ticks do not tick it and return ``skip`` (when
     ``then_skip`` is true, BT.CPP's SKIPPED) or the child's final status."""
 
     def __init__(self, name: str, child: Behaviour, *, ports: PortValues, skip: Status):
         super().__init__(name=name, child=child)
-        self.then_skip = bool(ports.get("then_skip"))
+        self.ports = ports
         self.skip = skip
         self.final_status: Status | None = None
 
     def tick(self) -> typing.Iterator[Behaviour]:
         if self.final_status is not None:
             self.feedback_message = "already ran"
-            self.status = self.skip if self.then_skip else self.final_status
+            # read when used (a {key} may be written by the tree after it was built)
+            self.status = self.skip if self.ports.get("then_skip") else self.final_status
             yield self
             return
         yield from super().tick()

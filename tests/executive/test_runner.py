@@ -7,7 +7,8 @@ import pytest
 from py_trees.common import Status
 
 from labdrone.behaviours.navdata import NavdataCache
-from labdrone.drone.stub import StubDrone
+from labdrone.drone.stub import StubDrone, StubEvent
+from labdrone.drone.types import ControlState
 from labdrone.executive.clock import SimClock, WallClock
 from labdrone.executive.record import FlightRecord
 from labdrone.executive.registry import Services
@@ -36,7 +37,11 @@ def test_max_time_halts_tree_and_lands(build, services):
     assert tree.root.status == Status.INVALID
     assert result.t_end == pytest.approx(4.0, abs=1 / 30 + 1e-9)
     assert [e.kind for e in services.drone.events if e.kind in ("takeoff", "land")] == ["takeoff", "land"]
-    assert record.lines[-2]["event"] == "failsafe" and record.lines[-1]["reason"] == "max_time"
+    events = [x["event"] for x in record.lines if "event" in x]
+    assert events[-3:] == ["failsafe", "landed", "stop"] and record.lines[-1]["reason"] == "max_time"
+    assert result.land_confirmed is True
+    # the stub lands in 1.5 s: confirmed by the first 15 Hz sample in LANDED, on the tick grid
+    assert result.t_shutdown - result.t_end == pytest.approx(1.5, abs=1 / 15 + 1 / 30 + 1e-9)
 
 
 def test_request_stop_and_hook_exception_end_in_landing(build, services):
@@ -175,3 +180,60 @@ def test_record_io_errors_do_not_stop_the_flight(build, services):
     assert len(record.sink_errors) == 2 and any("No space left" in e for e in record.sink_errors)
     assert record.stream is None and record.echo is None and len(echoed) == 4
     assert record.lines[-1]["event"] == "stop"  # the in-memory record is complete
+
+
+class DeafToLand(StubDrone):
+    """A stub that loses its first ``lost`` land requests (AT commands are unacknowledged UDP)."""
+
+    def __init__(self, *, lost: int, **kw):
+        super().__init__(**kw)
+        self.lost = lost
+
+    def land(self):
+        if self.lost > 0:
+            self.lost -= 1
+            self.events.append(StubEvent(self.now, "land_lost"))
+            return
+        super().land()
+
+
+def test_failsafe_landing_resends_a_lost_land_until_navdata_says_landed(build):
+    """The first land request is lost: the shutdown keeps draining navdata and re-sends land every
+    0.5 s until LANDED is seen; only then does run() return (and the caller close the link)."""
+    drone = DeafToLand(lost=1)
+    services = Services(drone=drone, clock=SimClock(), navdata=NavdataCache())
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=services)
+    result = Runner(tree.root, services=services, max_time=4.0).run()
+    assert result.landed_by_failsafe and result.land_confirmed is True
+    lands = drone.calls("land")
+    assert len(lands) == 1 and lands[0].t - result.t_end == pytest.approx(0.5, abs=1 / 30 + 1e-9)
+    assert services.navdata.latest.control_state == ControlState.LANDED and not drone.closed
+    assert result.t_shutdown == pytest.approx(lands[0].t + 1.5, abs=1 / 15 + 1 / 30 + 1e-9)
+    assert not drone.calls("emergency")
+
+
+def test_failsafe_landing_cuts_the_motors_when_landed_is_never_seen(build, caplog):
+    """Every land request lost: after land_timeout the runner cuts the motors with a loud warning
+    and says so in the result."""
+    drone = DeafToLand(lost=10**6)
+    services = Services(drone=drone, clock=SimClock(), navdata=NavdataCache())
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=services)
+    with caplog.at_level("WARNING", logger="labdrone.executive"):
+        result = Runner(tree.root, services=services, max_time=4.0, land_timeout=3.0).run()
+    assert result.land_confirmed is False and "EMERGENCY MOTOR CUT" in result.reason
+    assert drone.calls("emergency") and drone.calls("emergency")[0].t - result.t_end == pytest.approx(3.0, abs=0.04)
+    assert len(drone.calls("land_lost")) == 1 + 5  # the first request, then one every 0.5 s before 3 s
+    assert any("EMERGENCY MOTOR CUT" in r.getMessage() for r in caplog.records)
+
+
+def test_failsafe_landing_confirms_on_the_wall_clock(build):
+    """On a WallClock (fake sleep) the confirmation loop sleeps on the tick grid until LANDED."""
+    fake = FakeWall(late_every=10**9, lateness=0.0)
+    clock = WallClock(source=fake.source, sleep=fake.sleep)
+    drone = DeafToLand(lost=1)
+    services = Services(drone=drone, clock=clock, navdata=NavdataCache())
+    tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=services)
+
+    result = Runner(tree.root, services=services, max_time=4.0).run()
+    assert result.land_confirmed is True and drone.calls("land")
+    assert result.reason == "max_time" and fake.sleeps > (4.0 + 0.5 + 1.5) * 30 - 3  # ticks, resend, landing
