@@ -204,7 +204,6 @@ class ArDroneClient:
         self._emergency_until = -math.inf
         self._navdata: collections.deque[NavdataSample] = collections.deque(maxlen=_MAX_QUEUED_NAVDATA)
         self._frame: Frame | None = None
-        self._frame_seq = 0
         self._last_state = StateBit(0)
         self._last_state_t = -math.inf
         self._configs: collections.deque[_PendingConfig] = collections.deque()
@@ -507,11 +506,10 @@ class ArDroneClient:
                     continue
                 camera = self._camera_sizes.get((image.shape[1], image.shape[0]), self._camera)
                 with self._lock:
-                    self._frame_seq += 1
                     if self._frame is not None:
                         self._counts["frames_superseded"] += 1
                     self._frame = Frame(t_capture=t_received - self._video_delay, t_received=t_received,
-                                        camera=camera, seq=self._frame_seq, image=image)
+                                        camera=camera, seq=pave.header.frame_number, image=image)
                     self._counts["video_frames"] += 1
             with self._lock:
                 self._counts["video_waiting_idr"] = decoder.skipped_waiting_idr

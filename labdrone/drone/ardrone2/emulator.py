@@ -32,6 +32,7 @@ Run standalone: ``python -m labdrone.drone.ardrone2.emulator --port-base 15554``
 from __future__ import annotations
 
 import argparse
+import collections
 import socket
 import threading
 import time
@@ -50,6 +51,8 @@ from .errors import ProtocolError
 __all__ = ["EmulatorPorts", "EmulatorSnapshot", "ArDroneEmulator", "main"]
 
 _STEP_S = 0.005
+_RECORD_SAMPLES = 4000  # navdata samples kept in `sent_samples` (20 s at 200 Hz)
+_RECORD_IMAGES = 60  # source images kept in `sent_images` (2 s of video)
 _DEMO_RATE_HZ = 15.0
 _WATCHDOG_BIT_S = 0.05
 _HOVER_AFTER_S = 0.25
@@ -164,7 +167,11 @@ class ArDroneEmulator:
         self._video_conn: socket.socket | None = None
         self._video_send_lock = threading.Lock()
         self._new_video_client = False
+        self._navdata_paused = False
+        self._frame_number = 0
         self.config: dict[str, str] = {}
+        self.sent_samples: collections.deque[tuple[int, NavdataSample]] = collections.deque(maxlen=_RECORD_SAMPLES)
+        self.sent_images: collections.deque[tuple[int, NDArray[np.uint8]]] = collections.deque(maxlen=_RECORD_IMAGES)
         # counters
         self.at_packets = 0
         self.at_rejected = 0
@@ -236,6 +243,24 @@ class ArDroneEmulator:
             return EmulatorSnapshot(t=self.sim.t, position=s.position.copy(), velocity=s.velocity.copy(),
                                     yaw=s.yaw, control_state=self.sim.firmware.control_state,
                                     command=self.sim.firmware.command, com_lost=self._com_lost)
+
+    def recorded_samples(self) -> list[tuple[int, NavdataSample]]:
+        """(navdata sequence, the simulator's sample it encoded) of the latest packets sent."""
+        with self._lock:
+            return list(self.sent_samples)
+
+    def recorded_image(self, frame_number: int) -> NDArray[np.uint8] | None:
+        """The source image of PaVE frame ``frame_number`` if still recorded."""
+        with self._lock:
+            for n, image in self.sent_images:
+                if n == frame_number:
+                    return image
+        return None
+
+    def pause_navdata(self, paused: bool) -> None:
+        """Stop (or resume) sending navdata, as a drone whose stream stalled."""
+        with self._lock:
+            self._navdata_paused = bool(paused)
 
     def inject_navdata(self, data: bytes) -> None:
         """Send raw bytes to the navdata client as if they were a packet (fault injection)."""
@@ -386,6 +411,7 @@ class ArDroneEmulator:
 
     def _packet(self, s: NavdataSample, t: float) -> bytes:
         self._nav_seq += 1
+        self.sent_samples.append((self._nav_seq, s))
         bits = self._state_bits(s.state, t)
         if self._demo is None:
             return navdata.build_packet(state=bits, seq=self._nav_seq)
@@ -423,7 +449,7 @@ class ArDroneEmulator:
                 self._watchdog(t)
                 self.sim.step_to(t)
                 samples = self.sim.poll_navdata()
-                dest = self._nav_dest
+                dest = None if self._navdata_paused else self._nav_dest
                 if dest is not None and samples:
                     if self._demo is not False:  # demo and bootstrap: ~15 Hz, the newest sample
                         if t >= self._next_demo_t:
@@ -471,12 +497,17 @@ class ArDroneEmulator:
                 continue
             with self._video_send_lock:
                 if self._new_video_client or encoder is None:  # a new client starts at an IDR
-                    encoder = video.H264Encoder(rate_hz=30.0, gop=self._gop)
+                    encoder = video.H264Encoder(rate_hz=30.0, gop=self._gop,
+                                                first_frame_number=self._frame_number + 1)
                     self._new_video_client = False
                 conn = self._video_conn
             if conn is None:
                 continue
             chunks = encoder.encode(frame.image, timestamp_ms=int(round(frame.t_capture * 1000.0)))
+            self._frame_number = encoder.frame_number
+            if chunks:
+                with self._lock:
+                    self.sent_images.append((encoder.frame_number, frame.image))
             with self._video_send_lock:
                 try:
                     for c in chunks:

@@ -243,15 +243,20 @@ class H264Encoder:
         Nominal frame rate (for the encoder's rate control).
     gop : int
         Frames between IDRs.
+    header_size : int
+        PaVE header size to write (64, or 68 as some firmware does).
+    first_frame_number : int
+        PaVE frame number of the first frame (the drone's counter runs on across reconnections).
     """
 
-    def __init__(self, *, rate_hz: float = 30.0, gop: int = 15, header_size: int = PAVE_HEADER_SIZE) -> None:
+    def __init__(self, *, rate_hz: float = 30.0, gop: int = 15, header_size: int = PAVE_HEADER_SIZE,
+                 first_frame_number: int = 1) -> None:
         self._rate = max(int(round(rate_hz)), 1)
         self._gop = int(gop)
         self._header_size = header_size
         self._ctx: av.CodecContext | None = None
         self._size: tuple[int, int] | None = None
-        self._frame_number = 0
+        self._frame_number = first_frame_number - 1
         self._pts = 0
 
     def _open(self, width: int, height: int) -> None:
@@ -266,6 +271,11 @@ class H264Encoder:
                        "x264-params": f"keyint={self._gop}:min-keyint={self._gop}:scenecut=0:repeat-headers=1"}
         ctx.open()
         self._ctx, self._size, self._pts = ctx, (width, height), 0
+
+    @property
+    def frame_number(self) -> int:
+        """PaVE frame number of the last frame made (first_frame_number - 1 before the first)."""
+        return self._frame_number
 
     def encode(self, image: NDArray[np.uint8], *, timestamp_ms: int) -> list[bytes]:
         """PaVE frames (header + payload, ready for the TCP stream) for one image.
