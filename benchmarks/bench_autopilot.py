@@ -54,7 +54,7 @@ def main() -> int:
     def control_step() -> None:
         # each repeat replays the 1000 states; the clock steps back once per repeat (not integrated)
         state = states[tick["k"] % len(states)]
-        ap.update(state, state.t - 0.1)
+        ap.update(state, state.t - 0.1, metric=True)
         tick["k"] += 1
 
     step_us = _median_us(control_step, repeat=15, number=1000)

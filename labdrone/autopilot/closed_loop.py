@@ -2,9 +2,10 @@
 
 Used by the tests (a setpoint is reached at several yaws, across ±180 deg, with the delay) and
 by ``tune_command`` (the nonlinear step figures beside the linear ones). This is *not* the
-simulator (``labdrone.drone.sim``): it integrates the same model the estimator predicts with
-(thesis eq. 3.2-3.6, tum_ardrone ``DroneKalmanFilter::predictInternal`` in SI and our z-up
-conventions), with no sensors and a perfect state estimate, to check the control law alone:
+simulator (``labdrone.drone.sim``): it steps the estimator's own prediction model,
+`labdrone.estimation.model.predict_state` (thesis eq. 3.2-3.6, tum_ardrone
+``DroneKalmanFilter::predictInternal`` in SI and our z-up conventions), with no sensors and a
+perfect state estimate, so the control law is checked against the very model the EKF predicts with:
 
 - roll, pitch:  d(phi)/dt = c3 (c4 clip(u, ±0.5) - phi)   (pitch command -> pitch, roll -> roll)
 - yaw rate:     d(psidot)/dt = c5 (c6 u_yaw - psidot)
@@ -27,64 +28,28 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.autopilot.controller import Autopilot
-from labdrone.drone.types import Command
-from labdrone.estimation.frames import euler_to_matrix, wrap_angle
+from labdrone.estimation.model import command_vector, predict_state
 from labdrone.estimation.params import PredictionParams
 from labdrone.estimation.state import StateEstimate
 
-__all__ = ["ClosedLoopRun", "model_derivative", "simulate_closed_loop", "step_figures"]
-
-
-def _command_vector(command: Command) -> NDArray[np.float64]:
-    if command.hover:
-        return np.zeros(4)
-    return np.array([command.roll, command.pitch, command.gaz, command.yaw])
-
-
-def model_derivative(
-    x: NDArray[np.float64], u: NDArray[np.float64], params: PredictionParams, wind_accel: NDArray[np.float64]
-) -> NDArray[np.float64]:
-    """dx/dt of the prediction model.
-
-    Parameters
-    ----------
-    x : ndarray (10,)
-        (x, y, z, vx, vy, vz, roll, pitch, yaw, yaw_rate), world frame, SI.
-    u : ndarray (4,)
-        (roll, pitch, gaz, yaw) normalised command.
-    params : PredictionParams
-        Model constants (degrees converted by its properties).
-    wind_accel : ndarray (3,)
-        Extra world acceleration (m/s^2), e.g. a draught, to exercise the integrators.
-    """
-    roll, pitch, yaw, yaw_rate = x[6], x[7], x[8], x[9]
-    clip = params.tilt_command_clip
-    u_roll, u_pitch = np.clip(u[0], -clip, clip), np.clip(u[1], -clip, clip)
-    thrust_world = euler_to_matrix(roll, pitch, yaw)[:, 2]
-    k = params.descend_gain if u[2] < 0.0 else 1.0
-    dx = np.empty(10)
-    dx[0:3] = x[3:6]
-    dx[3:5] = params.c1 * (params.c2 * thrust_world[0:2] - x[3:5]) + wind_accel[0:2]
-    dx[5] = params.c7 * (params.c8 * k * u[2] - x[5]) + wind_accel[2]
-    dx[6] = params.c3 * (params.tilt_per_command * u_roll - roll)
-    dx[7] = params.c3 * (params.tilt_per_command * u_pitch - pitch)
-    dx[8] = yaw_rate
-    dx[9] = params.c5 * (params.yaw_rate_per_command * u[3] - yaw_rate)
-    return dx
+__all__ = ["ClosedLoopRun", "simulate_closed_loop", "step_figures"]
 
 
 def _integrate(
-    x: NDArray[np.float64], u: NDArray[np.float64], duration: float, dt: float,
+    x: NDArray[np.float64], u: tuple[float, float, float, float], duration: float, dt: float,
     params: PredictionParams, wind: NDArray[np.float64],
 ) -> NDArray[np.float64]:
-    """Explicit Euler over ``duration`` s in steps <= ``dt`` (tum predicts in <= 10 ms steps)."""
+    """The estimator's own model (`labdrone.estimation.model.predict_state`, thesis eq. 3.2-3.6)
+    over ``duration`` s in steps <= ``dt`` (tum predicts in <= 10 ms steps), plus a constant world
+    acceleration ``wind`` (m/s^2) added per step as ``dv = a h``, ``dp = a h^2 / 2``."""
     if duration <= 0.0:
         return x
     n = max(1, math.ceil(duration / dt - 1e-9))
     h = duration / n
     for _ in range(n):
-        x = x + h * model_derivative(x, u, params, wind)
-    x[8] = wrap_angle(x[8])
+        x = predict_state(x, u, h, params)
+        x[0:3] += 0.5 * h * h * wind
+        x[3:6] += h * wind
     return x
 
 
@@ -128,6 +93,7 @@ def simulate_closed_loop(
     wind_accel: NDArray[np.float64] | None = None,
     dt_sim: float = 0.005,
     source: str = "world",
+    scale_error: float = 0.0,
 ) -> ClosedLoopRun:
     """Fly ``autopilot`` (its target already set) on the model from ``initial_state``.
 
@@ -149,6 +115,9 @@ def simulate_closed_loop(
         Integration step (s).
     source : str
         ``StateEstimate.source`` reported ("none" makes the autopilot fly with reduced gains).
+    scale_error : float
+        Relative map-scale error handed to ``Autopilot.update`` (0: the model's metres are exact,
+        full gains; ``math.inf``: unknown, reduced gains).
     """
     x = np.asarray(initial_state, dtype=float).copy()
     if x.shape != (10,):
@@ -160,8 +129,8 @@ def simulate_closed_loop(
     wind = np.zeros(3) if wind_accel is None else np.asarray(wind_accel, dtype=float)
     period = 1.0 / rate_hz
     n_ticks = int(round(duration_s * rate_hz))
-    in_flight: deque[tuple[float, NDArray[np.float64]]] = deque()  # (t_apply, u), sorted
-    u_active = np.zeros(4)
+    in_flight: deque[tuple[float, tuple[float, float, float, float]]] = deque()  # (t_apply, u), sorted
+    u_active = (0.0, 0.0, 0.0, 0.0)
     ts = np.empty(n_ticks)
     xs = np.empty((n_ticks, 10))
     us = np.empty((n_ticks, 4))
@@ -179,8 +148,8 @@ def simulate_closed_loop(
             estimate = StateEstimate(t=t + delay_s, x=xp, P=cov, source=source)
         else:
             estimate = StateEstimate(t=t, x=x.copy(), P=cov, source=source)
-        command = autopilot.update(estimate, t)
-        u = _command_vector(command)
+        command = autopilot.update(estimate, t, scale_error=scale_error)
+        u = command_vector(command)  # the hover command acts as the zero command
         ts[k], xs[k], us[k] = t, x, u
         reached[k] = autopilot.reached(t)
         in_flight.append((t + delay_s, u))

@@ -23,12 +23,16 @@ Per tick:
 4. ``factor`` = ``lost_factor`` (0.75) while the localisation source is lost, times a factor from
    the map scale's relative error: 1 while it is good (<= 3 %), down to ``min_scale_factor``
    (0.5) when poor or unknown (tum multiplies by its scale accuracy in [0, 1], without a floor).
+   The caller says which: ``scale_error=<relative std>`` for an up-to-scale source (``math.inf``
+   while unknown), or ``metric=True`` for a metric one (marker board, homography of an object of
+   known size). Saying neither (or ``scale_error=None``) is taken as *unknown*: reduced gains, the
+   safe side for a map whose scale nobody vouched for.
 
 Use, each tick at clock time ``t``::
 
     autopilot.set_target(Setpoint(x, y, z, yaw))          # or landmark_setpoint(...).setpoint
     state = estimator.predict(t + control_delay_s)        # delay-compensated estimate
-    command = autopilot.update(state, t, scale_error=estimator.map_scale.accuracy)  # None if metric
+    command = autopilot.update(state, t, scale_error=estimator.map_scale.accuracy)  # or metric=True
     drone.send(command); estimator.add_command(t, command)
     done = autopilot.reached(t)                           # poll from a behaviour
 """
@@ -41,6 +45,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numpy.typing import NDArray
 
+from labdrone.autopilot.checks import check_finite, check_nonnegative, check_positive
 from labdrone.autopilot.gains import AutopilotGains
 from labdrone.autopilot.pid import PidAxis, PidTerms
 from labdrone.autopilot.reached import ReachCriteria, ReachMonitor
@@ -95,18 +100,15 @@ class AutopilotStatus:
     command: Command
 
 
+_UNSET: float = object()  # type: ignore[assignment]  # scale_error not given: unknown
+
+
 def _check_positive(name: str, value: float) -> float:
-    v = float(value)
-    if not (math.isfinite(v) and v > 0.0):
-        raise ValueError(f"Autopilot: {name} must be a positive finite number; got {value!r}")
-    return v
+    return check_positive(f"Autopilot: {name}", value)
 
 
 def _finite_time(t: float) -> float:
-    v = float(t)
-    if not math.isfinite(v):
-        raise ValueError(f"Autopilot: the clock time t must be finite; got {t!r}")
-    return v
+    return check_finite("Autopilot: the clock time t", t)
 
 
 class Autopilot:
@@ -235,15 +237,21 @@ class Autopilot:
         return self._status
 
     # ------------------------------------------------------------------ control
-    def gain_factor(self, *, lost: bool, scale_error: float | None) -> float:
-        """The factor on every loop: ``lost_factor`` if lost, times ``gains.scale_factor(scale_error)``."""
+    def gain_factor(self, *, lost: bool, scale_error: float | None = _UNSET, metric: bool = False) -> float:
+        """The factor on every loop: ``lost_factor`` if lost, times ``gains.scale_factor(scale_error)``
+        unless ``metric`` (a metric source has no scale error). ``scale_error`` not given, None, NaN
+        or inf: unknown (reduced gains)."""
         f = self.gains.lost_factor if lost else 1.0
-        if scale_error is not None:
-            e = float(scale_error)
-            if e < 0.0:
-                raise ValueError(f"scale_error is a relative standard error >= 0 (inf: unknown); got {scale_error!r}")
-            f *= self.gains.scale_factor(e)
-        return f
+        if metric:
+            if scale_error is not None and scale_error is not _UNSET and float(scale_error) != 0.0:
+                raise ValueError(
+                    f"Autopilot: metric=True says the source has no scale error; got scale_error={scale_error!r} too")
+            return f
+        if scale_error is None or scale_error is _UNSET or (isinstance(scale_error, float) and math.isnan(scale_error)):
+            return f * self.gains.scale_factor(math.inf)  # unknown: the safe, reduced gains
+        e = check_nonnegative("Autopilot: scale_error (relative standard error of the map scale; inf: unknown)",
+                              scale_error, allow_inf=True)
+        return f * self.gains.scale_factor(e)
 
     def _idle_status(self, t: float, reason: str, mode: str = "idle") -> AutopilotStatus:
         return AutopilotStatus(
@@ -284,7 +292,8 @@ class Autopilot:
         t: float,
         *,
         lost: bool | None = None,
-        scale_error: float | None = None,
+        scale_error: float | None = _UNSET,  # type: ignore[assignment]
+        metric: bool = False,
     ) -> Command:
         """The command for clock time ``t`` (s) from ``state`` (the estimate at now + delay).
 
@@ -299,7 +308,10 @@ class Autopilot:
             when ``state.source`` is "none" (no source has corrected the pose).
         scale_error : float, optional
             Relative standard error of the map scale (the estimator's ``map_scale.accuracy``;
-            inf while unknown). None: the source is metric, no scale factor.
+            ``math.inf`` while unknown) of an up-to-scale source. Not given, or None: unknown,
+            so the gains are reduced to ``min_scale_factor`` (the safe default).
+        metric : bool
+            True for a metric source (marker board, object homography): no scale factor.
         """
         t = _finite_time(t)
         if self._target is None:
@@ -317,7 +329,7 @@ class Autopilot:
         v_body = world_to_level @ x[3:6]
         e_yaw = angle_diff(target.yaw, yaw)
         is_lost = (state.source in LOST_SOURCES) if lost is None else bool(lost)
-        factor = self.gain_factor(lost=is_lost, scale_error=scale_error)
+        factor = self.gain_factor(lost=is_lost, scale_error=scale_error, metric=bool(metric))
         dt = 0.0 if self._last_active_t is None else t - self._last_active_t
         self._last_active_t = t
         forward = self._pid["x"].update(e_body[0], v_body[0], dt, factor=factor)

@@ -18,6 +18,8 @@ from dataclasses import dataclass, field, fields, replace
 from types import MappingProxyType
 from typing import Mapping
 
+from labdrone.autopilot.checks import check_at_least, check_finite
+
 __all__ = ["AxisGains", "AutopilotGains", "AXES", "PARAMETER_TABLE", "check_axis"]
 
 AXES: tuple[str, ...] = ("x", "y", "z", "yaw")
@@ -28,15 +30,6 @@ def check_axis(axis: str) -> str:
     if axis not in AXES:
         raise ValueError(f"unknown autopilot axis; expected one of {AXES}, got {axis!r}")
     return axis
-
-
-def _check_finite(where: str, value: float, *, minimum: float | None = None) -> float:
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{where} must be finite; got {value!r}")
-    if minimum is not None and v < minimum:
-        raise ValueError(f"{where} must be >= {minimum}; got {value!r}")
-    return v
 
 
 @dataclass(frozen=True)
@@ -75,9 +68,9 @@ class AxisGains:
         if math.isnan(zone) or zone <= 0.0:
             raise ValueError(f"AxisGains.integral_zone must be > 0 (inf: always integrate); got {self.integral_zone!r}")
         for name in ("kp", "ki", "kd", "integral_limit"):
-            _check_finite(f"AxisGains.{name}", getattr(self, name), minimum=0.0)
-        lo = _check_finite("AxisGains.output_min", self.output_min, minimum=-1.0)
-        hi = _check_finite("AxisGains.output_max", self.output_max)
+            check_at_least(f"AxisGains.{name}", getattr(self, name), 0.0)
+        lo = check_at_least("AxisGains.output_min", self.output_min, -1.0)
+        hi = check_finite("AxisGains.output_max", self.output_max)
         if not lo < 0.0 < hi <= 1.0:
             raise ValueError(
                 "AxisGains output limits must satisfy -1 <= output_min < 0 < output_max <= 1; "
@@ -180,12 +173,12 @@ class AutopilotGains:
 
     def __post_init__(self) -> None:
         for name in ("lost_factor", "min_scale_factor"):
-            v = _check_finite(f"AutopilotGains.{name}", getattr(self, name), minimum=0.0)
+            v = check_at_least(f"AutopilotGains.{name}", getattr(self, name), 0.0)
             if not 0.0 < v <= 1.0:
                 raise ValueError(f"AutopilotGains.{name} must be in (0, 1]; got {v!r}")
-        _check_finite("AutopilotGains.unwind_rate", self.unwind_rate, minimum=1.0)
-        good = _check_finite("AutopilotGains.scale_error_good", self.scale_error_good, minimum=0.0)
-        poor = _check_finite("AutopilotGains.scale_error_poor", self.scale_error_poor, minimum=0.0)
+        check_at_least("AutopilotGains.unwind_rate", self.unwind_rate, 1.0)
+        good = check_at_least("AutopilotGains.scale_error_good", self.scale_error_good, 0.0)
+        poor = check_at_least("AutopilotGains.scale_error_poor", self.scale_error_poor, 0.0)
         if not poor > good:
             raise ValueError(
                 f"AutopilotGains.scale_error_poor must exceed scale_error_good; got {poor!r} <= {good!r}"

@@ -1,10 +1,14 @@
 """One PID loop with the derivative on the measured rate and an anti-windup integral.
 
-``u = factor * (kp e + ki I - kd v)``, clipped to ``[output_min, output_max]``, where ``e`` is the
+``u = factor * (kp e - kd v) + ki I``, clipped to ``[output_min, output_max]``, where ``e`` is the
 error (setpoint minus estimate), ``v`` the estimated rate of the controlled quantity (velocity,
 yaw rate) and ``I`` the integral of ``e``. The D term on ``-v`` equals ``kd de/dt`` for a fixed
 setpoint without the derivative kick of a setpoint change, and without differentiating a noisy
 pose (tum_ardrone ``DroneController::calcControl``).
+
+The gain ``factor`` (lost localisation, map-scale error) scales P and D only, not the integral:
+``I`` holds the steady bias the loop has learnt (a draught, a trim error), which does not shrink
+because the pose got worse; scaling it would make the output jump each time the factor changes.
 
 Anti-windup (tum's ``i_term_increase`` plus conditional integration):
 
@@ -24,6 +28,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from labdrone.autopilot.checks import check_finite, check_positive
 from labdrone.autopilot.gains import AxisGains
 
 __all__ = ["PidTerms", "PidAxis"]
@@ -31,7 +36,7 @@ __all__ = ["PidTerms", "PidAxis"]
 
 @dataclass(frozen=True)
 class PidTerms:
-    """The parts of one loop's last output (normalised command units; ``factor`` applied).
+    """The parts of one loop's last output (normalised command units; ``factor`` applied to p and d).
 
     Attributes
     ----------
@@ -69,8 +74,7 @@ class PidAxis:
     def __init__(
         self, gains: AxisGains, *, unwind_rate: float = 2.5, max_dt: float = 0.25, negative_scale: float = 1.0
     ) -> None:
-        if not (math.isfinite(negative_scale) and negative_scale > 0.0):
-            raise ValueError(f"negative_scale must be a positive finite number; got {negative_scale!r}")
+        check_positive("PidAxis: negative_scale", negative_scale)
         self.gains = gains
         self.unwind_rate = float(unwind_rate)
         self.max_dt = float(max_dt)
@@ -120,7 +124,7 @@ class PidAxis:
     def _output(self, e: float, v: float, factor: float) -> PidTerms:
         g = self.gains
         p = factor * g.kp * e
-        i = factor * g.ki * self._integral
+        i = g.ki * self._integral  # not scaled: the learnt bias stays, the output stays continuous
         d = -factor * g.kd * v
         raw = p + i + d
         if raw < 0.0:
@@ -140,11 +144,10 @@ class PidAxis:
         dt : float
             Time since the previous update (s); 0 on the first one.
         factor : float
-            Gain factor in (0, 1] (lost localisation, map-scale error).
+            Gain factor in (0, 1] (lost localisation, map-scale error) on the P and D terms.
         """
-        e, v = float(error), float(rate)
-        if not (math.isfinite(e) and math.isfinite(v)):
-            raise ValueError(f"PID input must be finite; got error={error!r}, rate={rate!r}")
+        e = check_finite("PidAxis.update: error", error)
+        v = check_finite("PidAxis.update: rate", rate)
         if self._last_error is not None and not self._crossed and self._last_error * e < 0.0:
             self._crossed = True
             self._integral = 0.0

@@ -22,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
+from labdrone.autopilot.checks import check_finite
 from labdrone.estimation.frames import (
     Mat4,
     Vec3,
@@ -41,13 +42,6 @@ __all__ = [
     "landmark_setpoint",
     "check_transform",
 ]
-
-
-def _finite(where: str, value: float) -> float:
-    v = float(value)
-    if not math.isfinite(v):
-        raise ValueError(f"{where} must be finite; got {value!r}")
-    return v
 
 
 def check_transform(name: str, transform: NDArray[np.float64]) -> Mat4:
@@ -85,7 +79,7 @@ class Setpoint:
 
     def __post_init__(self) -> None:
         for name in ("x", "y", "z", "yaw"):
-            object.__setattr__(self, name, _finite(f"Setpoint.{name}", getattr(self, name)))
+            object.__setattr__(self, name, check_finite(f"Setpoint.{name}", getattr(self, name)))
         object.__setattr__(self, "yaw", float(wrap_angle(self.yaw)))
 
     @property
@@ -152,11 +146,11 @@ def fronto_parallel_camera_to_object(
         for head-pose models) instead of the planar-target convention of this module: the same
         view, expressed in that frame (rotated by pi about x).
     """
-    d = _finite("distance", distance)
+    d = check_finite("distance", distance)
     if d <= 0.0:
         raise ValueError(f"distance must be > 0 m (the camera in front of the plane); got {distance!r}")
-    view = make_transform(rot_z(_finite("roll_about_axis", roll_about_axis)),
-                          np.array([_finite("right", right), _finite("down", down), -d]))
+    view = make_transform(rot_z(check_finite("roll_about_axis", roll_about_axis)),
+                          np.array([check_finite("right", right), check_finite("down", down), -d]))
     if z_towards_viewer:
         # planar-convention frame -> (x right, y up, z out) frame: rotate by pi about x
         flip = make_transform(rot_x(math.pi), np.zeros(3))

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from labdrone.autopilot import Autopilot, AutopilotGains, Setpoint
-from labdrone.autopilot.closed_loop import model_derivative
+from labdrone.estimation.model import predict_state
 from labdrone.drone.types import Command
 from labdrone.estimation.params import PredictionParams
 from labdrone.estimation.state import StateEstimate
@@ -25,6 +25,7 @@ def state(position=(0.0, 0.0, 1.0), velocity=(0.0, 0.0, 0.0), yaw=0.0, yaw_rate=
 def command_for(target: Setpoint, st: StateEstimate, **kw) -> Command:
     ap = Autopilot()
     ap.set_target(target)
+    kw.setdefault("metric", "scale_error" not in kw)
     return ap.update(st, st.t, **kw)
 
 
@@ -84,9 +85,9 @@ def test_commands_accelerate_towards_the_target_at_any_yaw():
         st = state(yaw=yaw)
         cmd = command_for(Setpoint(offset[0], offset[1], 1.0, yaw), st)
         x = st.x.copy()
-        u = np.array([cmd.roll, cmd.pitch, cmd.gaz, cmd.yaw])
-        for _ in range(100):  # 0.5 s of the model from rest: tilt builds up, then velocity
-            x = x + 0.005 * model_derivative(x, u, params, np.zeros(3))
+        u = (cmd.roll, cmd.pitch, cmd.gaz, cmd.yaw)
+        for _ in range(100):  # 0.5 s of the estimator's model from rest: tilt builds up, then velocity
+            x = predict_state(x, u, 0.005, params)
         direction = offset / np.linalg.norm(offset)
         # the velocity points at the target within a few degrees (first-order lags only)
         cos_angle = float(x[3:5] @ direction) / float(np.linalg.norm(x[3:5]))
@@ -97,11 +98,11 @@ def test_d_term_acts_on_estimated_velocity_without_setpoint_kick():
     """D = -kd * body velocity: 1 m/s forward at the target brakes; moving the target adds only P."""
     ap = Autopilot()
     ap.set_target(Setpoint(0.0, 0.0, 1.0, 0.0))
-    cmd = ap.update(state(velocity=(1.0, 0.0, 0.0)), 0.0)
+    cmd = ap.update(state(velocity=(1.0, 0.0, 0.0)), 0.0, metric=True)
     assert cmd.pitch == pytest.approx(-G.x.kd * 1.0, abs=1e-12)
     assert ap.status.terms["x"].d == pytest.approx(-G.x.kd, abs=1e-12)
     ap.set_target(Setpoint(0.3, 0.0, 1.0, 0.0))
-    cmd2 = ap.update(state(velocity=(1.0, 0.0, 0.0), t=1 / 30), 1 / 30)
+    cmd2 = ap.update(state(velocity=(1.0, 0.0, 0.0), t=1 / 30), 1 / 30, metric=True)
     assert ap.status.terms["x"].d == pytest.approx(-G.x.kd, abs=1e-12)
     assert cmd2.pitch == pytest.approx(G.x.kp * 0.3 - G.x.kd, abs=1e-12)
 
@@ -148,7 +149,7 @@ def test_gains_reduced_while_lost():
 def test_scale_error_factor():
     """Scale error <= 3 %: full gains; 16.5 % (midway to 30 %): 0.75; >= 30 % or unknown: 0.5."""
     target = Setpoint(0.3, 0.0, 1.0, 0.0)
-    base = command_for(target, state()).pitch
+    base = command_for(target, state(), metric=True).pitch
     assert command_for(target, state(), scale_error=0.02).pitch == pytest.approx(base, rel=1e-12)
     assert command_for(target, state(), scale_error=0.165).pitch == pytest.approx(0.75 * base, rel=1e-12)
     for poor in (0.3, 2.0, math.inf, math.nan):
@@ -160,21 +161,35 @@ def test_scale_error_factor():
         command_for(target, state(), scale_error=-0.1)
 
 
+def test_scale_must_be_vouched_for_to_fly_full_gains():
+    """Without scale_error (or with None) the scale counts as unknown: reduced gains; metric=True: full."""
+    target = Setpoint(0.3, 0.0, 1.0, 0.0)
+    full = command_for(target, state(), metric=True).pitch
+    assert full == pytest.approx(G.x.kp * 0.3, rel=1e-12)
+    ap = Autopilot()
+    ap.set_target(target)
+    assert ap.update(state(), 0.0).pitch == pytest.approx(G.min_scale_factor * full, rel=1e-12)
+    assert ap.status.factor == pytest.approx(G.min_scale_factor)
+    assert command_for(target, state(), scale_error=None).pitch == pytest.approx(G.min_scale_factor * full, rel=1e-12)
+    with pytest.raises(ValueError, match="metric=True"):
+        command_for(target, state(), metric=True, scale_error=0.1)
+
+
 def test_hover_without_target_or_fresh_state():
     """Hover when there is no target, no state, a stale, far-future, non-finite or too uncertain state."""
     ap = Autopilot()
-    assert ap.update(state(), 0.0).hover and ap.status.mode == "idle"
+    assert ap.update(state(), 0.0, metric=True).hover and ap.status.mode == "idle"
     ap.set_target(Setpoint(1.0, 0.0, 1.0, 0.0))
     assert ap.update(None, 0.0).hover
-    assert ap.update(state(t=0.0), 0.2).hover and "old" in ap.status.reason
-    assert ap.update(state(t=5.0), 0.0).hover and "ahead" in ap.status.reason
+    assert ap.update(state(t=0.0), 0.2, metric=True).hover and "old" in ap.status.reason
+    assert ap.update(state(t=5.0), 0.0, metric=True).hover and "ahead" in ap.status.reason
     bad = state()
     bad.x[3] = math.nan
     assert ap.update(bad, 0.0).hover and ap.status.mode == "stale"
     uncertain = StateEstimate(t=0.0, x=state().x, P=np.diag([2.0**2, 0.1, 0.1] + [0.01] * 7), source="world")
     assert ap.update(uncertain, 0.0).hover and "position std 2.00 m" in ap.status.reason
     # a state predicted to now + 100 ms delay is fresh
-    assert not ap.update(state(t=1.1), 1.0).hover
+    assert not ap.update(state(t=1.1), 1.0, metric=True).hover
     assert ap.status.mode == "active"
 
 
@@ -183,14 +198,14 @@ def test_set_target_refines_or_resets():
     ap = Autopilot()
     assert ap.set_target(Setpoint(0.0, 0.0, 1.2, 0.0)) is True  # 0.2 m up: inside the integral zone
     for k in range(30):
-        ap.update(state(t=k / 30), k / 30)
+        ap.update(state(t=k / 30), k / 30, metric=True)
     i_before = ap.status.terms["z"].i
     assert i_before == pytest.approx(G.z.ki * 0.2 * 29 / 30, rel=1e-9)  # 29 integrated steps
     assert ap.set_target(Setpoint(0.02, 0.0, 1.2, math.radians(1.0))) is False
-    ap.update(state(t=1.0), 1.0)
+    ap.update(state(t=1.0), 1.0, metric=True)
     assert ap.status.terms["z"].i == pytest.approx(G.z.ki * 0.2 * 30 / 30, rel=1e-9)
     assert ap.set_target(Setpoint(0.0, 0.0, 1.1, 0.0)) is True
-    ap.update(state(t=1.0 + 1 / 30), 1.0 + 1 / 30)
+    ap.update(state(t=1.0 + 1 / 30), 1.0 + 1 / 30, metric=True)
     # the old integral is gone: only this step's 0.1 m * 1/30 s is in it
     assert ap.status.terms["z"].i == pytest.approx(G.z.ki * 0.1 / 30, rel=1e-9)
     assert ap.target_count == 2
@@ -206,6 +221,6 @@ def test_bad_inputs_raise_clear_errors():
     with pytest.raises(TypeError, match="Setpoint"):
         ap.set_target((1.0, 2.0, 3.0, 0.0))
     with pytest.raises(ValueError, match="clock time"):
-        ap.update(state(), math.inf)
+        ap.update(state(), math.inf, metric=True)
     with pytest.raises(ValueError, match="max_state_age_s"):
         Autopilot(max_state_age_s=0.0)

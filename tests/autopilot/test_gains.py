@@ -47,9 +47,9 @@ def test_set_gains_in_flight_keeps_and_clamps_the_integral():
     x = np.zeros(10)
     x[2] = 1.0
     for k in range(300):
-        ap.update(StateEstimate(t=k / 30, x=x, P=np.eye(10) * 1e-3, source="world"), k / 30)
+        ap.update(StateEstimate(t=k / 30, x=x, P=np.eye(10) * 1e-3, source="world"), k / 30, metric=True)
     assert ap.status.terms["z"].i > 0.02
     ap.set_gains(ap.gains.with_axis("z", kp=0.5, integral_limit=0.01))
-    cmd = ap.update(StateEstimate(t=10.0, x=x, P=np.eye(10) * 1e-3, source="world"), 10.0)
+    cmd = ap.update(StateEstimate(t=10.0, x=x, P=np.eye(10) * 1e-3, source="world"), 10.0, metric=True)
     assert ap.status.terms["z"].i == pytest.approx(0.01, rel=1e-9)
     assert cmd.gaz == pytest.approx(0.5 * 0.25 + 0.01, rel=1e-9)

@@ -72,8 +72,22 @@ def test_saturation_limits_and_negative_scale():
     assert pid.update(10.0, 0.0, 0.0) == GAINS.output_max
 
 
+def test_factor_scales_p_and_d_but_not_the_learnt_integral():
+    """A wound-up integral gives the same output at factor 1 and 0.5 (no jump when the factor changes)."""
+    pid = PidAxis(GAINS)
+    for _ in range(60):  # 2 s of a 0.05 m error: ki * I = 0.5 * 0.1 = 0.05, inside the 0.1 limit
+        pid.update(0.05, 0.0, DT)
+    i_term = GAINS.ki * pid.integral
+    assert i_term == pytest.approx(0.05, rel=0.05)
+    full = pid.update(0.02, 0.1, 0.0)
+    half = pid.update(0.02, 0.1, 0.0, factor=0.5)
+    assert full == pytest.approx(GAINS.kp * 0.02 - GAINS.kd * 0.1 + i_term, rel=1e-12)
+    assert half == pytest.approx(0.5 * (GAINS.kp * 0.02 - GAINS.kd * 0.1) + i_term, rel=1e-12)
+    assert pid.last.i == pytest.approx(i_term, rel=1e-12)
+
+
 def test_derivative_on_rate_and_factor():
-    """D = -kd * rate; the factor scales P, I and D alike."""
+    """D = -kd * rate; the factor scales P and D alike."""
     pid = PidAxis(GAINS)
     assert pid.update(0.0, 1.0, 0.0) == pytest.approx(-0.2, rel=1e-12)
     assert pid.update(0.1, 0.5, 0.0, factor=0.5) == pytest.approx(0.5 * (0.1 - 0.1), abs=1e-12)
@@ -104,9 +118,11 @@ def test_integral_zone():
 
 
 def test_invalid_input_raises():
-    """A non-finite error or rate is rejected with a message naming both."""
+    """A non-finite error or rate is rejected with a message naming which input and what came."""
     pid = PidAxis(GAINS)
-    with pytest.raises(ValueError, match="error=nan"):
+    with pytest.raises(ValueError, match="PidAxis.update: error must be finite; got nan"):
         pid.update(float("nan"), 0.0, DT)
+    with pytest.raises(ValueError, match="PidAxis.update: rate must be finite; got inf"):
+        pid.update(0.0, float("inf"), DT)
     with pytest.raises(ValueError, match="output limits"):
         AxisGains(kp=1.0, ki=0.0, kd=0.0, integral_limit=0.0, output_min=0.1, output_max=0.5)

@@ -41,7 +41,7 @@ def _fly(targets, *, seed: int, t_max: float):
             ap.set_target(current["target"])
         if current is None:
             continue
-        command = ap.update(est.predict(t + est.config.control_delay_s), t)
+        command = ap.update(est.predict(t + est.config.control_delay_s), t, metric=True)  # scale given as known
         drone.send(command)
         est.add_command(t, command)
         current["yaw"].append(drone.truth.at(t).yaw)

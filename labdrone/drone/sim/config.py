@@ -10,11 +10,17 @@ are a plausible AR.Drone 2.0 in an indoor lab. Keys and units follow the TOML (`
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
-from labdrone.config_reader import TableReader
+from labdrone.config_reader import LabConfigError, TableReader
 
 __all__ = [
+    "PHYSICS_STEP_S",
+    "KICK_AXES",
+    "KICK_KINDS",
+    "check_navdata_rate",
+    "navdata_period_steps",
     "DynamicsConfig",
     "WindConfig",
     "KickConfig",
@@ -28,7 +34,35 @@ __all__ = [
     "parse_sim_config",
 ]
 
+PHYSICS_STEP_S = 0.005  # the plant and the firmware's sensor loop step (the AR.Drone's 200 Hz loop)
 KICK_AXES = ("x", "y", "z", "yaw")
+KICK_KINDS = ("velocity", "displacement")
+_RATE_RTOL = 1e-6
+
+
+def check_navdata_rate(rate_hz: float, *, where: str = "sim.navdata.rate_hz") -> float:
+    """``rate_hz`` if navdata can be sent at it, else `ValueError` naming ``where``.
+
+    The firmware samples its sensors every `PHYSICS_STEP_S` (200 Hz) and sends every n-th sample
+    (the real AR.Drone: 200 Hz in full mode, slower in demo mode), so only 200 / n Hz exist.
+    """
+    v = float(rate_hz)
+    base = 1.0 / PHYSICS_STEP_S
+    n = round(base / v) if math.isfinite(v) and v > 0.0 else 0
+    if n < 1 or abs(base / n - v) > _RATE_RTOL * v:
+        near = sorted({base / max(1, math.floor(base / v)), base / max(1, math.ceil(base / v))}) \
+            if math.isfinite(v) and v > 0.0 else [base]
+        raise ValueError(
+            f"{where}: expected {base:g} Hz / n for an integer n >= 1 (the firmware's sensor loop runs every "
+            f"{PHYSICS_STEP_S * 1000:g} ms and sends every n-th sample), e.g. {', '.join(f'{r:.4g}' for r in near)}; "
+            f"got {rate_hz!r}"
+        )
+    return v
+
+
+def navdata_period_steps(rate_hz: float) -> int:
+    """Physics steps between two navdata packets at a rate `check_navdata_rate` accepts."""
+    return round(1.0 / (PHYSICS_STEP_S * float(rate_hz)))
 
 
 @dataclass(frozen=True)
@@ -54,6 +88,10 @@ class DynamicsConfig:
     landing_descent_m_s: float = 0.45
     drone_radius_m: float = 0.29  # indoor hull, 0.52 m across plus margin
     crash_vz_m_s: float = 1.2  # touching the floor faster than this is a crash
+    # The real firmware descends faster than it climbs for the same |gaz|; tum_ardrone's model
+    # (PredictionParams.descend_gain) says 2. The truth here is 1.7 on purpose: the controller
+    # inverts the model's 2, and the test flights see what a model error of 15 % does.
+    descent_gain: float = 1.7  # vz* = gaz * control:control_vz_max * (descent_gain if gaz < 0 else 1)
 
 
 @dataclass(frozen=True)
@@ -67,17 +105,43 @@ class WindConfig:
 
 @dataclass(frozen=True)
 class KickConfig:
-    """A disturbance impulse at ``t_s``: an instant change of the world velocity (m/s, axis x, y
-    or z) or of the yaw rate (deg/s, axis yaw), like the thesis' manual kicks (§3.8.1)."""
+    """A disturbance at ``t_s`` (s), like the thesis' manual kicks (§3.8.1).
+
+    ``kind = "velocity"`` (an impulse): an instant change of the world velocity, ``delta`` in m/s
+    (axis x, y or z), or of the yaw rate, ``delta`` in deg/s (axis yaw). ``kind = "displacement"``
+    (a person pushing or turning the drone by hand): the drone is moved by ``delta`` m along the
+    world axis x, y or z, or turned by ``delta`` deg (axis yaw), at rest relative to where it was
+    going (its velocity and rates are kept; the firmware then holds the new place).
+    """
 
     t_s: float
     axis: str
     delta: float
+    kind: str = "velocity"
+
+    def __post_init__(self) -> None:
+        if self.axis not in KICK_AXES:
+            raise ValueError(f"KickConfig.axis: expected one of {KICK_AXES}; got {self.axis!r}")
+        if self.kind not in KICK_KINDS:
+            raise ValueError(f"KickConfig.kind: expected one of {KICK_KINDS}; got {self.kind!r}")
+        if not (math.isfinite(self.t_s) and math.isfinite(self.delta)):
+            raise ValueError(f"KickConfig: t_s and delta must be finite; got {self.t_s!r}, {self.delta!r}")
+
+    @property
+    def unit(self) -> str:
+        """The unit of ``delta``: m/s, deg/s, m or deg."""
+        if self.kind == "velocity":
+            return "deg/s" if self.axis == "yaw" else "m/s"
+        return "deg" if self.axis == "yaw" else "m"
 
 
 @dataclass(frozen=True)
 class NavdataConfig:
-    """Navdata as the drone sends it: rate, link delay/jitter/loss and the sensor errors."""
+    """Navdata as the drone sends it: rate, link delay/jitter/loss and the sensor errors.
+
+    ``rate_hz`` is 200 Hz / n (`check_navdata_rate`): the firmware sends every n-th sample of its
+    200 Hz loop.
+    """
 
     rate_hz: float = 200.0
     delay_s: float = 0.032
@@ -195,6 +259,14 @@ def _prob(r: TableReader, name: str, default: float) -> float:
     return r.float(name, default, lo=0.0, hi=0.5)
 
 
+def _navdata_rate(r: TableReader, default: float) -> float:
+    v = r.float("rate_hz", default, lo=5.0, hi=1.0 / PHYSICS_STEP_S)
+    try:
+        return check_navdata_rate(v, where=r.key("rate_hz"))
+    except ValueError as exc:
+        raise LabConfigError(f"{r.file}: {exc}") from None
+
+
 def parse_sim_config(r: TableReader) -> SimConfig:
     """Validate the ``[sim]`` table (a `labdrone.config_reader.TableReader`); absent keys take defaults."""
     d = r.table("dynamics", required=False)
@@ -214,6 +286,7 @@ def parse_sim_config(r: TableReader) -> SimConfig:
         landing_descent_m_s=_pos(d, "landing_descent_m_s", dd.landing_descent_m_s, 3.0),
         drone_radius_m=_pos(d, "drone_radius_m", dd.drone_radius_m, 1.0),
         crash_vz_m_s=_pos(d, "crash_vz_m_s", dd.crash_vz_m_s, 10.0),
+        descent_gain=d.float("descent_gain", dd.descent_gain, lo=0.5, hi=4.0),
     )
     d.finish()
 
@@ -229,14 +302,18 @@ def parse_sim_config(r: TableReader) -> SimConfig:
     kicks = []
     for k in r.tables("kicks"):
         axis = k.str("axis", choices=KICK_AXES)
-        limit = 360.0 if axis == "yaw" else 10.0
-        kicks.append(KickConfig(t_s=k.float("t_s", lo=0.0), axis=axis, delta=k.float("delta", lo=-limit, hi=limit)))
+        kind = k.str("kind", "velocity", choices=KICK_KINDS)
+        # |delta| limits: 10 m/s, 360 deg/s, 2 m (the room is a few metres), 180 deg
+        limit = {("velocity", False): 10.0, ("velocity", True): 360.0, ("displacement", False): 2.0,
+                 ("displacement", True): 180.0}[(kind, axis == "yaw")]
+        kicks.append(KickConfig(t_s=k.float("t_s", lo=0.0), axis=axis, kind=kind,
+                                delta=k.float("delta", lo=-limit, hi=limit)))
         k.finish()
 
     n = r.table("navdata", required=False)
     nd = NavdataConfig()
     nav = NavdataConfig(
-        rate_hz=n.float("rate_hz", nd.rate_hz, lo=5.0, hi=1000.0),
+        rate_hz=_navdata_rate(n, nd.rate_hz),
         delay_s=_nonneg(n, "delay_s", nd.delay_s, 1.0),
         jitter_s=_nonneg(n, "jitter_s", nd.jitter_s, 0.5),
         loss=_prob(n, "loss", nd.loss),

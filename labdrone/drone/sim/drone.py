@@ -1,14 +1,19 @@
 """`SimDrone`: the simulated AR.Drone 2.0 behind the `Drone` interface, stepped by a simulated clock.
 
-One step is ``STEP_S`` (5 ms, the navdata period at 200 Hz). Each step:
+One step is ``STEP_S`` (5 ms, the firmware's 200 Hz sensor loop). Samples keep their own clocks,
+counted from their start (never summed): navdata goes out every n-th step (``rate_hz`` = 200 / n
+Hz, anything else is refused), frames at exactly ``k / rate_hz`` after the stream started, with the
+camera pose interpolated within the step (`interpolate_state`), so a 60 fps camera gives 16.67 ms
+spacing, not a 15/20 ms mix of the step grid. Each step:
 
 1. the command link transmits the current PCMD (the driver repeats it at 30 Hz, as the real
    client does) and delivers what has arrived (delay, jitter, loss, scheduled outages);
 2. scheduled kicks hit, the wind gust evolves;
 3. the firmware turns the command into set-points, the plant integrates, collisions/touchdowns
    feed back into the firmware state machine, the battery drains;
-4. the navdata model measures; a packet goes on the navdata link on its own grid;
-5. the streaming camera takes a frame on its grid (a `FrameTicket`, developed only if fetched);
+4. the navdata model measures; every n-th step a packet goes on the navdata link;
+5. the streaming camera takes the frames whose capture times fall in the step (a `FrameTicket`,
+   developed only if fetched);
    the frames that reach the ground station feed the SLAM sensor model, whose poses arrive after
    ``SLAM_PROCESSING_S``;
 6. the ground truth is recorded.
@@ -30,8 +35,8 @@ from labdrone.estimation.frames import concat
 from labdrone.lab import LabConfig
 
 from .camera import CameraPipeline, FrameTicket
-from .config import SimConfig
-from .dynamics import Plant, PlantState
+from .config import PHYSICS_STEP_S, SimConfig, check_navdata_rate, navdata_period_steps
+from .dynamics import Plant, PlantState, interpolate_state
 from .firmware import Firmware
 from .link import DelayLine
 from .navdata import NavdataModel, NavdataReading
@@ -40,14 +45,37 @@ from .slam_sensor import SimSlamSensor
 from .truth import FrameRecord, GroundTruth
 from .world import Scene
 
-__all__ = ["STEP_S", "PCMD_PERIOD_S", "SLAM_PROCESSING_S", "SimDrone"]
+__all__ = ["STEP_S", "PCMD_PERIOD_S", "SLAM_PROCESSING_S", "MAX_STEP_TO_S", "SimDrone", "check_step_time"]
 
-STEP_S = 0.005
+STEP_S = PHYSICS_STEP_S
+MAX_STEP_TO_S = 600.0  # the longest span one step_to call may advance (s): a runaway clock is refused
 PCMD_PERIOD_S = 1.0 / 30.0  # the driver's AT*PCMD repeat period
 SLAM_PROCESSING_S = 0.02  # PTAM-like tracking time per frame on the ground station
 _THUMBNAIL_SCALE = 0.2  # front-view thumbnail the SLAM sensor model judges texture on
 _CAMERA_SWITCH_S = 0.1  # encoder restart after video:video_channel changes
 _SLAM_VIEW_EVERY = 3  # front frames between two judgements of the view's texture (10 Hz at 30 fps)
+
+
+def check_step_time(t: float, *, now: float, max_span_s: float = MAX_STEP_TO_S) -> float:
+    """``t`` as a float if `SimDrone.step_to` may advance to it from ``now`` (s), else raise.
+
+    Refused: a non-number (TypeError), NaN or an infinity, a time before ``now``, and a span
+    longer than ``max_span_s`` (a caller flying a long simulation calls step_to repeatedly; one
+    call asking for hours is a clock bug, and looping on it would hang the process).
+    """
+    if isinstance(t, bool) or not isinstance(t, (int, float, np.floating, np.integer)):
+        raise TypeError(f"SimDrone.step_to: t must be a number of seconds; got {type(t).__name__} {t!r}")
+    v = float(t)
+    if not math.isfinite(v):
+        raise ValueError(f"SimDrone.step_to: t must be a finite time (s); got {t!r}")
+    if v < now - 1e-9:
+        raise ValueError(f"SimDrone.step_to: time must not decrease; at {now:.6f} s, asked {v:.6f} s")
+    if v - now > max_span_s:
+        raise ValueError(
+            f"SimDrone.step_to: expected an advance of at most {max_span_s:g} s per call (call it repeatedly "
+            f"for longer spans); at {now:.6f} s, asked t = {v!r} ({v - now:.3f} s ahead)"
+        )
+    return v
 
 
 class SimDrone:
@@ -67,7 +95,8 @@ class SimDrone:
     Attributes
     ----------
     truth : GroundTruth
-        The record of what really happened. For tests and the flight record only.
+        The record of what really happened. For tests and the flight record only: the executive's
+        mission record reads it; behaviours are never handed it (they see the `Drone` interface).
     """
 
     def __init__(self, lab: LabConfig, *, seed: int | None = None, renderer: Renderer | None = None,
@@ -76,6 +105,8 @@ class SimDrone:
             lab = replace(lab, sim=SimConfig())
         self.lab = lab
         sim = lab.sim
+        check_navdata_rate(sim.navdata.rate_hz)  # a SimConfig built in code skips the parser's check
+        self._nav_every = navdata_period_steps(sim.navdata.rate_hz)
         self.seed = sim.seed if seed is None else int(seed)
         streams = [np.random.default_rng(s) for s in np.random.SeedSequence(self.seed).spawn(9)]
         (rng_wind, rng_nav, rng_navlink, rng_cmdlink, rng_vidlink, rng_front, rng_bottom, rng_slam,
@@ -115,11 +146,11 @@ class SimDrone:
         self._now = t0  # the caller's clock (step_to's argument): what has arrived by then is handed over
         self._command = Command.hover_command()
         self._next_pcmd_t = t0
-        self._next_nav_t = t0
         self._nav_seq = 0
         self._last_nav_seq_out = 0
         self._streaming = CameraId.FRONT
-        self._next_frame_t = t0
+        self._frame_t0 = t0  # the streaming camera's clock: frame k at _frame_t0 + k / rate_hz
+        self._frame_k = 0
         self._gust = np.zeros(2)
         self._kicks = list(sim.kicks)
         self._closed = False
@@ -193,10 +224,17 @@ class SimDrone:
         self._closed = True
 
     def step_to(self, t: float) -> None:
-        """Advance the simulated world to ``t`` (s), in steps of `STEP_S`."""
-        if t < self._now - 1e-9:
-            raise ValueError(f"SimDrone.step_to: time must not decrease; at {self._now:.6f} s, asked {t:.6f} s")
-        while self._t + STEP_S <= t + 1e-9:
+        """Advance the simulated world to ``t`` (s), in steps of `STEP_S`.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``t`` is not a number, not finite, earlier than the last call, or more than
+            `MAX_STEP_TO_S` ahead of it (`check_step_time`).
+        """
+        t = check_step_time(t, now=self._now)
+        n = math.floor((t + 1e-9 - self._t0) / STEP_S) - self._steps  # counted: no summed drift
+        for _ in range(max(0, n)):
             self._step()
         self._now = max(self._now, t)
 
@@ -238,7 +276,7 @@ class SimDrone:
         elif kind == "camera":
             if arg != self._streaming:
                 self._streaming = arg  # type: ignore[assignment]
-                self._next_frame_t = t + _CAMERA_SWITCH_S
+                self._frame_t0, self._frame_k = t + _CAMERA_SWITCH_S, 0
                 self.truth.record_event(t, "camera", arg.value)  # type: ignore[union-attr]
         if fw.control_state != before:
             self.truth.record_event(t, "state", fw.control_state.name)
@@ -260,8 +298,9 @@ class SimDrone:
         # 2. disturbances
         while self._kicks and self._kicks[0].t_s <= t1:
             k = self._kicks.pop(0)
-            self.plant.kick(k.axis, k.delta)
-            self.truth.record_event(k.t_s, "kick", f"{k.axis} {k.delta:+g}")
+            blocked = self.plant.kick(k.axis, k.delta, kind=k.kind)
+            detail = f"{k.axis} {k.delta:+g} {k.unit}" + ("" if k.kind == "velocity" else " displacement")
+            self.truth.record_event(k.t_s, "kick", detail + (f" (blocked by {blocked})" if blocked else ""))
         w = sim.wind
         a = math.exp(-STEP_S / w.gust_time_constant_s)
         self._gust = a * self._gust + math.sqrt(1.0 - a * a) * w.gust_std_m_s * self._rng_wind.standard_normal(2)
@@ -269,6 +308,7 @@ class SimDrone:
 
         # 3. firmware and plant
         state_before = fw.control_state
+        plant_before = self.plant.state
         u = fw.setpoints(t1, clearance=self.plant.ground_clearance(),
                          velocity_estimate=self.navdata_model.velocity_belief)
         result = self.plant.step(STEP_S, u, wind)
@@ -285,15 +325,17 @@ class SimDrone:
         # 4. navdata
         landed = fw.control_state == ControlState.LANDED and not fw.falling
         reading = self.navdata_model.measure(state, dt=STEP_S, landed=landed)
-        if t1 >= self._next_nav_t - 1e-9:
-            self._next_nav_t += 1.0 / sim.navdata.rate_hz
+        if (self._steps - 1) % self._nav_every == 0:  # every n-th sample of the 200 Hz loop
             self._nav_seq += 1
             bits = fw.state_bits(t1, vision=reading.vision, ultrasound_ok=reading.ultrasound_ok)
             self._emit_navdata(t1, reading, bits)
 
-        # 5. cameras and the SLAM sensor model
-        if t1 >= self._next_frame_t - 1e-9:
-            self._take_frame(t1, state)
+        # 5. cameras and the SLAM sensor model: the frames whose capture times fall in this step
+        rate = self._pipelines[self._streaming].camera.rate_hz
+        while (t_frame := self._frame_t0 + self._frame_k / rate) <= t1 + 1e-9:
+            self._frame_k += 1
+            if t_frame >= plant_before.t - 1e-9:
+                self._take_frame(t_frame, interpolate_state(plant_before, state, t_frame))
 
         # 6. truth
         self.truth.record_state(state, fw.control_state, fw.battery)
@@ -313,7 +355,6 @@ class SimDrone:
     def _take_frame(self, t: float, state: PlantState) -> None:
         cam = self._streaming
         pipe = self._pipelines[cam]
-        self._next_frame_t = max(self._next_frame_t + 1.0 / pipe.camera.rate_hz, t + 0.5 * STEP_S)
         camera_to_world = concat(pipe.camera.camera_to_body, state.body_to_world_transform)
         omega_body = self._body_rates(state)
         arrival = self._video_link.schedule(t)  # None: the frame is dropped

@@ -14,7 +14,8 @@ different, richer model, so that the estimator is tested against something it do
 - the specific force is ``T * R e_z`` (the thrust axis, ``R = body_to_world``), so horizontal
   acceleration is ``T`` times the thrust axis' horizontal part, not tum's ``c2 * f``;
 - aerodynamic drag is linear plus quadratic in the airspeed (ground velocity minus wind);
-- kicks change the velocity or yaw rate instantly; walls, ceiling and benches are collisions.
+- kicks change the velocity or yaw rate instantly, or displace/turn the body (a hand push);
+  walls, ceiling and benches are collisions.
 
 State is SI in the world frame (z up); angles in rad (``labdrone.estimation.frames``).
 """
@@ -31,7 +32,7 @@ from labdrone.estimation.frames import euler_to_matrix, wrap_angle
 
 from .config import DynamicsConfig
 
-__all__ = ["GRAVITY", "PlantState", "PlantInput", "StepResult", "Plant"]
+__all__ = ["GRAVITY", "PlantState", "PlantInput", "StepResult", "Plant", "interpolate_state"]
 
 GRAVITY = 9.81  # m/s^2
 
@@ -93,6 +94,29 @@ class PlantState:
         return t
 
 
+def interpolate_state(before: PlantState, after: PlantState, t: float) -> PlantState:
+    """The state at ``t`` (s) within the step ``[before.t, after.t]``: a sample on its own clock.
+
+    Position, velocity, roll, pitch and yaw rate are linear in time, yaw goes the short way; the
+    rates and the acceleration are those of the step (constant over it). ``t`` outside the step
+    is refused: this interpolates, it does not predict.
+    """
+    span = after.t - before.t
+    if not (before.t - 1e-9 <= t <= after.t + 1e-9) or span <= 0.0:
+        raise ValueError(f"interpolate_state: t must lie in the step [{before.t:.6f}, {after.t:.6f}] s; got {t!r}")
+    a = min(1.0, max(0.0, (t - before.t) / span))
+    if a == 1.0:
+        return after
+    dyaw = float(wrap_angle(after.yaw - before.yaw))
+    return PlantState(
+        t=t, position=before.position + a * (after.position - before.position),
+        velocity=before.velocity + a * (after.velocity - before.velocity),
+        roll=before.roll + a * (after.roll - before.roll), pitch=before.pitch + a * (after.pitch - before.pitch),
+        yaw=float(wrap_angle(before.yaw + a * dyaw)), yaw_rate=before.yaw_rate + a * (after.yaw_rate - before.yaw_rate),
+        accel=after.accel, roll_rate=after.roll_rate, pitch_rate=after.pitch_rate,
+    )
+
+
 @dataclass(frozen=True)
 class StepResult:
     """What happened during a step: ``collision`` names what was hit (None if nothing),
@@ -126,15 +150,38 @@ class Plant:
         self.state = PlantState(t=t, position=p, velocity=np.zeros(3), roll=0.0, pitch=0.0, yaw=yaw,
                                 yaw_rate=0.0, accel=np.zeros(3))
 
-    def kick(self, axis: str, delta: float) -> None:
-        """Apply an impulse now: ``delta`` m/s along world ``axis`` x/y/z, or deg/s of yaw rate."""
+    def kick(self, axis: str, delta: float, *, kind: str = "velocity") -> str | None:
+        """Disturb the body now (`labdrone.drone.sim.config.KickConfig`).
+
+        ``kind`` "velocity": ``delta`` m/s along world ``axis`` x/y/z, or deg/s of yaw rate.
+        ``kind`` "displacement": moved ``delta`` m along world x/y/z, or turned ``delta`` deg
+        about the vertical (a hand pushing or turning it), velocity and rates kept. A push into
+        a wall, bench or the floor stops at it: the body is left where it was and the name of
+        the obstacle is returned (None otherwise).
+        """
         s = self.state
+        if kind == "velocity":
+            if axis == "yaw":
+                self.state = replace(s, yaw_rate=s.yaw_rate + math.radians(delta))
+                return None
+            v = s.velocity.copy()
+            v["xyz".index(axis)] += delta
+            self.state = replace(s, velocity=v)
+            return None
+        if kind != "displacement":
+            raise ValueError(f"Plant.kick: kind must be 'velocity' or 'displacement'; got {kind!r}")
         if axis == "yaw":
-            self.state = replace(s, yaw_rate=s.yaw_rate + math.radians(delta))
-            return
-        v = s.velocity.copy()
-        v["xyz".index(axis)] += delta
-        self.state = replace(s, velocity=v)
+            self.state = replace(s, yaw=float(wrap_angle(s.yaw + math.radians(delta))))
+            return None
+        p = s.position.copy()
+        p["xyz".index(axis)] += delta
+        hit = self._obstacle(p, self.config.drone_radius_m)
+        if hit is None and p[2] < self._ground_height(p[0], p[1]):
+            hit = "floor"
+        if hit is not None:
+            return hit
+        self.state = replace(s, position=p)
+        return None
 
     def step(self, dt: float, u: PlantInput, wind: NDArray[np.float64]) -> StepResult:
         """Advance by ``dt`` (s) under set-points ``u`` and horizontal wind (2,) (m/s, world)."""

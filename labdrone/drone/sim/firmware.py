@@ -8,6 +8,9 @@ motors from any state, the body falls and ends LANDED with the EMERGENCY bit set
 single lost 30 Hz packet can flicker it, as on the real drone); after ``hover_after_s`` the drone
 stops obeying the last PCMD and hovers; after ``lost_s`` it sets COM_LOST and lands.
 
+PCMD gaz maps to a climb-rate set-point ``gaz * control_vz_max``, times ``descent_gain`` (1.7 by
+default, tum's model says 2) when descending: the real drone sinks faster than it climbs.
+
 What it does not model: the firmware's ultrasound altitude hold (gaz = 0 holds the climb rate at
 zero, it does not follow the floor), flips, magnetometer modes.
 """
@@ -162,7 +165,9 @@ class Firmware:
         tilt = math.hypot(roll, pitch)
         if tilt > lim.euler_angle_max:  # the firmware saturates the combined tilt, not each axis
             roll, pitch = roll * lim.euler_angle_max / tilt, pitch * lim.euler_angle_max / tilt
-        return PlantInput(roll=roll, pitch=pitch, vz=cmd.gaz * lim.control_vz_max,
+        # the firmware descends faster than it climbs for the same |gaz| (DynamicsConfig.descent_gain)
+        vz = cmd.gaz * lim.control_vz_max * (self.dyn.descent_gain if cmd.gaz < 0.0 else 1.0)
+        return PlantInput(roll=roll, pitch=pitch, vz=vz,
                           yaw_rate=cmd.yaw * lim.control_yaw, motors=True, on_ground=False)
 
     def _hold(self, velocity_estimate: NDArray[np.float64], *, vz: float) -> PlantInput:
