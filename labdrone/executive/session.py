@@ -127,4 +127,10 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
     except (ValueError, LabConfigError, OSError) as exc:
         drone.close()
         raise DroneUnavailable(f"mission services: {exc}") from None
-    return Session(services, choice.simulated, before_tick=[context.before_tick], after_tick=[context.after_tick])
+    before: list[Hook] = [context.before_tick]
+    if services.telemetry is not None:
+        # The ground's emergency stop cuts the motors before anything else runs, tree or not.
+        from .runner import GroundKill
+
+        before.insert(0, GroundKill(services.telemetry, drone, services.navdata))
+    return Session(services, choice.simulated, before_tick=before, after_tick=[context.after_tick])
