@@ -45,13 +45,14 @@ from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
 from labdrone.behaviours.base import Leaf
+from labdrone.behaviours.ports import Literal
 from labdrone.drone.interface import SteppedDrone
 from labdrone.drone.types import ControlState, NavdataSample
 
 from .record import FlightRecord
 from .registry import Services
 
-__all__ = ["Hook", "RunResult", "Runner", "KillSource", "GroundKill", "sample_down"]
+__all__ = ["Hook", "RunResult", "Runner", "KillSource", "GroundKill", "sample_down", "ground_command_kinds"]
 
 Hook = Callable[[float], None]
 _LOG = logging.getLogger("labdrone.executive")
@@ -63,6 +64,21 @@ def sample_down(sample: NavdataSample) -> bool:
     if sample.control_state == ControlState.LANDED and not sample.flying:
         return True
     return sample.emergency and not sample.control_state.airborne
+
+
+def ground_command_kinds(root: Behaviour) -> frozenset[str] | None:
+    """The ground command kinds a tree reads: the literal ``kind`` ports of its
+    ``CommandRequested`` leaves; None when one is bound to a blackboard entry (unknowable)."""
+    kinds: set[str] = set()
+    for node in root.iterate():
+        if getattr(node, "NODE_ID", "") != "CommandRequested":
+            continue
+        binding = node.ports.binding("kind")
+        if isinstance(binding, Literal):
+            kinds.add(str(binding.value))
+        else:
+            return None
+    return frozenset(kinds)
 
 
 @dataclass(frozen=True)
@@ -181,7 +197,8 @@ class Runner:
     root : py_trees.behaviour.Behaviour
         The tree (``BuiltTree.root``).
     services : Services
-        Must hold ``clock``; ``drone`` and ``navdata`` are used when present.
+        Must hold ``clock``; ``drone`` and ``navdata`` are used when present; a ``telemetry``
+        bridge is told the ground command kinds the tree reads (`ground_command_kinds`).
     rate_hz : float
         Tick rate (Hz); 30 is the AR.Drone command rate.
     max_time : float or None
@@ -229,6 +246,10 @@ class Runner:
         self._stop_reason: str | None = None
         # decided once: a runtime-checkable Protocol isinstance test is too slow for every tick
         self._stepped = isinstance(services.drone, SteppedDrone)
+        # The ground station is told UNSUPPORTED for commands this tree never reads.
+        tell = getattr(services.telemetry, "set_tree_commands", None)
+        if tell is not None:
+            tell(ground_command_kinds(root))
 
     def request_stop(self, why: str) -> None:
         """Ask the loop to stop before its next tick (safe to call from a signal handler)."""

@@ -6,7 +6,12 @@ The executive calls, once per tick and on the tick thread:
   commands against the snapshot, announce stage/failsafe changes by STATUSTEXT, send every stream
   that is due on the executive clock. Never blocks (non-blocking sockets; a reader thread receives).
 - ``poll_commands()``: the `GroundCommand` s queued since the last call, for the blackboard.
-- ``ground_link_lost(t)``: the ground-link failsafe condition.
+- ``ground_link_lost(t)``: the ground-link failsafe condition;
+- ``take_kill_requests()``: emergency stops / flight terminations received since the last call
+  (the executive's kill path, `labdrone.executive.runner.GroundKill`, which cuts the motors
+  without waiting for the tree; they are also queued for ``poll_commands``);
+- ``set_tree_commands(kinds)``: the command kinds the loaded tree reads, for the policy's
+  UNSUPPORTED answers.
 
 Commands never act here: see `labdrone.telemetry.commands` for the ACK design.
 """
@@ -19,7 +24,7 @@ import time
 from collections import deque
 from dataclasses import dataclass, field
 from types import MappingProxyType
-from typing import Callable, Mapping, Protocol
+from typing import Callable, Iterable, Mapping, Protocol
 
 from pymavlink.dialects.v20 import development as mavlink2
 
@@ -29,6 +34,7 @@ from labdrone.telemetry.commands import (
     CommandPolicy,
     DecodeError,
     GroundCommand,
+    KILL_KINDS,
     MavCmd,
     MavResult,
     SET_MODE_MESSAGE,
@@ -189,6 +195,7 @@ class MavlinkBridge:
         self._watch = GroundLinkWatch(timeout_s=self._param("GCS_TIMEOUT", options.ground_timeout_s))
         self._retry = RetryFilter(window_s=options.retry_window_s)
         self._queue: list[GroundCommand] = []
+        self._kills: list[GroundCommand] = []
         self._pending: dict[int, _Pending] = {}
         self._next_id = 1
         self._snapshot: VehicleSnapshot | None = None
@@ -292,6 +299,26 @@ class MavlinkBridge:
             self.link.flush()
         out, self._queue = self._queue, []
         return out
+
+    def take_kill_requests(self) -> list[GroundCommand]:
+        """Emergency stops / flight terminations queued since the last call, oldest first (handles
+        pending input first). Independent of `poll_commands`: each kill command is returned by
+        both, once each."""
+        self._in_tick = True
+        try:
+            self._service(self._clock.now())
+        finally:
+            self._in_tick = False
+            self.link.flush()
+        out, self._kills = self._kills, []
+        return out
+
+    def set_tree_commands(self, kinds: "Iterable[str] | None") -> None:
+        """Tell the policy which command kinds the loaded tree reads (None: unknown); a policy
+        without ``set_tree_kinds`` ignores it."""
+        setter = getattr(self._policy, "set_tree_kinds", None)
+        if setter is not None:
+            setter(kinds)
 
     def ground_link_lost(self, t: float) -> bool:
         """True when a ground station was seen and has been silent longer than GCS_TIMEOUT."""
@@ -468,14 +495,18 @@ class MavlinkBridge:
         if result in (MavResult.ACCEPTED, MavResult.IN_PROGRESS):
             self._next_id += 1
             self._queue.append(cmd)
+            if kind in KILL_KINDS:
+                self._kills.append(cmd)
+                self.status_text(Severity.CRITICAL, f"{kind.value}: cutting the motors")
             if result is MavResult.IN_PROGRESS:
                 self._pending[cmd.id] = _Pending(cmd, now + self._param("CMD_TIMEOUT", self.options.command_timeout_s))
             self._ack(command, result, source)
             return result, cmd.id
-        if result not in (MavResult.DENIED, MavResult.TEMPORARILY_REJECTED):
-            raise ValueError(f"CommandPolicy.verdict: expected ACCEPTED/IN_PROGRESS/DENIED/TEMPORARILY_REJECTED; got {result!r}")
+        if result not in (MavResult.DENIED, MavResult.TEMPORARILY_REJECTED, MavResult.UNSUPPORTED):
+            raise ValueError("CommandPolicy.verdict: expected ACCEPTED/IN_PROGRESS/DENIED/TEMPORARILY_REJECTED/"
+                             f"UNSUPPORTED; got {result!r}")
         self._ack(command, result, source)
-        word = "denied" if result is MavResult.DENIED else "not now"
+        word = {MavResult.DENIED: "denied", MavResult.UNSUPPORTED: "not supported"}.get(result, "not now")
         self.status_text(Severity.NOTICE, f"{kind.value} {word}: {verdict.reason}")
         return result, 0
 

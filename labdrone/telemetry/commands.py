@@ -5,13 +5,20 @@ A command never acts by itself. The bridge decodes it into a `GroundCommand`, as
 executive writes it into the blackboard, where conditions of the tree read it) and answers with
 COMMAND_ACK:
 
-- ``ACCEPTED``: queued, and nothing more to wait for (emergency stop, arm/disarm on the ground...).
+- ``ACCEPTED``: queued, and nothing more to wait for (arm/disarm on the ground, a stage already
+  reached...).
 - ``IN_PROGRESS`` (progress 0): queued; the final ACK follows when a later snapshot shows the
   effect (`CommandPolicy.effect_seen`, e.g. the stage became GO_HOME) -> ``ACCEPTED``, or after
-  ``command_timeout_s`` without it -> ``FAILED`` (the tree did not act on it).
+  ``command_timeout_s`` without it -> ``FAILED`` (nothing acted on it). Emergency stop and flight
+  termination are always IN_PROGRESS first, ACCEPTED once a snapshot shows the motors off: the
+  executive's kill path (`labdrone.executive.runner.GroundKill`, fed by
+  ``MavlinkBridge.take_kill_requests``) cuts them whatever the tree does.
 - ``DENIED``: invalid parameters or impossible in this state (LAND while on the ground).
 - ``TEMPORARILY_REJECTED``: valid but not now (mission already running, vehicle not ready).
-- ``UNSUPPORTED``: a command id we do not implement.
+- ``UNSUPPORTED``: a command id we do not implement, or a command nothing in this run carries
+  out: the teacher call (USER_2) unless the loaded tree reads it, and, once the executive told the
+  policy which command kinds the loaded tree reads (`StagePolicy.set_tree_kinds`, from its
+  ``CommandRequested kind=...`` nodes), a return/land request the tree does not read.
 
 Retries (COMMAND_LONG with a higher ``confirmation``, or an identical COMMAND_INT, which has no
 confirmation field, within ``retry_window_s``) are answered with the current state of the
@@ -24,7 +31,7 @@ import math
 from dataclasses import dataclass, field
 from enum import Enum, IntEnum
 from types import MappingProxyType
-from typing import Mapping, Protocol
+from typing import Iterable, Mapping, Protocol
 
 from labdrone.telemetry.snapshot import LandedState, VehicleSnapshot
 
@@ -41,6 +48,8 @@ __all__ = [
     "StagePolicy",
     "FORCE_DISARM_MAGIC",
     "SET_MODE_MESSAGE",
+    "KILL_KINDS",
+    "TREE_KINDS",
 ]
 
 FORCE_DISARM_MAGIC = 21196  # COMPONENT_ARM_DISARM param2: disarm even in flight (QGC's emergency stop)
@@ -93,6 +102,15 @@ class CommandKind(str, Enum):
     RELEASE_TEACHER = "release_teacher"
 
 
+# Cut the motors now: carried out by the executive's kill path, not by the tree.
+KILL_KINDS: frozenset[CommandKind] = frozenset({CommandKind.EMERGENCY_STOP, CommandKind.FLIGHT_TERMINATION})
+# Carried out only by a tree that reads them (CommandRequested kind=...): with the loaded tree's
+# kinds known, one it does not read is UNSUPPORTED. The teacher call is UNSUPPORTED unless known read.
+TREE_KINDS: frozenset[CommandKind] = frozenset({CommandKind.RETURN_HOME, CommandKind.LAND,
+                                                CommandKind.CALL_TEACHER, CommandKind.RELEASE_TEACHER})
+_TEACHER = frozenset({CommandKind.CALL_TEACHER, CommandKind.RELEASE_TEACHER})
+
+
 @dataclass(frozen=True)
 class GroundCommand:
     """A decoded, accepted-for-consideration ground command.
@@ -123,7 +141,7 @@ class GroundCommand:
 
 @dataclass(frozen=True)
 class Verdict:
-    """A policy's answer: ACCEPTED, IN_PROGRESS, DENIED or TEMPORARILY_REJECTED, and why."""
+    """A policy's answer: ACCEPTED, IN_PROGRESS, DENIED, TEMPORARILY_REJECTED or UNSUPPORTED, and why."""
 
     result: MavResult
     reason: str = ""
@@ -264,7 +282,7 @@ class CommandPolicy(Protocol):
     """What the executive supplies to say whether the mission can take a command now."""
 
     def verdict(self, command: GroundCommand, snapshot: VehicleSnapshot | None) -> Verdict:
-        """ACCEPTED / IN_PROGRESS (queue it) or DENIED / TEMPORARILY_REJECTED (do not)."""
+        """ACCEPTED / IN_PROGRESS (queue it) or DENIED / TEMPORARILY_REJECTED / UNSUPPORTED (do not)."""
 
     def effect_seen(self, command: GroundCommand, snapshot: VehicleSnapshot) -> bool:
         """For an IN_PROGRESS command: does this snapshot show that the tree acted on it?"""
@@ -278,14 +296,59 @@ _NO_REQUEST = ("FAILSAFE", "EMERGENCY")
 class StagePolicy:
     """The default `CommandPolicy`, written against the stage names of `DEFAULT_STAGES`.
 
-    It reads only the snapshot (stage, landed state, battery), never the tree. An executive with
-    other rules passes its own object with the same two methods.
+    It reads the snapshot (stage, landed state, battery) and, once told, the command kinds the
+    loaded tree reads (`set_tree_kinds`); never the tree itself. An executive with other rules
+    passes its own object with the same two methods.
+
+    Parameters
+    ----------
+    tree_kinds : iterable of CommandKind or str, or None
+        Command kinds the loaded tree reads; None: not known (then only the teacher call, which
+        no behaviour implements unless a tree reads it, is UNSUPPORTED).
     """
+
+    def __init__(self, *, tree_kinds: "Iterable[CommandKind | str] | None" = None) -> None:
+        self.tree_kinds: frozenset[CommandKind] | None = None
+        if tree_kinds is not None:
+            self.set_tree_kinds(tree_kinds)
+
+    def set_tree_kinds(self, kinds: "Iterable[CommandKind | str] | None") -> None:
+        """The command kinds the loaded tree reads (its ``CommandRequested kind=...`` literals);
+        None when they cannot be known (a kind bound to a blackboard entry).
+
+        Raises
+        ------
+        ValueError
+            A name that is no `CommandKind` value.
+        """
+        if kinds is None:
+            self.tree_kinds = None
+            return
+        out = set()
+        for kind in kinds:
+            try:
+                out.add(CommandKind(kind))
+            except ValueError:
+                known = ", ".join(k.value for k in CommandKind)
+                raise ValueError(f"StagePolicy.set_tree_kinds: {kind!r} is no command kind; expected one of {known}") from None
+        self.tree_kinds = frozenset(out)
+
+    def _unsupported(self, k: CommandKind) -> str:
+        """Why nothing in this run would carry ``k`` out, or ""."""
+        if k not in TREE_KINDS:
+            return ""
+        if self.tree_kinds is None:
+            return f"no behaviour handles {k.value}" if k in _TEACHER else ""
+        return "" if k in self.tree_kinds else f"the loaded tree does not handle {k.value}"
 
     def verdict(self, command: GroundCommand, snapshot: VehicleSnapshot | None) -> Verdict:
         k = command.kind
-        if k in (CommandKind.EMERGENCY_STOP, CommandKind.FLIGHT_TERMINATION):
-            return Verdict(MavResult.ACCEPTED)  # safety first: always queued
+        if k in KILL_KINDS:
+            # Safety first: always queued, whatever the state; ACCEPTED once the motors are off.
+            return Verdict(MavResult.IN_PROGRESS)
+        why = self._unsupported(k)
+        if why:
+            return Verdict(MavResult.UNSUPPORTED, why)
         if snapshot is None:
             return Verdict(MavResult.TEMPORARILY_REJECTED, "vehicle not ready (no state yet)")
         stage = snapshot.stage.name
@@ -339,6 +402,9 @@ class StagePolicy:
     def effect_seen(self, command: GroundCommand, snapshot: VehicleSnapshot) -> bool:
         k = command.kind
         stage = snapshot.stage.name
+        if k in KILL_KINDS:
+            # motors off: disarmed and not reported flying (navdata: not airborne, or the emergency state)
+            return not snapshot.armed and snapshot.landed in (LandedState.ON_GROUND, LandedState.UNDEFINED)
         if k is CommandKind.MISSION_START:
             return stage != "IDLE" and snapshot.instrument == command.params["instrument"]
         if k is CommandKind.INSPECT_INSTRUMENT:

@@ -83,7 +83,8 @@ def test_land_and_return_home_acks_depend_on_the_flight_state(harness):
 
 
 def test_arm_disarm_force_and_flight_termination(harness):
-    """Disarm in flight DENIED; with 21196 an emergency stop, ACCEPTED; DO_FLIGHTTERMINATION ACCEPTED."""
+    """Disarm in flight DENIED; with 21196 an emergency stop and DO_FLIGHTTERMINATION: IN_PROGRESS when
+    queued (for the tree and the kill path), ACCEPTED only once a snapshot shows the motors off."""
     h = harness()
     h.tick()
     assert results(h.command(400, 1)) == [(ACCEPTED, 0)]
@@ -91,11 +92,32 @@ def test_arm_disarm_force_and_flight_termination(harness):
     h.tick()
     assert results(h.command(400, 1)) == [DENIED]
     assert results(h.command(400, 0)) == [DENIED]
-    assert results(h.command(400, 0, 21196)) == [(ACCEPTED, 0)]
-    assert results(h.command(185, 1)) == [(ACCEPTED, 0)]
+    assert results(h.command(400, 0, 21196)) == [(IN_PROGRESS, 0)]
+    assert results(h.command(185, 1)) == [(IN_PROGRESS, 0)]
     assert results(h.command(185, 0)) == [DENIED]
+    assert [c.kind for c in h.bridge.take_kill_requests()] == [CommandKind.EMERGENCY_STOP,
+                                                                CommandKind.FLIGHT_TERMINATION]
+    assert h.bridge.take_kill_requests() == []  # each once
+    h.tick(3)  # motors still on: no final ACK yet
+    assert [m.result for m in h.of_type("COMMAND_ACK") if m.command in (400, 185)][-2:] == [IN_PROGRESS, DENIED]
+    h.armed, h.landed = False, LandedState.ON_GROUND  # navdata: motors off
+    start = len(h.received)
+    h.tick()
+    final = sorted((m.command, m.result) for _, m in h.received[start:] if m.get_type() == "COMMAND_ACK")
+    assert final == [(185, ACCEPTED), (400, ACCEPTED)]
+    assert any("emergency_stop: cutting the motors" in t for t in h.texts())
     kinds = [c.kind for c in h.bridge.poll_commands()]
     assert kinds == [CommandKind.ARM, CommandKind.EMERGENCY_STOP, CommandKind.FLIGHT_TERMINATION]
+
+
+def test_emergency_stop_not_confirmed_fails_after_the_timeout(harness):
+    """A kill whose effect never shows (motors still on) ends in FAILED after CMD_TIMEOUT, never ACCEPTED."""
+    h = harness(command_timeout_s=1.0)
+    h.fly(Stage(3, "INSPECT"))
+    h.tick()
+    assert results(h.command(400, 0, 21196)) == [(IN_PROGRESS, 0)]
+    h.tick(int(1.0 * 30) + 2)
+    assert [m.result for m in h.of_type("COMMAND_ACK") if m.command == 400] == [IN_PROGRESS, FAILED]
 
 
 def test_set_mode_user_commands_and_unknown_ids(harness):
@@ -117,15 +139,16 @@ def test_set_mode_user_commands_and_unknown_ids(harness):
     h.stage = Stage(2, "DETECT")
     h.tick()
     assert results(h.command(31010, 2)) == [(IN_PROGRESS, 0)]
-    assert results(h.command(31011, 0)) == [DENIED]  # no teacher call to release
-    assert results(h.command(31011, 1)) == [(IN_PROGRESS, 0)]
+    # No behaviour implements the teacher call: UNSUPPORTED, never queued.
+    assert results(h.command(31011, 0)) == [UNSUPPORTED]
+    assert results(h.command(31011, 1)) == [UNSUPPORTED]
+    assert any("call_teacher not supported: no behaviour handles call_teacher" in t for t in h.texts())
     assert results(h.command(183, 1, 1500)) == [UNSUPPORTED]  # DO_SET_SERVO
     cmds = h.bridge.poll_commands()
     assert [(c.kind, dict(c.params)) for c in cmds] == [
         (CommandKind.SET_STAGE, {"stage": 4}),
         (CommandKind.SET_STAGE, {"stage": 6}),
         (CommandKind.INSPECT_INSTRUMENT, {"instrument": 2}),
-        (CommandKind.CALL_TEACHER, {}),
     ]
     assert [c.id for c in cmds] == sorted(c.id for c in cmds)
 
@@ -166,3 +189,19 @@ def test_standard_modes_return_and_land(harness):
     assert results(h.command(262, 7)) == [(IN_PROGRESS, 0)]
     assert results(h.command(262, 6)) == [FAILED]  # MISSION: not a stage of ours
     assert [c.kind for c in h.bridge.poll_commands()] == [CommandKind.RETURN_HOME, CommandKind.LAND]
+
+
+def test_teacher_call_and_returns_follow_the_kinds_the_tree_reads(harness):
+    """Once told the loaded tree's command kinds: a tree reading call_teacher gets USER_2 IN_PROGRESS;
+    a land the tree does not read is UNSUPPORTED (it would never be carried out)."""
+    h = harness()
+    h.fly(Stage(2, "DETECT"))
+    h.tick()
+    h.bridge.set_tree_commands(["call_teacher", "return_home", "emergency_stop"])
+    assert results(h.command(31011, 1)) == [(IN_PROGRESS, 0)]
+    assert results(h.command(21)) == [UNSUPPORTED]
+    assert any("the loaded tree does not handle land" in t for t in h.texts())
+    assert results(h.command(20)) == [(IN_PROGRESS, 0)]
+    assert [c.kind for c in h.bridge.poll_commands()] == [CommandKind.CALL_TEACHER, CommandKind.RETURN_HOME]
+    with pytest.raises(ValueError, match="'hover' is no command kind"):
+        h.bridge.set_tree_commands(["hover"])

@@ -100,7 +100,13 @@ def test_stage_policy_verdicts():
     inspect = _snap((3, "INSPECT"))
     failsafe = _snap((8, "FAILSAFE"))
     v = lambda kind, snap, **kw: p.verdict(_cmd(kind, **kw), snap).result  # noqa: E731
-    assert v(CommandKind.EMERGENCY_STOP, None) is MavResult.ACCEPTED
+    assert v(CommandKind.EMERGENCY_STOP, None) is MavResult.IN_PROGRESS  # ACCEPTED once motors are off
+    assert v(CommandKind.FLIGHT_TERMINATION, inspect) is MavResult.IN_PROGRESS
+    assert not p.effect_seen(_cmd(CommandKind.EMERGENCY_STOP), inspect)
+    assert p.effect_seen(_cmd(CommandKind.EMERGENCY_STOP), idle)
+    assert v(CommandKind.CALL_TEACHER, inspect) is MavResult.UNSUPPORTED  # no behaviour implements it
+    assert StagePolicy(tree_kinds=["call_teacher"]).verdict(_cmd(CommandKind.CALL_TEACHER), inspect).result \
+        is MavResult.IN_PROGRESS
     assert v(CommandKind.LAND, None) is MavResult.TEMPORARILY_REJECTED
     assert v(CommandKind.MISSION_START, idle, instrument=0) is MavResult.IN_PROGRESS
     low = _snap((0, "IDLE"), LandedState.ON_GROUND, battery=0.1, battery_low=True)
@@ -109,8 +115,10 @@ def test_stage_policy_verdicts():
     assert v(CommandKind.RETURN_HOME, idle) is MavResult.DENIED
     assert v(CommandKind.RETURN_HOME, _snap((4, "GO_HOME"))) is MavResult.ACCEPTED
     assert v(CommandKind.LAND, failsafe) is MavResult.IN_PROGRESS  # landing now beats the failsafe return
-    assert v(CommandKind.CALL_TEACHER, failsafe) is MavResult.DENIED
-    assert v(CommandKind.CALL_TEACHER, _snap((1, "INITIALISE"))) is MavResult.TEMPORARILY_REJECTED
+    teacher = StagePolicy(tree_kinds=["call_teacher"])
+    assert teacher.verdict(_cmd(CommandKind.CALL_TEACHER), failsafe).result is MavResult.DENIED
+    assert teacher.verdict(_cmd(CommandKind.CALL_TEACHER), _snap((1, "INITIALISE"))).result \
+        is MavResult.TEMPORARILY_REJECTED
     assert v(CommandKind.SET_STAGE, inspect, stage=3) is MavResult.ACCEPTED
     assert v(CommandKind.SET_STAGE, inspect, stage=4) is MavResult.IN_PROGRESS
     # Effects read from the snapshot only:
