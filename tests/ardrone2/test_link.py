@@ -282,3 +282,29 @@ def test_emulator_sequence_rules_and_config_sessions(lab):
             assert emu.command_counts["REF"] == 2
         finally:
             s.close()
+
+
+def test_full_navdata_mode_rate_and_accelerometers(lab):
+    """navdata_demo FALSE: ~200 Hz packets with the phys-measures option; specific force converted
+    from FRD milli-g to FLU m/s^2 (about +g on az at rest), equal to what the emulator encoded."""
+    with ArDroneEmulator(lab, ports=EmulatorPorts("127.0.0.1", 0, 0, 0), seed=4) as emu:
+        p = emu.ports
+        client = ArDroneClient(clock=WallClock(), lab=lab, session_id=7, link=ArDroneLink(
+            host="127.0.0.1", at_port=p.at, navdata_port=p.navdata, video_port=p.video, navdata_demo=False,
+            video=False))
+        try:
+            wait_for(lambda: client.configs_pending == 0, 8.0, "the configuration")
+            assert emu.config["general:navdata_demo"] == "FALSE"
+            assert int(emu.config["general:navdata_options"]) == 0b1011  # demo, time, phys_measures
+            client.poll_navdata()
+            samples = collect(client, 1.0)
+        finally:
+            client.close()
+        assert 150 <= len(samples) <= 215  # 200 Hz for 1 s, with a loaded runner's scheduling
+        assert not any(s.state & StateBit.NAVDATA_DEMO for s in samples)
+        sent = dict(emu.recorded_samples())
+        for s in samples:
+            truth = sent[s.seq]
+            assert (s.ax, s.ay, s.az) == pytest.approx((truth.ax, truth.ay, truth.az), abs=1e-4)  # float32 mg
+        assert np.mean([s.az for s in samples]) == pytest.approx(9.81, abs=0.1)  # at rest on the floor
+        assert abs(np.mean([s.ax for s in samples])) < 0.1
