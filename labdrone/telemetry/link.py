@@ -349,10 +349,12 @@ class Link:
                             self._drop_client(sock)
                 except Exception:  # noqa: BLE001  (a parser bug on hostile input must not kill the link)
                     self._counters.add("rx_bad")
-                    self._reset_parser(self._udp_parser)
-                    if sock in self._tcp_clients:
-                        with self._peers_lock:
-                            self._drop_client(sock)
+                    # Reset the parser of the socket that failed (a TCP client has its own): its
+                    # stream resynchronises on the next frame's magic byte; the others are untouched.
+                    with self._peers_lock:
+                        parser = self._tcp_clients.get(sock) if sock is not self._udp else self._udp_parser
+                    if parser is not None:
+                        self._reset_parser(parser)
 
     def _service(self, sock: socket.socket) -> None:
         if sock is self._udp:

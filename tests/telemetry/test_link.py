@@ -104,3 +104,42 @@ def test_tcpin_serves_a_tcp_ground_station():
     finally:
         bridge.close()
         gcs.close()
+
+
+def test_tcp_client_parse_failure_resets_that_clients_parser_only():
+    """A parser exception on one TCP client's bytes resets that client's parser (counted rx_bad), keeps
+    the client connected, and leaves the UDP parser's state alone; the client's next frames get through."""
+    clock = _Clock()
+    bridge = MavlinkBridge(clock, options=BridgeOptions(url="tcpin:127.0.0.1:0"))
+    gcs = mavutil.mavlink_connection(f"tcp:127.0.0.1:{bridge.link.local_port}", dialect="development",
+                                     source_system=255, source_component=190)
+    link = bridge.link
+    try:
+        _pump_until(bridge, clock, gcs, "HEARTBEAT")
+        (client, parser), = link._tcp_clients.items()
+        sentinel = bytearray(b"\xfd\x09\x00")  # a partial frame the UDP parser would be holding
+        link._udp_parser.buf = sentinel
+        real = parser.parse_buffer
+        calls = []
+
+        def broken_once(data):
+            calls.append(data)
+            if len(calls) == 1:
+                parser.buf = bytearray(b"\xfd\x05\x00\x00")  # half a frame, then the parser "bug"
+                raise IndexError("parser bug")
+            return real(data)
+        parser.parse_buffer = broken_once
+        gcs.mav.param_request_list_send(1, 1)
+        deadline = time.monotonic() + 3.0
+        while bridge.stats().rx_bad == 0:
+            assert time.monotonic() < deadline, "the failing parse was not counted"
+            time.sleep(0.002)
+        assert len(parser.buf) == 0 and parser.buf_index == 0  # that client's parser was reset
+        assert link._udp_parser.buf is sentinel and bytes(sentinel) == b"\xfd\x09\x00"
+        assert client in link._tcp_clients  # still connected
+        gcs.mav.param_request_list_send(1, 1)
+        pv = _pump_until(bridge, clock, gcs, "PARAM_VALUE")
+        assert pv.param_count == 2
+    finally:
+        bridge.close()
+        gcs.close()
