@@ -18,14 +18,19 @@ attributes (``_skipIf``, ``_successIf``, ``_failureIf``, ``_while``, ``_onSucces
 
 NAME is a blackboard entry of the node's scope (``@name``: the root scope). ``:=`` creates or
 overwrites an entry, ``=`` and the compound forms need it to exist (as in BT.CPP). Numbers are
-int or float; a string entry that spells a number is read as that number where a number is
-needed (entries written by ``SetBlackboard`` are strings, as in BT.CPP); ``'true'``/``'false'``
+evaluated as IEEE doubles, as in BT.CPP: arithmetic is done in ``float``, and a result that is not
+finite (``1e308 * 10``, ``x := x * x`` repeated) is a `ScriptError`, never an unbounded Python int
+or an ``inf`` in the blackboard. A result of integer operands that is a whole number within
+±2**53 (where doubles are exact) is stored as an ``int``, the same value, so int-typed ports read
+it; literals and entries are read the same way. A string entry that spells a number is read as
+that number where a number is needed (entries written by ``SetBlackboard`` are strings, as in BT.CPP); ``'true'``/``'false'``
 likewise where a boolean is needed. Anything else — bitwise operators, function calls, member
 access, chained comparisons, enum literals — is rejected when the tree is loaded.
 """
 
 from __future__ import annotations
 
+import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -95,20 +100,43 @@ def _tokenize(source: str) -> list[_Tok]:
 
 # --- value rules (run time) ----------------------------------------------------------------
 
+_EXACT = 2 ** 53  # every integer up to this magnitude is exact in a double
+
+
+def _double(x: float, what: str, *, integral: bool) -> int | float:
+    """A double result: ScriptError if not finite; an exact whole number of integer operands as int."""
+    if not math.isfinite(x):
+        raise ScriptError(f"{what}: the result is not a finite number ({x!r}); script numbers are doubles")
+    if integral and x.is_integer() and abs(x) <= _EXACT:
+        return int(x)
+    return x
+
+
 def _number(v: Any, what: str) -> int | float:
+    """``v`` as a script number: a finite double (an int within ±2**53 stays an int)."""
     if isinstance(v, bool):
         raise ScriptError(f"{what}: expected a number, got the boolean {v}")
-    if isinstance(v, (int, float)):
-        return v
+    if isinstance(v, int):
+        if abs(v) <= _EXACT:
+            return v
+        try:
+            return _double(float(v), what, integral=False)
+        except OverflowError:
+            raise ScriptError(f"{what}: {v} does not fit in a double") from None
+    if isinstance(v, float):
+        return _double(v, what, integral=False)
     if isinstance(v, str):
+        text = v.strip()
         try:
-            return int(v, 10)
+            return _number(int(text, 10), what)
         except ValueError:
             pass
         try:
-            return float(v)
+            value = float(text)
         except ValueError:
             pass
+        else:
+            return _double(value, what, integral=False)
     raise ScriptError(f"{what}: expected a number, got {v!r}")
 
 
@@ -149,18 +177,19 @@ def _compare(op: str, a: Any, b: Any) -> bool:
 
 def _arith(op: str, a: Any, b: Any) -> int | float:
     x, y = _number(a, op), _number(b, op)
-    try:
-        if op == "+":
-            return x + y
-        if op == "-":
-            return x - y
-        if op == "*":
-            return x * y
-        if y == 0:
+    integral = isinstance(x, int) and isinstance(y, int)
+    fx, fy = float(x), float(y)  # exact: |x|, |y| <= 2**53 or already doubles
+    if op == "+":
+        r = fx + fy
+    elif op == "-":
+        r = fx - fy
+    elif op == "*":
+        r = fx * fy
+    else:
+        if fy == 0.0:
             raise ScriptError("division by zero")
-        return x / y
-    except (OverflowError, ValueError) as exc:  # huge ints: no float holds the quotient
-        raise ScriptError(f"'{op}': {exc}") from None
+        r = fx / fy
+    return _double(r, f"'{op}'", integral=integral)
 
 
 def _read(key: str) -> Evaluator:
@@ -327,9 +356,10 @@ class _Parser:
         tok = self.take()
         if tok.kind == "number":
             try:
-                value: Value = int(tok.text, 16) if tok.text[:2].lower() == "0x" else (
+                literal = int(tok.text, 16) if tok.text[:2].lower() == "0x" else (
                     float(tok.text) if any(c in tok.text for c in ".eE") else int(tok.text))
-            except ValueError as exc:  # e.g. more digits than int() accepts
+                value: Value = _number(literal, f"number {tok.text}")
+            except ValueError as exc:  # more digits than int() accepts, or beyond a double (1e999)
                 raise ScriptError(f"bad number: {exc}", column=tok.column) from None
             return lambda bb: value
         if tok.kind == "string":

@@ -98,13 +98,50 @@ def test_runtime_errors_are_script_errors(code, entries, fragment):
 
 
 def test_huge_numbers_are_script_errors():
-    """Literals too long for int() and quotients too large for a float are ScriptErrors."""
+    """Literals too long for int() or beyond a double, and results too large for one, are ScriptErrors."""
     with pytest.raises(ScriptError, match="bad number") as info:
         compile_script("1 + " + "9" * 5000)
     assert info.value.column == 5
+    with pytest.raises(ScriptError, match="bad number"):
+        compile_script("x := 1e999")
     big = "9" * 400
-    with pytest.raises(ScriptError, match="too large"):
-        run(f"{big} * {big} / 3")
+    with pytest.raises(ScriptError, match="bad number"):  # 1e400 does not fit in a double
+        compile_script(f"{big} * {big} / 3")
+    with pytest.raises(ScriptError, match="not a finite number"):
+        run("1e308 * 10")
+
+
+def test_squaring_loop_ends_in_script_error_not_an_unbounded_int():
+    """x := x * x from 2: exact ints while a double holds them exactly (up to 2**53), then doubles,
+    then a ScriptError at the double overflow (2**1024) — never a Python bigint."""
+    bb = Blackboard()
+    bb.set("x", 2)
+    square = compile_script("x := x * x")
+    seen = []
+    with pytest.raises(ScriptError, match="not a finite number"):
+        for _ in range(12):  # 2**4096 at most if the result were a Python int
+            square.run(bb)
+            seen.append(bb.get("x"))
+    assert seen[:5] == [4, 16, 256, 65536, 4294967296] and all(type(v) is int for v in seen[:5])
+    assert type(seen[5]) is float and seen[5] == 2.0 ** 64  # beyond 2**53: a double
+    assert len(seen) == 9 and seen[-1] == 2.0 ** 512  # 2**1024 overflows: the 10th squaring fails
+    assert bb.get("x") == 2.0 ** 512  # the failed assignment left the entry as it was
+
+
+def test_numbers_are_doubles_as_in_btcpp():
+    """Arithmetic in IEEE double: 0.1 + 0.2, integer division giving a fraction, exact whole results
+    of integers stay ints, an int entry above 2**53 is read as the nearest double, inf/NaN refused."""
+    def value(code, **entries):
+        return run(code, **entries)[0]
+
+    assert value("0.1 + 0.2") == 0.30000000000000004
+    assert value("7 / 2") == 3.5 and value("6 / 3") == 2 and type(value("6 / 3")) is int
+    assert value("9007199254740993 + 0") == 9007199254740992.0  # 2**53 + 1 rounds to a double
+    assert value("x + 0", x=2**60 + 1) == float(2**60)
+    with pytest.raises(ScriptError, match="not a finite number"):
+        value("x > 1", x=float("inf"))
+    with pytest.raises(ScriptError, match="not a finite number"):
+        value("x + 1", x="nan")
 
 
 def test_deep_nesting_is_bounded():
