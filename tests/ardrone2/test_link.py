@@ -22,13 +22,15 @@ pytestmark = pytest.mark.network
 
 @pytest.fixture(scope="module")
 def lab():
-    """The default lab with a loss-free, jitter-free Wi-Fi link (so counts are exact)."""
+    """The default lab with a loss-free, jitter-free Wi-Fi link (so counts are exact), no gusts,
+    and a brisker take-off and landing (the tests wait for them in wall-clock time)."""
     base = load_lab(default_lab_path())
     sim = base.sim
     sim = replace(sim, navdata=replace(sim.navdata, loss=0.0, jitter_s=0.0),
                   video=replace(sim.video, drop_probability=0.0, corrupt_probability=0.0, jitter_s=0.0),
                   command=replace(sim.command, loss=0.0, jitter_s=0.0),
-                  wind=replace(sim.wind, gust_std_m_s=0.0))
+                  wind=replace(sim.wind, gust_std_m_s=0.0),
+                  dynamics=replace(sim.dynamics, takeoff_climb_m_s=1.2, landing_descent_m_s=0.8))
     return replace(base, sim=sim)
 
 
@@ -308,3 +310,16 @@ def test_full_navdata_mode_rate_and_accelerometers(lab):
             assert (s.ax, s.ay, s.az) == pytest.approx((truth.ax, truth.ay, truth.az), abs=1e-4)  # float32 mg
         assert np.mean([s.az for s in samples]) == pytest.approx(9.81, abs=0.1)  # at rest on the floor
         assert abs(np.mean([s.ax for s in samples])) < 0.1
+
+
+def test_emergency_cuts_and_the_toggle_clears_it(pair):
+    """emergency() raises the EMERGENCY state bit (motors cut); the same toggle on the ground clears it."""
+    emu, client = pair
+    wait_for(lambda: client.configs_pending == 0, 8.0, "the configuration")
+    client.emergency()
+    wait_for(lambda: any(s.emergency for s in client.poll_navdata()), 3.0, "the EMERGENCY bit")
+    assert emu.sim.firmware.emergency
+    time.sleep(0.4)  # the pulse ends (bit 8 low) so the next toggle is a new rising edge
+    client.reset_emergency()
+    wait_for(lambda: (n := client.poll_navdata()) and not n[-1].emergency, 3.0, "the emergency cleared")
+    assert emu.command_counts["REF"] > 10

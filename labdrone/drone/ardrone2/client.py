@@ -27,6 +27,7 @@ read once at construction, so ``labdrone run --drone ardrone`` can fly the emula
 from __future__ import annotations
 
 import collections
+import ipaddress
 import math
 import os
 import socket
@@ -61,8 +62,10 @@ class ArDroneLink:
         Drone address.
     at_port, navdata_port, video_port : int
         UDP AT, UDP navdata, TCP video ports on the drone.
-    local_navdata_port : int
-        Local UDP port the navdata arrives on (0: any free one; the drone answers to the sender).
+    local_navdata_port : int or None
+        Local UDP port the navdata arrives on. None: the drone's navdata port (5554, as ARDroneLib
+        binds) for a remote drone, any free port on loopback (the emulator answers to the sender);
+        0: any free port. If the port is taken, any free one is used and `LinkStats.last_error` says so.
     navdata_delay_s, video_delay_s : float or None
         Modelled delay from capture to arrival (s); None: the lab's ``[sim]`` values, else defaults.
     navdata_demo : bool
@@ -87,7 +90,7 @@ class ArDroneLink:
     at_port: int = 5556
     navdata_port: int = 5554
     video_port: int = 5555
-    local_navdata_port: int = 0
+    local_navdata_port: int | None = None
     navdata_delay_s: float | None = None
     video_delay_s: float | None = None
     navdata_demo: bool = True
@@ -226,7 +229,7 @@ class ArDroneClient:
 
         self._at_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         self._nav_sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self._nav_sock.bind(("", self.link.local_navdata_port))
+        self._bind_navdata_socket()
         self._nav_sock.settimeout(0.1)
         self._video_sock: socket.socket | None = None
         self._threads = [threading.Thread(target=self._at_loop, name="ardrone-at", daemon=True),
@@ -235,6 +238,20 @@ class ArDroneClient:
             self._threads.append(threading.Thread(target=self._video_loop, name="ardrone-video", daemon=True))
         for th in self._threads:
             th.start()
+
+    def _bind_navdata_socket(self) -> None:
+        port = self.link.local_navdata_port
+        if port is None:
+            try:
+                loopback = ipaddress.ip_address(self.link.host).is_loopback
+            except ValueError:  # a host name
+                loopback = self.link.host == "localhost"
+            port = 0 if loopback else self.link.navdata_port
+        try:
+            self._nav_sock.bind(("", port))
+        except OSError as exc:
+            self._last_error = f"navdata: cannot bind UDP port {port} ({exc}); using a free port"
+            self._nav_sock.bind(("", 0))
 
     # -- the Drone interface ---------------------------------------------------------------------
 
@@ -266,8 +283,12 @@ class ArDroneClient:
             self._command = command
 
     def select_camera(self, camera: CameraId) -> None:
+        """Queue ``video:video_channel`` (0 front, 1 bottom); asking for the current camera again
+        sends nothing."""
         if not isinstance(camera, CameraId):
             raise TypeError(f"ArDroneClient.select_camera: expected a CameraId; got {camera!r}")
+        if camera == self._camera:
+            return
         self._camera = camera
         self._queue_config("video:video_channel", "0" if camera == CameraId.FRONT else "1")
 
