@@ -131,7 +131,7 @@ def test_instrument_in_a_developed_frame_still_fits_the_true_homography(make_dro
 
 
 def test_rolling_shutter_shears_the_image_while_yawing(lab, shared_renderer):
-    """Yawing left at w: row v is displaced by -f w_y T_r (v - cy) / H along u; the middle row stays."""
+    """Yawing left at w: row v is displaced by -f w_y T_r (v - H/2) / H along u; the middle row stays."""
     pipe = _pipeline(lab, shared_renderer, noise_std=0.0, exposure_drift=0.0, exposure_time_s=0.0,
                      corrupt_probability=0.0, rolling_shutter_s=0.03)
     c2w = _pose(lab)
@@ -143,8 +143,9 @@ def test_rolling_shutter_shears_the_image_while_yawing(lab, shared_renderer):
     w_y = ticket.omega_camera[1]
     assert w_y == pytest.approx(-1.5)  # body yaw (z up) is about camera -y
     per_row = -cam.fx * w_y * 0.03 / cam.height  # 0.071 px of u per row
-    for v in (30, int(cam.cy), 330):
-        expected = per_row * (v - cam.cy)
+    mid = cam.height / 2.0  # the row read at t_capture (not cy)
+    for v in (30, int(mid), 330):
+        expected = per_row * (v - mid)
         # find the u shift of the row by cross-correlating it with the clean row
         row, ref = img[v, 100:540], clean[v]
         shifts = np.arange(-25, 26)

@@ -2,7 +2,8 @@
 
 - `SimDrone`: the `SteppedDrone` the executive flies in simulation (``step_to(t)``), plus
   `SimDrone.poll_visual_poses` for the `SimSlamSensor` output and `SimDrone.truth`
-  (`GroundTruth`, for tests and flight records only).
+  (`GroundTruth`, compact arrays, for tests and the executive's flight record only; behaviours
+  never get it).
 - `Renderer`: the cameras' images of the lab and the true homographies of its planes.
 - `Scene`/`Plane`: the room as textured planes; `SimConfig`: the ``[sim]`` section.
 
@@ -28,7 +29,7 @@ from .firmware import Firmware
 from .navdata import NavdataModel, NavdataReading
 from .render import Renderer
 from .slam_sensor import SimSlamSensor, SlamMap
-from .truth import FrameRecord, GroundTruth, TruthEvent, TruthSample
+from .truth import FrameRecord, GroundTruth, NavdataRecord, TruthEvent, TruthSample
 from .world import Plane, Scene
 
 __all__ = [
@@ -54,4 +55,5 @@ __all__ = [
     "TruthSample",
     "TruthEvent",
     "FrameRecord",
+    "NavdataRecord",
 ]

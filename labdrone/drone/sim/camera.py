@@ -12,7 +12,8 @@ perception always takes the newest frame, so frames nobody fetches are never ren
   shifted per frame);
 - rolling shutter: rows are read out over ``rolling_shutter_s`` top to bottom, so while the camera
   turns the image shears (yaw) or stretches (pitch): the affine map of `rolling_shutter_affine`
-  (rotation about the optical axis is left out). The true homographies hold for the middle row;
+  (rotation about the optical axis is left out). The true homographies hold for the middle row
+  (v = H / 2), and a frame's ``t_capture`` is the time that middle row was read;
 - motion blur: a line kernel along the image motion of the centre, ``f * |omega_perp| *
   exposure_time_s`` pixels long (rotation about the optical axis is not blurred);
 - corruption: from a random macroblock row down, the picture decays to 16x16 blocks slid
@@ -133,8 +134,9 @@ class CameraPipeline:
         """(2, 3) affine map, pinhole image -> rolling-shutter image, or None if under 0.25 px.
 
         A static point's image moves at (du, dv)/dt = (-f w_y, f w_x) near the centre (camera
-        frame rates w, rad/s); row v is read ``rolling_shutter_s * (v - cy) / H`` after the middle
-        row, so it is displaced by that velocity times that delay.
+        frame rates w, rad/s); row v is read ``rolling_shutter_s * (v - H / 2) / H`` after the
+        middle row (read at ``t_capture``), so it is displaced by that velocity times that delay;
+        the middle row is left in place whatever the principal point ``cy``.
         """
         tr = self.video.rolling_shutter_s
         cam = self.camera
@@ -142,7 +144,8 @@ class CameraPipeline:
         sv = cam.fy * float(omega_camera[0]) * tr / cam.height  # px of v per row
         if max(abs(su), abs(sv)) * cam.height / 2 < 0.25:
             return None
-        return np.array([[1.0, su, -su * cam.cy], [0.0, 1.0 + sv, -sv * cam.cy]])
+        v_mid = cam.height / 2.0  # the row read at t_capture
+        return np.array([[1.0, su, -su * v_mid], [0.0, 1.0 + sv, -sv * v_mid]])
 
     def blur_length(self, omega_camera: NDArray[np.float64]) -> float:
         """Motion-blur length (px) for a camera-frame angular velocity (rad/s)."""

@@ -42,7 +42,7 @@ from .link import DelayLine
 from .navdata import NavdataModel, NavdataReading
 from .render import Renderer
 from .slam_sensor import SimSlamSensor
-from .truth import FrameRecord, GroundTruth
+from .truth import GroundTruth
 from .world import Scene
 
 __all__ = ["STEP_S", "PCMD_PERIOD_S", "SLAM_PROCESSING_S", "MAX_STEP_TO_S", "SimDrone", "check_step_time"]
@@ -119,7 +119,8 @@ class SimDrone:
                            position=start, yaw=math.radians(home.yaw_deg), t=t0)
         self.firmware = Firmware(sim.dynamics, lab.firmware, sim.battery, sim.command)
         self.navdata_model = NavdataModel(sim.navdata, rng_nav, ground_contrast=self.scene.ground_contrast,
-                                          ground_height=self.scene.ground_height)
+                                          ground_height=self.scene.ground_height,
+                                          surface_heights=tuple(b.height_m for b in lab.benches))
         self._nav_link: DelayLine[NavdataSample] = DelayLine(
             delay_s=sim.navdata.delay_s, jitter_s=sim.navdata.jitter_s, loss=sim.navdata.loss, rng=rng_navlink,
             ordered=True)  # one Wi-Fi hop: jitter bunches packets up, it hardly reorders them
@@ -348,7 +349,7 @@ class SimDrone:
             control_state=fw.control_state, battery=fw.battery, roll=r.roll, pitch=r.pitch, yaw=r.yaw,
             altitude=r.altitude, vx=r.vx, vy=r.vy, vz=r.vz, ax=r.ax, ay=r.ay, az=r.az,
         )
-        self.truth.navdata_sent.append((sample, arrival is not None))
+        self.truth.record_navdata(sample, arrival is not None)
         if arrival is not None:
             self._nav_link.push(arrival, sample)
 
@@ -360,7 +361,7 @@ class SimDrone:
         arrival = self._video_link.schedule(t)  # None: the frame is dropped
         ticket = pipe.take(t, t if arrival is None else arrival, camera_to_world, omega_body,
                            pipe.camera.camera_to_body)
-        self.truth.frames.append(FrameRecord(t, arrival, cam, ticket.seq, camera_to_world))
+        self.truth.record_frame(t, arrival, cam, ticket.seq, camera_to_world)
         if arrival is None:
             return
         self._video_link.push(arrival, ticket)

@@ -65,10 +65,15 @@ class NavdataModel:
         ``(x, y) -> grey-level std`` of the surface below (the flow's texture).
     ground_height : callable
         ``(x, y) -> height (m)`` of the surface below.
+    surface_heights : tuple of float
+        Every height (m) ``ground_height`` can return (the floor 0 and the bench tops): the
+        ultrasound ray is intersected with these planes.
     """
 
-    def __init__(self, config: NavdataConfig, rng: np.random.Generator, *, ground_contrast, ground_height) -> None:
+    def __init__(self, config: NavdataConfig, rng: np.random.Generator, *, ground_contrast, ground_height,
+                 surface_heights: tuple[float, ...] = (0.0,)) -> None:
         self.config = config
+        self._surfaces = tuple(sorted(set(float(h) for h in surface_heights) | {0.0}, reverse=True))
         self._rng = rng
         self._ground_contrast = ground_contrast
         self._ground_height = ground_height
@@ -83,14 +88,33 @@ class NavdataModel:
         vx, vy = state.velocity[0], state.velocity[1]
         return np.array([c * vx + s * vy, -s * vx + c * vy])
 
+    def sonar_range(self, state: PlantState) -> float:
+        """Range (m) along the body's -z axis to the first surface it meets (floor or bench top).
+
+        The ray ``p - s R e_z`` meets the plane at height ``h`` at ``s = (z - h) / R[2, 2]``; the
+        nearest plane below whose hit point really lies on that surface is the echo (a tilted drone
+        next to a bench hears the bench top before the floor under its centre). Beyond 78 deg of
+        tilt (``R[2, 2]`` < 0.2) the range is taken at that slant.
+        """
+        x, y, z = (float(v) for v in state.position)
+        axis = state.body_to_world[:, 2]
+        down_cos = max(float(axis[2]), 0.2)  # cos of the angle between body -z and the vertical
+        for h in self._surfaces:  # highest first: along a descending ray, the nearest plane
+            if h > z:
+                continue
+            s = (z - h) / down_cos
+            hx, hy = x - s * float(axis[0]), y - s * float(axis[1])
+            if abs(self._ground_height(hx, hy) - h) < 1e-9:
+                return s
+        return (z - self._ground_height(x, y)) / down_cos
+
     def measure(self, state: PlantState, *, dt: float, landed: bool) -> NavdataReading:
         """One reading of the state at ``state.t``; ``dt`` (s) since the previous call."""
         cfg = self.config
         n = self._rng.standard_normal(9)
         x, y, z = (float(v) for v in state.position)
         clearance = z - self._ground_height(x, y)
-        tilt_cos = max(math.cos(state.roll) * math.cos(state.pitch), 0.2)
-        sonar = clearance / tilt_cos
+        sonar = self.sonar_range(state)
         ultrasound_ok = sonar <= cfg.ultrasound_range_m
         if landed:
             altitude = 0.0
