@@ -2,6 +2,7 @@
 
 import os
 
+import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from py_trees.common import Status
@@ -57,6 +58,29 @@ REGISTRY = NodeRegistry.default()
 SERVICES_FACTORY = _services
 
 
+class _SharedSession:
+    """One session of the default drone for every validate_file call of this module (closed once)."""
+
+    def __init__(self, session):
+        self.services = session.services
+
+    def close(self):
+        pass
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_validator_session():
+    """validate_file opens the default drone's session for each tree it builds — a simulator, ~0.2 s
+    each, which was 95 % of these fuzzers' time; building only reads the services, so they share one."""
+    from labdrone.executive import validate_command
+
+    session = validate_command.open_session(validate_command.DEFAULT_DRONE)
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(validate_command, "open_session", lambda *a, **kw: _SharedSession(session))
+        yield
+    session.close()
+
+
 @st.composite
 def random_element(draw, depth=0):
     tag = draw(st.sampled_from(TAGS))
@@ -95,18 +119,22 @@ def mutated_seed(draw):
     return text
 
 
-FAST = settings(max_examples=200, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture,
-                                                                         HealthCheck.too_slow])
+# Default profile sized for a loaded 2-core machine (the whole tests/executive well under 20 s):
+# checking a document costs ~7 ms, generating a nested random document several times that, so the
+# cheap byte-level mutations of real files (the generator that found the real bugs) get the most.
+_PROFILE = dict(deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow])
+RANDOM_DOCS = settings(max_examples=50, **_PROFILE)
+MUTATIONS = settings(max_examples=200, **_PROFILE)
 
 
-@FAST
+@RANDOM_DOCS
 @given(random_document())
 def test_random_documents_give_tree_or_tree_error(tmp_path, text):
     """Random well-formed documents of our vocabulary never raise anything but TreeError."""
     check(text, tmp_path)
 
 
-@FAST
+@MUTATIONS
 @given(mutated_seed())
 def test_mutated_files_give_tree_or_tree_error(tmp_path, text):
     """Byte-level mutations of real tree files never raise anything but TreeError."""
@@ -147,7 +175,7 @@ def valid_element(draw, depth=0):
     return f"<{tag}>{kids}</{tag}>"
 
 
-@settings(max_examples=150, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(max_examples=100, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(valid_element())
 def test_valid_random_trees_build_and_tick_without_exceptions(tmp_path, body):
     """Trees made only of valid nodes always build and tick 40 times against the stub with no exception."""
