@@ -36,6 +36,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
+from typing import Any
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -43,7 +44,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.perception.camera import CameraModel
+from labdrone.perception.camera import CameraModel, check_finite, check_positive
 from labdrone.perception.detection import TemplateDetector, usable_distance
 from labdrone.perception.ecc import EccAligner
 from labdrone.perception.homography_pose import (
@@ -58,7 +59,7 @@ from labdrone.perception.plausibility import PlausibilityLimits, check_homograph
 from labdrone.perception.sift_matching import SiftMatcher
 from labdrone.perception.template import Template, to_gray
 
-__all__ = ["TrackStatus", "TrackMethod", "TrackResult", "TrackerParams", "PlanarTracker"]
+__all__ = ["TrackStatus", "TrackMethod", "TrackResult", "TrackerParams", "PlanarTracker", "SIMULATOR_CORNER_SIGMA_PX"]
 
 
 class TrackStatus(Enum):
@@ -184,10 +185,36 @@ class TrackerParams:
     max_candidates : int
         Template candidates verified by ECC per frame.
     corner_sigma_px : float
-        Effective corner noise of an ECC homography for the covariance (px). 0.5 px is meant for
-        a real camera (compression, rolling shutter, calibration error); on the simulator's
-        frames the errors correspond to 0.05-0.2 px, so the covariance is conservative there
-        (normalised errors about 0.1-0.3 instead of 6, test_sim_acceptance).
+        Effective corner noise of an ECC homography for the covariance (px), before the
+        rolling-shutter term (see `rolling_shutter_s`); divided by the square root of the share of
+        the template that matched (an occluded view carries less information). The default 0.5 px
+        is an uncalibrated allowance for a real camera (H.264 compression, calibration error);
+        `SIMULATOR_CORNER_SIGMA_PX` is calibrated on the simulator's camera pipeline
+        (test_sim_pipeline: mean NEES within its chi-square bounds).
+    rolling_shutter_s : float
+        Top-to-bottom readout time of the camera (s); 0 for a global shutter. With it, a pose is
+        computed from the homography with the rolling-shutter shear removed when the frame's
+        angular rate is given (`PlanarTracker.process`), and the covariance carries the corner
+        displacement that the remaining rate uncertainty causes: per corner at row v,
+        ``f sigma_w rolling_shutter_s |v - cy| / H`` px, added in quadrature.
+    rate_std_rad_s : float
+        Spread of the camera's angular rate (rad/s, per axis) assumed for the rolling-shutter
+        term when no rate is given: inspection yaws reach about 25 deg/s (0.35 rad/s is their RMS
+        plus margin), so the covariance stays honest, if loose, while the drone turns.
+    rate_error_std_rad_s, rate_error_fraction : float
+        Error of a given angular rate, per axis: ``hypot(rate_error_std_rad_s,
+        rate_error_fraction |w_perp|)`` (rad/s). The fraction covers the gyro's scale error, the
+        rate's timing against the exposure and what the affine shear model leaves out; measured on
+        the simulator: without it the NEES grows with the rate (to ~500 at 25 deg/s, 2 m) while
+        the errors do not.
+    exposure_s : float
+        Exposure time (s): while the camera turns, the image is smeared over
+        ``L = f |w_perp| exposure_s`` px, and ECC fits the smeared object slightly stretched along
+        the motion, an error the rate does not remove.
+    blur_sigma_fraction : float
+        Corner noise per pixel of smear, ``blur_sigma_fraction L`` px added in quadrature (``w``
+        the given rate, or ``rate_std_rad_s`` without one). Calibrated with the corner noise
+        (`SIMULATOR_CORNER_SIGMA_PX`).
     ecc_max_template_width_px : int
         Template width cap for ECC (px).
     limits : PlausibilityLimits
@@ -207,8 +234,56 @@ class TrackerParams:
     min_inlier_fraction: float = 0.6
     max_candidates: int = 3
     corner_sigma_px: float = 0.5
+    rolling_shutter_s: float = 0.0
+    rate_std_rad_s: float = 0.35
+    rate_error_std_rad_s: float = 0.02
+    rate_error_fraction: float = 0.1
+    exposure_s: float = 0.0
+    blur_sigma_fraction: float = 0.4
     ecc_max_template_width_px: int = 160
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
+
+    def __post_init__(self) -> None:
+        for name in ("corner_sigma_px", "jump_distance_m", "jump_angle_deg", "max_distance_m"):
+            check_positive(f"TrackerParams.{name}", getattr(self, name))
+        for name in ("rolling_shutter_s", "rate_std_rad_s", "rate_error_std_rad_s", "rate_error_fraction",
+                     "exposure_s", "blur_sigma_fraction"):
+            if check_finite(f"TrackerParams.{name}", getattr(self, name)) < 0.0:
+                raise ValueError(f"TrackerParams.{name} must be >= 0; got {getattr(self, name)!r}")
+
+    @classmethod
+    def for_camera(cls, camera: Any, *, video: Any = None, **overrides: Any) -> "TrackerParams":
+        """Parameters for one camera of the lab description.
+
+        Parameters
+        ----------
+        camera : CameraConfig
+            ``labdrone.lab.CameraConfig``; a ``corner_sigma_px`` or ``rolling_shutter_s`` field on
+            it, if the lab description has one, is used.
+        video : VideoConfig, optional
+            The simulator's camera pipeline (``lab.sim.video``) when the images come from it: then
+            its ``rolling_shutter_s`` and `SIMULATOR_CORNER_SIGMA_PX` apply (unless the camera
+            config sets them).
+        **overrides
+            Any other `TrackerParams` field.
+        """
+        values: dict[str, Any] = {}
+        if video is not None:
+            values["corner_sigma_px"] = SIMULATOR_CORNER_SIGMA_PX
+            values["rolling_shutter_s"] = float(video.rolling_shutter_s)
+            values["exposure_s"] = float(video.exposure_time_s)
+        for name in ("corner_sigma_px", "rolling_shutter_s", "exposure_s"):
+            v = getattr(camera, name, None)
+            if v is not None:
+                values[name] = float(v)
+        values.update(overrides)
+        return cls(**values)
+
+
+# Calibrated on the simulator's front camera pipeline (rolling shutter compensated from the true
+# rate, blur, exposure drift, 2 grey-level noise), 1-2 m, hover and +-12 deg yaws: the value that
+# makes the mean NEES of the 6-dof pose 6 (benchmarks/bench_perception.py prints the calibration).
+SIMULATOR_CORNER_SIGMA_PX = 0.05
 
 
 class PlanarTracker:
@@ -261,7 +336,7 @@ class PlanarTracker:
         self._last_distance: float | None = None
         self._pending_fault = ""
         self._counts = dict.fromkeys(
-            ("frames", "tracked", "detected", "lost", "jumps", "bad_image", "bad_prediction", "numerical"), 0)
+            ("frames", "tracked", "detected", "lost", "jumps", "bad_image", "bad_prediction", "bad_rate", "numerical"), 0)
 
     # ------------------------------------------------------------------ state
     @property
@@ -278,7 +353,7 @@ class PlanarTracker:
     def counts(self) -> dict[str, int]:
         """Frames and outcomes since construction (a copy): ``frames``, ``tracked``, ``detected``,
         ``lost``, ``jumps`` (lost by the jump test), and the data faults ``bad_image``,
-        ``bad_prediction``, ``numerical`` (module docstring)."""
+        ``bad_prediction``, ``bad_rate``, ``numerical`` (module docstring)."""
         return dict(self._counts)
 
     def predict_homography(self, previous_camera_to_camera: NDArray[np.float64]) -> NDArray[np.float64] | None:
@@ -330,7 +405,8 @@ class PlanarTracker:
         return ""
 
     def _verify(self, gray: NDArray[np.uint8], h_init: NDArray[np.float64], min_corr: float, *,
-                robust: bool = False) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, float, str]:
+                shutter: tuple[NDArray[np.float64] | None, float, float], robust: bool = False
+                ) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, float, str]:
         """ECC-refine, check correlation and plausibility, compute the pose:
         (h, pose, ECC rho, verification correlation, reason). ``robust`` (tracking): occluded
         pixels are left out of the fit and of the correlation, and at least
@@ -351,12 +427,41 @@ class PlanarTracker:
         why = check_homography_geometry(res.homography, self.template, self.model, self.params.limits)
         if why:
             return None, None, res.correlation, corr, why
-        pose = pose_from_homography(res.homography, self.template, self.model,
-                                    corner_sigma_px=self.params.corner_sigma_px / math.sqrt(max(used, 0.25)))
+        pose = self._pose_of(res.homography, used, shutter)
         why = check_pose_geometry(pose, self.params.limits)
         if why:
             return None, None, res.correlation, corr, why
         return res.homography, pose, res.correlation, corr, ""
+
+    def _shutter(self, rate: object) -> tuple[tuple[NDArray[np.float64] | None, float, float], str]:
+        """((rolling-shutter map to undo or None, rate error std (rad/s), smear rate (rad/s)), fault)."""
+        p = self.params
+        if rate is None:
+            return (None, p.rate_std_rad_s, p.rate_std_rad_s), ""
+        try:
+            w = np.asarray(rate, dtype=float).reshape(3)
+            a = self.model.rolling_shutter_map(w, p.rolling_shutter_s) if p.rolling_shutter_s > 0.0 else None
+        except (ValueError, TypeError) as exc:
+            self._counts["bad_rate"] += 1
+            return (None, p.rate_std_rad_s, p.rate_std_rad_s), f"rate ignored: {exc}"
+        w_perp = math.hypot(w[0], w[1])
+        return (a, math.hypot(p.rate_error_std_rad_s, p.rate_error_fraction * w_perp), w_perp), ""
+
+    def _pose_of(self, h: NDArray[np.float64], used: float,
+                 shutter: tuple[NDArray[np.float64] | None, float, float]) -> ObjectPose:
+        """The pose of a verified homography: rolling shutter removed when the rate is known, corner
+        noise from `corner_sigma_px`, the rolling-shutter and the smear terms (`TrackerParams`)."""
+        p = self.params
+        a, rate_std, smear_rate = shutter
+        f = 0.5 * (self.model.fx + self.model.fy)
+        sigma2 = p.corner_sigma_px**2 / max(used, 0.25)
+        if p.rolling_shutter_s > 0.0:
+            corners = project_object_corners(h, self.template)
+            rms_rows = math.sqrt(float(np.mean((corners[:, 1] - self.model.cy) ** 2)))
+            sigma2 += (f * rate_std * p.rolling_shutter_s * rms_rows / self.model.height) ** 2
+        sigma2 += (p.blur_sigma_fraction * f * smear_rate * p.exposure_s) ** 2
+        h_pose = h if a is None else np.linalg.solve(a, h)  # observed = A ideal  =>  ideal = A^-1 observed
+        return pose_from_homography(h_pose, self.template, self.model, corner_sigma_px=math.sqrt(sigma2))
 
     def _result(self, status: TrackStatus, method: TrackMethod, score: float, corr: float,
                 h: NDArray[np.float64] | None, pose: ObjectPose | None, t0: float, reason: str, *,
@@ -382,7 +487,7 @@ class PlanarTracker:
         return TrackResult(status, method, float(score), float(corr), h, pose, corners, self._timer() - t0, reason,
                            fault, jumped)
 
-    def _try_template(self, gray, predicted_distance):
+    def _try_template(self, gray, predicted_distance, shutter):
         """(h, pose, score, correlation, reason) of the best verified template candidate."""
         cands = self.detector.detect_candidates(gray, predicted_distance=predicted_distance)
         best_score = cands[0].score if cands else -1.0
@@ -390,7 +495,7 @@ class PlanarTracker:
         for det in cands[: self.params.max_candidates]:
             if not det.detected:
                 break
-            h, pose, _, corr, why = self._verify(gray, det.homography, self.params.min_detect_correlation)
+            h, pose, _, corr, why = self._verify(gray, det.homography, self.params.min_detect_correlation, shutter=shutter)
             if h is not None:
                 return h, pose, det.score, corr, ""
             reasons.append(why)
@@ -400,7 +505,7 @@ class PlanarTracker:
             )
         return None, None, 0.0, 0.0, "template: no candidate verified (" + "; ".join(reasons) + ")"
 
-    def _try_sift(self, gray):
+    def _try_sift(self, gray, shutter):
         # never below 320 px wide: a 320x240 bottom camera is searched at full resolution
         scale = min(1.0, max(self.params.sift_image_scale, 320.0 / gray.shape[1]))
         m = self.sift.match(gray, image_scale=scale)
@@ -412,7 +517,7 @@ class PlanarTracker:
         # (a partly occluded object is recovered), otherwise the strict detection one applies.
         confident = m.inliers >= self.params.sift_confident_inliers
         min_corr = self.params.min_track_correlation if confident else self.params.min_detect_correlation
-        h, pose, _, corr, why = self._verify(gray, m.homography, min_corr, robust=confident)
+        h, pose, _, corr, why = self._verify(gray, m.homography, min_corr, shutter=shutter, robust=confident)
         if h is None:
             return None, None, 0.0, 0.0, f"sift: {m.inliers} inliers but {why}"
         return h, pose, float(m.inliers), corr, ""
@@ -424,6 +529,7 @@ class PlanarTracker:
         *,
         predicted_homography: NDArray[np.float64] | None = None,
         predicted_distance: float | None = None,
+        camera_rate_rad_s: NDArray[np.float64] | None = None,
     ) -> TrackResult:
         """Run Fig. 3.9 on one frame.
 
@@ -440,6 +546,11 @@ class PlanarTracker:
             Expected camera-object distance (m): narrows the template search and chooses
             SIFT (near) or template matching (far) for recovery. Ignored unless finite and
             positive.
+        camera_rate_rad_s : ndarray (3,), optional
+            Angular velocity of the camera at capture (rad/s, camera frame: the body rates
+            rotated by ``camera_to_body``), e.g. from the gyros. With ``rolling_shutter_s`` > 0 the
+            pose is computed with the rolling-shutter shear removed; without it the covariance
+            assumes ``rate_std_rad_s``. A non-finite rate is ignored (a fault).
         """
         t0 = self._timer()
         self._counts["frames"] += 1
@@ -456,8 +567,11 @@ class PlanarTracker:
                 self._counts["bad_prediction"] += 1
                 fault = f"prediction ignored: {exc}"
                 predicted_homography = None
+        shutter, why = self._shutter(camera_rate_rad_s)
+        fault = "; ".join(f for f in (fault, why) if f)
         try:
-            return self._track_or_recover(gray, predicted_homography, usable_distance(predicted_distance), t0, fault)
+            return self._track_or_recover(gray, predicted_homography, usable_distance(predicted_distance), shutter,
+                                          t0, fault)
         except (cv2.error, np.linalg.LinAlgError) as exc:
             # OpenCV or LAPACK failing on this frame's numbers: a fault of the frame, not of the flight
             self._counts["numerical"] += 1
@@ -467,7 +581,8 @@ class PlanarTracker:
                                 fault="; ".join(f for f in (fault, f"numerical: {msg}") if f))
 
     def _track_or_recover(self, gray: NDArray[np.uint8], predicted_homography: NDArray[np.float64] | None,
-                          predicted_distance: float | None, t0: float, fault: str) -> TrackResult:
+                          predicted_distance: float | None, shutter: tuple[NDArray[np.float64] | None, float, float],
+                          t0: float, fault: str) -> TrackResult:
         """Fig. 3.9 on a prepared image (see `process`)."""
         p = self.params
         lost_reason = ""
@@ -477,7 +592,7 @@ class PlanarTracker:
             ref_pose = self._pose
             if predicted_homography is not None:
                 ref_pose = pose_from_homography(h_start, self.template, self.model, refine=False)
-            h, pose, rho, corr, why = self._verify(gray, h_start, p.min_track_correlation, robust=True)
+            h, pose, rho, corr, why = self._verify(gray, h_start, p.min_track_correlation, shutter=shutter, robust=True)
             if h is not None:
                 jump = self._jump(pose, ref_pose)
                 if jump:  # Fig. 3.9: tracking lost; a fresh detection on the next frame
@@ -500,9 +615,9 @@ class PlanarTracker:
         reasons = [lost_reason] if lost_reason else []
         for method in order:
             if method is TrackMethod.SIFT:
-                h, pose, score, corr, why = self._try_sift(gray)
+                h, pose, score, corr, why = self._try_sift(gray, shutter)
             else:
-                h, pose, score, corr, why = self._try_template(gray, predicted_distance)
+                h, pose, score, corr, why = self._try_template(gray, predicted_distance, shutter)
             if h is not None:
                 # a recovery right after a found frame is a consecutive estimate too
                 jump = self._jump(pose, ref_pose)

@@ -315,23 +315,5 @@ def test_landing_pad_gives_the_drone_pose_above_it(renderer, lab):
     assert np.median(errors) < 0.03 and max(errors) < 0.08
 
 
-def test_covariance_is_conservative_and_correctly_oriented(renderer, scope, front):
-    """Normalised errors e^T P^-1 e on simulator frames: below the 6 of a calibrated filter (the
-    default 0.5 px corner noise is for a real camera; the simulator's errors are 0.05-0.2 px) but not
-    absurdly so, and a sign or frame error in P would push them to the hundreds (seen: 135)."""
-    _, tpl, o2w = scope
-    rng = np.random.default_rng(57)
-    for d in (1.0, 3.0):
-        tracker = PlanarTracker(tpl, front)
-        nees = []
-        for i in range(12):
-            c2o = view(d, lateral=0.04 * math.sin(i / 3) * d, yaw_deg=5 * math.sin(i / 4), pitch_deg=2 * math.cos(i / 5))
-            r = tracker.process(shoot(renderer, o2w, c2o, rng, t=i / 30))
-            assert r.found
-            est = r.camera_to_object
-            dp = c2o[:3, 3] - est[:3, 3]  # truth - estimate, in the object frame
-            phi = cv2.Rodrigues(c2o[:3, :3] @ est[:3, :3].T)[0].ravel()  # R_true = exp([phi]x) R_est
-            e = np.concatenate([dp, phi])
-            nees.append(float(e @ np.linalg.solve(r.covariance, e)))
-        print(f"\ncovariance at {d} m: mean NEES {np.mean(nees):.2f} (6 for a calibrated 6-dof covariance)")
-        assert 0.01 < np.mean(nees) < 6.0
+# The covariance's calibration is tested on the simulator's camera pipeline, where the mission's
+# frames come from: test_sim_pipeline.py::test_covariance_is_calibrated_within_chi_square_bounds.

@@ -1,0 +1,222 @@
+"""Acceptance through the simulator's camera pipeline: `SimDrone` frames as the mission gets them.
+
+Unlike test_sim_acceptance.py (idealised `Renderer.render` frames plus Gaussian noise), these frames
+come from a flying `labdrone.drone.sim.SimDrone`: rolling shutter, motion blur, auto-exposure
+drift, sensor noise, corrupted H.264 slices and dropped frames, fetched with ``latest_frame()``.
+The truth is the simulator's own record of each frame (``drone.truth.frames``: the camera pose at
+exposure). A test pilot flies the drone from the true state (it stands in for the autopilot; the
+perception under test never sees the truth). The camera's angular rate, when a test passes it to
+the tracker, is the true one (finite differences of the true attitude), as a gyro would give it.
+
+Figures are printed (``pytest -s``); measured values are in the comments beside the bounds.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+
+import cv2
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from labdrone.drone.sim import SimDrone
+from labdrone.drone.types import CameraId, Command
+from labdrone.estimation.frames import invert_transform, pose_to_transform
+from labdrone.lab import HomeConfig, default_lab_path, load_lab
+from labdrone.perception import (
+    CameraModel,
+    PlanarTracker,
+    TrackerParams,
+    TrackStatus,
+    pose_difference,
+    template_from_config,
+)
+
+TICK_S = 1.0 / 30.0  # the executive's tick
+SETTLE_S = 6.0  # take-off and climb to the inspection height before frames are kept
+
+
+def _pilot(state, target, yaw_target):
+    """A PD position/yaw controller on the true state (stands in for the autopilot)."""
+    c, s = math.cos(state.yaw), math.sin(state.yaw)
+    e = target - state.position
+    ex, ey = c * e[0] + s * e[1], -s * e[0] + c * e[1]  # body axes (FLU)
+    vx, vy = c * state.velocity[0] + s * state.velocity[1], -s * state.velocity[0] + c * state.velocity[1]
+
+    def clip(v):
+        return float(max(-0.5, min(0.5, v)))
+
+    # positive pitch accelerates +x, positive roll accelerates -y, positive yaw turns left
+    return Command(roll=clip(-(1.2 * ey - 1.5 * vy)), pitch=clip(1.2 * ex - 1.5 * vx), gaz=clip(1.5 * e[2]),
+                   yaw=clip(1.5 * math.remainder(yaw_target - state.yaw, 2 * math.pi)))
+
+
+def camera_rate(drone, camera_to_body, t, dt=0.0025):
+    """(3,) true angular velocity of the camera (rad/s, camera frame) at ``t``: central difference."""
+    def c2w(tt):
+        s = drone.truth.at(tt)
+        return pose_to_transform(s.position, s.roll, s.pitch, s.yaw) @ camera_to_body
+
+    a, b = c2w(t - dt), c2w(t + dt)
+    return cv2.Rodrigues(a[:3, :3].T @ b[:3, :3])[0].ravel() / (2 * dt)
+
+
+@dataclasses.dataclass
+class Flight:
+    lab: object
+    drone: SimDrone
+    frames: list  # (Frame, camera_to_object truth (4, 4), camera rate (3,))
+
+
+def fly_in_front(seed, distance, *, yaw_amplitude_deg=0.0, yaw_period_s=3.0, n_frames=90):
+    """The drone holding ``distance`` m in front of the oscilloscope, 5 cm above its centre, yawing
+    sinusoidally by ``yaw_amplitude_deg`` (12 deg at 3 s: up to 25 deg/s); the front frames it fetched."""
+    lab = load_lab(default_lab_path())
+    o2w = lab.instrument("oscilloscope").plane_to_world(0.0)
+    home = (o2w[0, 3] - distance, o2w[1, 3])  # the panel faces -x: the drone looks along +x
+    lab = dataclasses.replace(lab, home=HomeConfig(home, 0.0))
+    drone = SimDrone(lab, seed=seed)
+    target = np.array([home[0], home[1], o2w[2, 3] + 0.05])
+    c2b = lab.front_camera.camera_to_body
+    drone.takeoff()
+    t, kept = 0.0, []
+    while len(kept) < n_frames:
+        t += TICK_S
+        drone.step_to(t)
+        yaw = math.radians(yaw_amplitude_deg) * math.sin(2 * math.pi * max(0.0, t - SETTLE_S) / yaw_period_s)
+        drone.send(_pilot(drone.truth.at(t), target, yaw) if t > 3.0 else Command.hover_command())
+        frame = drone.latest_frame()
+        if t > SETTLE_S and frame is not None and frame.camera is CameraId.FRONT:
+            kept.append(frame)
+    records = {(r.camera, r.seq): r for r in drone.truth.frames}
+    w2o = invert_transform(o2w)
+    frames = [(f, w2o @ records[(f.camera, f.seq)].camera_to_world, camera_rate(drone, c2b, f.t_capture))
+              for f in kept]
+    return Flight(lab, drone, frames)
+
+
+def make_tracker(lab):
+    """The oscilloscope tracker as the mission should build it for the simulator."""
+    inst = lab.instrument("oscilloscope")
+    camera = CameraModel.from_config(lab.front_camera, images_are_pinhole=None)
+    return PlanarTracker(template_from_config(inst), camera,
+                         params=TrackerParams.for_camera(lab.front_camera, video=lab.sim.video))
+
+
+def run(flight, *, use_rate):
+    """(results, position errors m, angle errors deg, NEES) over the flight's frames."""
+    tracker = make_tracker(flight.lab)
+    results, pos, ang, nees = [], [], [], []
+    for frame, c2o, rate in flight.frames:
+        r = tracker.process(frame.image, camera_rate_rad_s=rate if use_rate else None)
+        results.append(r)
+        if not r.found:
+            pos.append(math.nan), ang.append(math.nan), nees.append(math.nan)
+            continue
+        dt, da = pose_difference(r.camera_to_object, c2o)
+        pos.append(dt)
+        ang.append(math.degrees(da))
+        est = r.camera_to_object
+        e = np.concatenate([c2o[:3, 3] - est[:3, 3], cv2.Rodrigues(c2o[:3, :3] @ est[:3, :3].T)[0].ravel()])
+        nees.append(float(e @ np.linalg.solve(r.covariance, e)))
+    return results, np.array(pos), np.array(ang), np.array(nees)
+
+
+@pytest.fixture(scope="module")
+def flights():
+    """Runs of the tracker on three flights, with and without the camera rate: {(name, use_rate): run}."""
+    out = {}
+    for name, flight in (("hover_1m", fly_in_front(21, 1.0)),
+                         ("yaw_1m", fly_in_front(22, 1.0, yaw_amplitude_deg=12.0)),
+                         ("yaw_2m", fly_in_front(23, 2.0, yaw_amplitude_deg=12.0, n_frames=60))):
+        for use_rate in (True, False):
+            out[name, use_rate] = run(flight, use_rate=use_rate)
+    return out
+
+
+def _report(name, results, pos, ang):
+    found = np.isfinite(pos)
+    print(f"\n{name}: found {found.sum()}/{len(results)}, median {100 * np.nanmedian(pos):.2f} cm / "
+          f"{np.nanmedian(ang):.2f} deg, max {100 * np.nanmax(pos):.2f} cm / {np.nanmax(ang):.2f} deg; lost: "
+          f"{[r.reason[:60] for r in results if not r.found]}")
+
+
+def test_hover_at_one_metre_through_the_camera_pipeline(flights):
+    """Hovering 1 m from the panel: >= 95 % of fetched frames found, median <= 2 cm / 1 deg, none off by 3 cm."""
+    results, pos, ang, _ = flights["hover_1m", True]
+    _report("hover 1 m", results, pos, ang)
+    # measured 90/90 here; other seeds lose the odd frame whose corrupted slice covers the panel
+    assert np.isfinite(pos).mean() >= 0.95
+    assert np.nanmedian(pos) <= 0.02 and np.nanmedian(ang) <= 1.0  # measured 0.27 cm, 0.18 deg
+    assert np.nanmax(pos) < 0.03  # a corrupted frame must be LOST, not a wrong pose (measured max 0.61 cm)
+
+
+def test_yaw_at_one_metre_and_rolling_shutter_compensation(flights):
+    """Yawing +-12 deg (25 deg/s) at 1 m: <= 2 cm / 1 deg with the camera rate given; the rolling-shutter
+    compensation at least halves the median position error relative to no rate."""
+    res_w, pos_w, ang_w, _ = flights["yaw_1m", True]
+    res_n, pos_n, ang_n, _ = flights["yaw_1m", False]
+    _report("yaw 1 m, rate given", res_w, pos_w, ang_w)
+    _report("yaw 1 m, no rate", res_n, pos_n, ang_n)
+    assert np.isfinite(pos_w).mean() >= 0.95 and np.isfinite(pos_n).mean() >= 0.95
+    assert np.nanmedian(pos_w) <= 0.02 and np.nanmedian(ang_w) <= 1.0  # measured 0.25 cm, 0.15 deg
+    assert np.nanmedian(pos_n) <= 0.02 and np.nanmedian(ang_n) <= 1.0  # measured 0.81 cm, 0.61 deg
+    assert np.nanmedian(pos_w) < 0.5 * np.nanmedian(pos_n)  # measured ratio 0.31
+    assert all(r.status is not TrackStatus.LOST or not r.jumped for r in res_w)  # no false jump while turning
+
+
+def test_covariance_is_calibrated_within_chi_square_bounds(flights):
+    """With the calibrated corner noise and the rate given, the mean NEES of every 4th found frame of
+    three flights lies in the two-sided 99.9 % chi-square interval of 6 n dof; without the rate the
+    covariance stays conservative (mean NEES below the upper bound: never overconfident)."""
+    with_rate, without = [], []
+    for name in ("hover_1m", "yaw_1m", "yaw_2m"):
+        # every 4th frame: consecutive frames share the renderer's bias (lag-1 autocorrelation of
+        # the NEES 0.16-0.37), 4 frames apart they hardly do (measured -0.19..0.08)
+        with_rate.append(flights[name, True][3][::4])
+        without.append(flights[name, False][3][::4])
+    nees = np.concatenate(with_rate)
+    nees = nees[np.isfinite(nees)]
+    n = len(nees)
+    lo, hi = chi2.ppf(0.0005, 6 * n) / n, chi2.ppf(0.9995, 6 * n) / n
+    nees_no_rate = np.concatenate(without)
+    nees_no_rate = nees_no_rate[np.isfinite(nees_no_rate)]
+    print(f"\nmean NEES {np.mean(nees):.2f} over {n} frames (bounds {lo:.2f}..{hi:.2f}); "
+          f"without the rate {np.mean(nees_no_rate):.2f}; per flight "
+          f"{[round(float(np.nanmean(a)), 2) for a in with_rate]}")
+    assert n >= 50
+    assert lo <= np.mean(nees) <= hi  # measured 4.93 in 4.65..7.57 (n = 61); 6.0 over 7 other flights
+    assert np.mean(nees_no_rate) <= hi  # measured 0.50: loose without the rate, never overconfident
+
+
+def test_no_false_detection_through_the_camera_pipeline():
+    """Spinning in the room away from the oscilloscope: 0 detections on >= 60 frames without it (a 95 %
+    upper bound of 5 % by the rule of three; the benchmark's >= 300 frames bound it at 1 %)."""
+    lab = load_lab(default_lab_path())
+    drone = SimDrone(dataclasses.replace(lab, home=HomeConfig((1.0, -0.8), 180.0)), seed=24)
+    tracker = make_tracker(lab)
+    renderer = drone.renderer
+    records = {}
+    drone.takeoff()
+    t, m, false = 0.0, 0, 0
+    while m < 60:
+        t += TICK_S
+        drone.step_to(t)
+        drone.send(Command(yaw=0.25, gaz=0.2) if t > 3.0 else Command.hover_command())  # ~25 deg/s
+        frame = drone.latest_frame()
+        if t < 4.0 or frame is None:
+            continue
+        if not records or (frame.camera, frame.seq) not in records:
+            records = {(r.camera, r.seq): r for r in drone.truth.frames}
+        c2w = records[(frame.camera, frame.seq)].camera_to_world
+        if renderer.visible_fraction("oscilloscope", "front", c2w) > 0.0:
+            tracker.reset()  # it came into view: frames with it are not this test's
+            continue
+        m += 1
+        r = tracker.process(frame.image)
+        false += r.found
+        tracker.reset()
+    print(f"\nfalse detections {false}/{m} (simulated camera pipeline, spinning at 25 deg/s)")
+    assert false == 0
