@@ -198,7 +198,7 @@ class ApproachInstrument(FlightLeaf):
         self.setpoint = None if landmark is None else _standoff_setpoint(m, landmark, self.ports.get("standoff"))
         m.request_perception(self.instrument, CameraId.FRONT)
         if self.setpoint is not None:
-            m.set_target(self.setpoint, force_new=True)
+            m.set_target(self.setpoint, force_new=True, precise=True)
 
     def update(self) -> Status:
         m = self.mission
@@ -247,7 +247,7 @@ class InspectInstrument(FlightLeaf):
         self.setpoint = None if landmark is None else _standoff_setpoint(m, landmark, self.ports.get("standoff"))
         m.request_perception(self.instrument, CameraId.FRONT)
         if self.setpoint is not None:
-            m.set_target(self.setpoint)
+            m.set_target(self.setpoint, precise=True)
             m.note("inspect_start", instrument=self.instrument, standoff=self.ports.get("standoff"))
 
     def terminate(self, new_status: Status) -> None:

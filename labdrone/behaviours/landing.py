@@ -85,7 +85,7 @@ class AlignOverPad(FlightLeaf):
         home_yaw = math.radians(m.lab.home.yaw_deg)
         self.setpoint = Setpoint(float(pad[0, 3]), float(pad[1, 3]), float(pad[2, 3]) + self.altitude, home_yaw)
         m.request_perception(PAD, CameraId.BOTTOM)
-        m.set_target(self.setpoint, force_new=True)
+        m.set_target(self.setpoint, force_new=True, precise=True)
 
     def update(self) -> Status:
         m = self.mission

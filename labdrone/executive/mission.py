@@ -19,6 +19,7 @@ Ground truth is never read here: it belongs to `labdrone.executive.mission_recor
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import sys
 from collections.abc import Callable
@@ -28,21 +29,35 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.autopilot import Autopilot, Setpoint
+from labdrone.autopilot import Autopilot, AutopilotGains, Setpoint
 from labdrone.drone.types import CameraId, Command, ControlState
 from labdrone.estimation import Estimator, StateEstimate
-from labdrone.estimation.frames import pose_to_transform
+from labdrone.estimation.frames import matrix_to_euler, pose_to_transform
 from labdrone.perception import CameraModel, PlanarTracker, TrackResult, TrackStatus, template_from_config
 
 from .source_switch import WORLD, SourceSwitch
 
-__all__ = ["PAD", "MissionOptions", "PerceptionRequest", "TrackView", "MissionLog", "MissionContext"]
+__all__ = ["PAD", "precision_gains", "MissionOptions", "PerceptionRequest", "TrackView", "MissionLog", "MissionContext"]
 
 PAD = "pad"
 _FLYING = (ControlState.HOVERING, ControlState.FLYING)
 _STAGE_IDS = {"IDLE": 0, "INITIALISE": 1, "DETECT": 2, "INSPECT": 3, "GO_HOME": 4, "FIND_PAD": 5, "LAND": 6,
               "TEACHER_CALL": 7, "FAILSAFE": 8, "EMERGENCY": 9}
 STAGES: tuple[str, ...] = tuple(_STAGE_IDS)
+
+
+def precision_gains(travel: AutopilotGains) -> AutopilotGains:
+    """The horizontal loops stiffened for holding a view of a landmark (the inspection, the pad).
+
+    The travel gains (kp 0.35, kd 0.35: PM 54 deg at 100 ms, 45 deg at 200 ms) leave the drone
+    wandering 5-9 cm in the simulator's gusts (0.05 m/s, tau 2 s: the loop's crossover is near
+    the gust band), over the 5 cm of a centred inspection. kp 0.6, ki 0.04, kd 0.55 (integral
+    zone and limits kept): ``loop_analysis.analyse_axis`` gives PM 44 deg, GM 11.4 dB at the 100 ms
+    command delay (31 deg, 6.3 dB at 200 ms) and 6 % overshoot; only used for holds of a few
+    centimetres around a target, where the localisation is the homography's.
+    """
+    horizontal = dataclasses.replace(travel.x, kp=0.6, ki=0.04, kd=0.55)
+    return dataclasses.replace(travel, x=horizontal, y=dataclasses.replace(travel.y, kp=0.6, ki=0.04, kd=0.55))
 
 
 @dataclass(frozen=True)
@@ -140,6 +155,8 @@ class MissionContext:
             front_camera_to_body=self.camera_to_body[CameraId.FRONT],
             bottom_camera_to_body=self.camera_to_body[CameraId.BOTTOM])
         self.autopilot = autopilot if autopilot is not None else Autopilot()
+        self.travel_gains = self.autopilot.gains
+        self.precision_gains = precision_gains(self.travel_gains)
         self.bridge = bridge
         self.blackboard: Any = None  # the root blackboard, set by the run before the first tick
         self.switch = SourceSwitch()
@@ -240,8 +257,13 @@ class MissionContext:
         x = self.estimator.state().x
         return pose_to_transform(x[0:3], x[6], x[7], x[8])
 
-    def set_target(self, setpoint: Setpoint, *, force_new: bool = False) -> bool:
-        """Fly to ``setpoint`` (the control hook sends the autopilot's commands)."""
+    def set_target(self, setpoint: Setpoint, *, force_new: bool = False, precise: bool = False) -> bool:
+        """Fly to ``setpoint`` (the control hook sends the autopilot's commands). ``precise``: hold
+        it with `PRECISION_GAINS` (a landmark-relative hold: the stand-off view, above the pad),
+        else the autopilot's travel gains."""
+        gains = self.precision_gains if precise else self.travel_gains
+        if self.autopilot.gains is not gains:
+            self.autopilot.set_gains(gains)
         return self.autopilot.set_target(setpoint, force_new=force_new)
 
     def release_control(self) -> None:
@@ -298,6 +320,14 @@ class MissionContext:
             self.note("track_lost", target=req.target, reason=result.reason)
         landmark = self.landmarks.get(req.target)
         label = PAD if req.target == PAD else "object"
+        if landmark is not None and result.found and not self._heading_agrees(result, landmark, req.camera):
+            # A near-symmetric pattern (the pad's H) can lock on the view rotated by 180 deg: a
+            # heading that far from the gyro-tracked one is a wrong solution, not a turn.
+            self.note("pose_rejected", target=req.target, reason="heading disagrees with the estimate")
+            tracker.reset()
+            result = TrackResult(TrackStatus.LOST, result.method, 0.0, 0.0, None, None, None, result.elapsed_s,
+                                 "heading disagrees with the estimate by more than 30 deg")
+            self.track = TrackView(frame.t_capture, req.target, req.camera, result)
         if landmark is not None:
             self.switch.update(t, label, result.distance if result.found else None, always_near=req.target == PAD)
             if result.found and self.switch.feeds(label):
@@ -306,6 +336,17 @@ class MissionContext:
         if result.found and t - self._last_snapshot >= self.snapshot_every_s:
             self._last_snapshot = t
             self.log.snapshots.append((t, req.target, frame.image.copy(), result.corners_px))
+
+    def _heading_agrees(self, result: TrackResult, landmark: NDArray[np.float64], camera: CameraId) -> bool:
+        """Whether the drone attitude implied by ``result`` agrees with the estimate's: heading
+        within 30 deg (a 180 deg turn of a near-symmetric pattern), roll and pitch within 6 deg
+        (the planar pose's mirror solution, a tilted plane, that a near, straight-on view allows;
+        the navdata attitude is good to 0.5 deg)."""
+        b2w = landmark @ result.camera_to_object @ np.linalg.inv(self.camera_to_body[camera])
+        roll, pitch, yaw = matrix_to_euler(b2w[:3, :3])
+        x = self.estimator.state().x
+        return (abs(math.remainder(yaw - float(x[8]), 2.0 * math.pi)) < math.radians(30.0)
+                and abs(roll - float(x[6])) < math.radians(6.0) and abs(pitch - float(x[7])) < math.radians(6.0))
 
     def _predicted_distance(self, req: PerceptionRequest) -> float | None:
         landmark = self.landmarks.get(req.target)
