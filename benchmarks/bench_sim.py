@@ -4,7 +4,8 @@
     python benchmarks/bench_sim.py --json     # one JSON object: figure -> value
 
 Figures (issue 3 "Done when"): one 640x360 front frame renders in <= 5 ms; a 120 s flight with the
-front camera at 30 fps simulates in <= 20 s of wall time (>= 6x real time). Single OpenCV thread.
+front camera at 30 fps simulates in <= 20 s of wall time (>= 6x real time); the ground truth it
+keeps (MB per simulated minute). Single OpenCV thread.
 """
 
 from __future__ import annotations
@@ -96,7 +97,7 @@ def bench_flight(lab, duration=120.0):
             frames += 1
     wall, cpu = time.perf_counter() - wall0, time.process_time() - cpu0
     return {"wall_s": wall, "cpu_s": cpu, "frames": frames, "navdata": navdata, "poses": poses,
-            "collisions": len(drone.truth.events_of("collision"))}
+            "collisions": len(drone.truth.events_of("collision")), "truth_bytes": drone.truth.nbytes}
 
 
 def main() -> None:
@@ -121,6 +122,7 @@ def main() -> None:
         "flight_navdata_delivered": flight["navdata"],
         "flight_slam_poses": flight["poses"],
         "flight_collisions": flight["collisions"],
+        "flight_truth_mb_per_min": round(flight["truth_bytes"] / 1e6 / 2.0, 3),
     }
     if args.json:
         print(json.dumps(figures))
@@ -134,6 +136,8 @@ def main() -> None:
           f"1-min load average {os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
     print(f"    delivered: {flight['frames']} frames, {flight['navdata']} navdata, {flight['poses']} SLAM poses; "
           f"collisions: {flight['collisions']}")
+    print(f"    ground truth held: {flight['truth_bytes'] / 1e6:.2f} MB for 120 s "
+          f"({flight['truth_bytes'] / 1e6 / 2.0:.2f} MB per simulated minute, numpy columns)")
 
 
 if __name__ == "__main__":
