@@ -210,3 +210,44 @@ def test_stub_frames_newest_only_and_camera_switch():
     assert seen == [CameraId.FRONT, CameraId.BOTTOM]  # one call per step_to, with the camera then selected
     assert drone.latest_frame().camera == CameraId.BOTTOM and drone.camera == CameraId.BOTTOM
     assert [e.kind for e in drone.events] == ["select_camera"]
+
+
+def test_takeoff_never_succeeds_on_a_sample_from_before_its_request():
+    """A HOVERING sample 2 s old (navdata stopped since): not fresh, so TakeOff asks for a take-off
+    and, with no sample after the request, times out instead of succeeding at once."""
+    drone = StubDrone(navdata_script=lambda s, n: None)  # the link is silent from now on
+    nav, clock = NavdataCache(), Clock()
+    drone.step_to(0.0)
+    old = NavdataSampleFactory.hovering(t=0.0)
+    nav.ingest([old], 0.0)
+    clock.t = 2.0
+    drone.step_to(2.0)
+    b = TakeOff("takeoff", ports=ports(TakeOff, timeout="1.0"), drone=drone, clock=clock, navdata=nav)
+    b.tick_once()
+    assert b.status == Status.RUNNING and len(drone.calls("takeoff")) == 1
+    assert fly(b, drone, nav, clock, seconds=2) == Status.FAILURE and "no hovering state" in b.feedback_message
+
+
+def test_takeoff_when_already_airborne_asks_nothing_and_waits_for_a_newer_sample(rig):
+    """Hovering with live navdata: TakeOff sends no second take-off and succeeds on the first sample
+    received after it started (not on the one already in the cache)."""
+    drone, nav, clock = rig
+    fly(TakeOff("t", ports=ports(TakeOff), drone=drone, clock=clock, navdata=nav), drone, nav, clock, seconds=5)
+    clock.t += 1 / 30
+    drone.step_to(clock.t)
+    nav.drain(drone, clock.t)
+    t_start = clock.t
+    again = TakeOff("again", ports=ports(TakeOff), drone=drone, clock=clock, navdata=nav)
+    assert fly(again, drone, nav, clock, seconds=1) == Status.SUCCESS
+    assert len(drone.calls("takeoff")) == 1
+    assert nav.latest.t_received > t_start and clock.t - t_start <= 1 / 15 + 1e-9
+
+
+class NavdataSampleFactory:
+    @staticmethod
+    def hovering(*, t):
+        from labdrone.drone.types import NavdataSample
+
+        return NavdataSample(t_capture=t, t_received=t, seq=0, state=StateBit.NAVDATA_DEMO | StateBit.FLYING,
+                             control_state=ControlState.HOVERING, battery=0.9, roll=0.0, pitch=0.0, yaw=0.0,
+                             altitude=1.0, vx=0.0, vy=0.0)
