@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from labdrone.drone.ardrone2 import ArDroneClient, ArDroneEmulator, ArDroneLink, EmulatorPorts
-from labdrone.drone.ardrone2 import at, navdata
+from labdrone.drone.ardrone2 import at, navdata, video
 from labdrone.drone.interface import Drone
 from labdrone.drone.types import CameraId, Command, ControlState, StateBit
 from labdrone.executive.clock import WallClock
@@ -88,8 +88,8 @@ def test_bootstrap_configuration_rate_and_si_conversion(pair, lab):
     assert float(emu.config["control:control_vz_max"]) == pytest.approx(lab.firmware.control_vz_max * 1000.0)
     assert emu.configs_refused == 0
     client.poll_navdata()
-    samples = collect(client, 2.0)
-    assert 24 <= len(samples) <= 34  # 15 Hz x 2 s = 30; a loaded 2-core runner bunches a few
+    samples = collect(client, 1.5)
+    assert 18 <= len(samples) <= 26  # 15 Hz x 1.5 s = 22.5; a loaded 2-core runner bunches a few
     assert all(s.state & StateBit.NAVDATA_DEMO for s in samples)
     assert all(b.seq > a.seq for a, b in zip(samples, samples[1:]))
     sent = dict(emu.recorded_samples())
@@ -108,7 +108,6 @@ def test_flight_signs_take_off_move_and_land(pair):
     """Take-off; +pitch moves +x (nose down), +roll moves -y, +yaw turns left, +gaz climbs, each
     seen the same way in the truth and in the converted navdata; land."""
     emu, client = pair
-    wait_for(lambda: client.configs_pending == 0, 8.0, "the configuration")
     client.takeoff()
     wait_for(lambda: any(s.control_state == ControlState.HOVERING for s in client.poll_navdata()), 8.0, "hovering")
     assert emu.snapshot().position[2] > 0.7
@@ -179,7 +178,8 @@ def _raw_navdata(seq, *, magic=navdata.NAVDATA_MAGIC):
 
 def test_damaged_navdata_and_video_are_dropped_and_counted(pair):
     """Garbage, truncated, bad-checksum, bad-magic and stale navdata are counted and dropped; video
-    garbage and a lying PaVE header too; the link keeps working; 1 s of silence re-sends the start."""
+    garbage, a lying PaVE header and a truncated frame too; the link keeps working; 1 s of silence
+    re-sends the start packet."""
     emu, client = pair
     wait_for(lambda: client.configs_pending == 0, 8.0, "the configuration")
     wait_for(client.latest_frame, 5.0, "a frame")
@@ -196,6 +196,8 @@ def test_damaged_navdata_and_video_are_dropped_and_counted(pair):
     lying[5] = 4
     struct.pack_into("<HI", lying, 6, 64, 1 << 30)
     emu.inject_video(bytes(lying))
+    whole = video.H264Encoder().encode(np.zeros((360, 640), np.uint8), timestamp_ms=0)[0]
+    emu.inject_video(whole[:64 + 40])  # truncated: its header claims bytes the next frames supply
     wait_for(lambda: client.stats().navdata_malformed - before.navdata_malformed >= 4, 2.0, "malformed counted")
     client.poll_navdata()
     assert collect(client, 0.5), "navdata stopped after the damage"
@@ -231,7 +233,6 @@ def _newest_datagram(sock):
 def test_watchdog_lands_the_drone_when_the_client_goes_silent(pair):
     """After take-off the client stops sending: bit 30 at once, COM_LOST and a landing after 2 s."""
     emu, client = pair
-    wait_for(lambda: client.configs_pending == 0, 8.0, "the configuration")
     client.takeoff()
     wait_for(lambda: any(s.control_state == ControlState.HOVERING for s in client.poll_navdata()), 8.0, "hovering")
     client.close()  # the AT thread stops: silence
@@ -248,8 +249,10 @@ def test_watchdog_lands_the_drone_when_the_client_goes_silent(pair):
         assert time.monotonic() - t_silent > 1.9
         wait_for(lambda: emu.snapshot().control_state == ControlState.LANDED, 6.0, "landed")
         assert emu.snapshot().position[2] < 0.05
-        state = navdata.parse_packet(_newest_datagram(listener)).state
-        assert state & StateBit.COM_LOST and not state & StateBit.FLYING
+        _newest_datagram(listener)
+        # navdata lags the truth by its delay and the 15 Hz period: the landed packet follows soon
+        wait_for(lambda: (st := navdata.parse_packet(listener.recvfrom(4096)[0]).state) & StateBit.COM_LOST
+                 and not st & StateBit.FLYING, 1.0, "navdata saying com lost, landed")
     finally:
         listener.close()
 
@@ -315,7 +318,6 @@ def test_full_navdata_mode_rate_and_accelerometers(lab):
 def test_emergency_cuts_and_the_toggle_clears_it(pair):
     """emergency() raises the EMERGENCY state bit (motors cut); the same toggle on the ground clears it."""
     emu, client = pair
-    wait_for(lambda: client.configs_pending == 0, 8.0, "the configuration")
     client.emergency()
     wait_for(lambda: any(s.emergency for s in client.poll_navdata()), 3.0, "the EMERGENCY bit")
     assert emu.sim.firmware.emergency
