@@ -1,0 +1,116 @@
+"""Thesis §3.8.1's perturbation experiments during the inspection, and an instrument carried
+across the room: the drone recovers the stand-off view each time.
+
+One flight with four velocity kicks (x, y, yaw, z — the thesis could not recover from z, whose
+ultrasound jump looked like a floor step) and one with the oscilloscope carried 0.5 m along the
+bench at 2.5 cm/s, both on ``data/inspect_then_land.xml`` (the first three stages, then land).
+The errors are the true camera's against the true instrument (ground truth).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from labdrone.autopilot import fronto_parallel_camera_to_object
+from labdrone.drone.types import CameraId
+from labdrone.estimation.frames import invert_transform, pose_to_transform, rotation_angle
+from labdrone.executive.mission_run import fly_mission
+from labdrone.executive.mission_session import MissionSetup
+
+from .conftest import INSPECT_THEN_LAND, lab_variant
+
+pytestmark = pytest.mark.slow
+
+KICKS = (("x", 30.0, 0.8), ("y", 36.0, 0.8), ("yaw", 42.0, 60.0), ("z", 48.0, 0.6))  # axis, t (s), delta
+RECOVERY_S = 5.0
+
+
+def _view_errors(run, t_from: float, t_to: float):
+    """(t, lateral error m, angle deg) of the true camera against the stand-off view of the true
+    instrument, every 30 ms in [t_from, t_to]."""
+    mission, truth = run.mission, run.drone.truth
+    inst = mission.lab.instrument("oscilloscope")
+    desired = fronto_parallel_camera_to_object(mission.lab.mission.instrument_standoff_m)
+    c2b = mission.camera_to_body[CameraId.FRONT]
+    out = []
+    for i in np.nonzero((truth.t >= t_from) & (truth.t <= t_to))[0][::6]:
+        s = truth.states[i]
+        c2o = invert_transform(inst.plane_to_world(float(truth.t[i]))) @ pose_to_transform(s[0:3], s[6], s[7], s[8]) @ c2b
+        err = c2o[:3, 3] - desired[:3, 3]
+        out.append((truth.t[i], math.hypot(err[0], err[1]), math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3]))))
+    return np.array(out)
+
+
+def _inspection(run):
+    events = run.mission.log.events
+    start = next(t for t, k, _ in events if k == "inspect_start")
+    end = next(t for t, k, d in events if k == "inspect_end")
+    return start, end
+
+
+@pytest.fixture(scope="module")
+def kicked(lab_dir):
+    kicks = "".join(f'\n[[sim.kicks]]\nt_s = {t}\naxis = "{axis}"\ndelta = {d}\n' for axis, t, d in KICKS)
+    (lab_dir / "kicks").mkdir()
+    lab = lab_variant(lab_dir / "kicks", kicks)
+    return fly_mission(INSPECT_THEN_LAND, seed=2, lab_path=lab, setup=MissionSetup(inspect_s=26.0))
+
+
+def test_kicks_happen_during_the_inspection(kicked):
+    """Precondition: every kick hits while the drone inspects, and the inspection completes."""
+    start, end = _inspection(kicked)
+    assert all(start < t < end - RECOVERY_S for _, t, _ in KICKS), (start, end)
+    assert kicked.result.ok, kicked.summary.reason
+    assert len(kicked.drone.truth.events_of("kick")) == len(KICKS)
+
+
+@pytest.mark.parametrize("axis,t_kick,delta", KICKS)
+def test_recovers_from_each_kick(kicked, axis, t_kick, delta):
+    """Each kick pushes the view off (> 5 cm or > 5 deg, so it really was a kick); within 5 s the
+    instrument is centred again (lateral < 5 cm, angle < 5 deg) and stays so for 1 s."""
+    err = _view_errors(kicked, t_kick, t_kick + RECOVERY_S + 1.0)
+    assert np.max(err[:, 1]) > 0.05 or np.max(err[:, 2]) > 5.0
+    ok = (err[:, 1] < 0.05) & (err[:, 2] < 5.0)
+    hold = 34  # samples of 30 ms: 1 s
+    settled = [k for k in range(len(err) - hold) if ok[k:k + hold].all()]
+    assert settled and err[settled[0], 0] - t_kick <= RECOVERY_S, f"{axis} kick not recovered"
+
+
+def test_z_kick_is_told_from_a_floor_step(kicked):
+    """The estimator classified the vertical jump as a kick (not a floor step): the true height
+    came back to the stand-off view's height within 5 cm."""
+    assert kicked.mission.estimator.kicks >= 1
+    t_z = KICKS[3][1]
+    truth = kicked.drone.truth
+    before = truth.at(t_z - 0.5).position[2]
+    after = truth.at(t_z + RECOVERY_S).position[2]
+    assert abs(after - before) < 0.05
+
+
+@pytest.fixture(scope="module")
+def carried(lab_dir):
+    moving = lab_dir / "moving"
+    moving.mkdir()
+    path = ('\n[[instruments.path]]\nt_s = 0.0\ncenter_m = [5.55, 0.9, 1.05]\nfacing_deg = 180.0\n'
+            '[[instruments.path]]\nt_s = 30.0\ncenter_m = [5.55, 0.9, 1.05]\nfacing_deg = 180.0\n'
+            '[[instruments.path]]\nt_s = 50.0\ncenter_m = [5.55, 0.4, 1.05]\nfacing_deg = 180.0\n')
+    # the keyframes go right after the oscilloscope's own keys (TOML: sub-tables of the last [[instruments]])
+    lab = lab_variant(moving, replace={r'(screen_px = \[40, 40, 300, 230\].*\n)': r'\1' + path.replace('\\', '\\\\')})
+    return fly_mission(INSPECT_THEN_LAND, seed=4, lab_path=lab, setup=MissionSetup(inspect_s=30.0))
+
+
+def test_carried_instrument_is_followed(carried):
+    """While the oscilloscope is carried 0.5 m along the bench (2.5 cm/s), the drone follows it:
+    lateral error under 5 cm for at least 90 % of the time it moves, and the drone ends 0.5 m
+    (+-5 cm) further along y than it started the inspection."""
+    assert carried.result.ok, carried.summary.reason
+    start, end = _inspection(carried)
+    assert start < 30.0 and end > 50.0, (start, end)
+    err = _view_errors(carried, 30.0, 50.0)
+    assert np.mean((err[:, 1] < 0.05) & (err[:, 2] < 5.0)) >= 0.90
+    truth = carried.drone.truth
+    dy = truth.at(51.0).position[1] - truth.at(29.0).position[1]
+    assert dy == pytest.approx(-0.5, abs=0.05)
