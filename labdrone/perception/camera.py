@@ -231,21 +231,23 @@ class CameraModel:
         return r / np.linalg.norm(r, axis=1, keepdims=True)
 
     def rolling_shutter_map(self, omega_camera: Any, readout_s: float) -> NDArray[np.float64]:
-        """(3, 3) affine map from the image of the middle row's instant to the rolling-shutter image.
+        """(3, 3) affine map from the image at the frame's capture instant to the rolling-shutter image.
 
-        Rows are read top to bottom over ``readout_s`` (s), row ``v`` at ``readout_s (v - cy) / H``
-        after row ``cy``. While the camera turns at ``omega_camera`` (3,) (rad/s, camera frame), a
-        static point near the optical axis moves at ``d(u, v)/dt = (-fx w_y, fy w_x)`` (from
-        ``dp/dt = -w x p`` at p = (0, 0, 1)), so row ``v`` is displaced by that velocity times its
-        delay: ``u' = u + su (v - cy)``, ``v' = v + sv (v - cy)``. Rotation about the optical axis
-        (w_z) and the camera's translation are neglected (small at inspection speeds)."""
+        Rows are read top to bottom over ``readout_s`` (s); the middle row ``H / 2`` is the one read
+        at the capture time, row ``v`` ``readout_s (v - H / 2) / H`` later. While the camera turns at
+        ``omega_camera`` (3,) (rad/s, camera frame), a static point near the optical axis moves at
+        ``d(u, v)/dt = (-fx w_y, fy w_x)`` (from ``dp/dt = -w x p`` at p = (0, 0, 1)), so row ``v``
+        is displaced by that velocity times its delay: ``u' = u + su (v - H/2)``,
+        ``v' = v + sv (v - H/2)``. Rotation about the optical axis (w_z) and the camera's
+        translation are neglected (small at inspection speeds)."""
         w = np.asarray(omega_camera, dtype=float).reshape(-1)
         if w.shape != (3,) or not np.all(np.isfinite(w)):
             raise ValueError(f"CameraModel.rolling_shutter_map({self.name}): omega_camera must be finite (3,) rad/s; got {w!r}")
         tr = check_finite("rolling_shutter_map readout_s", readout_s)
         su = -self.fx * w[1] * tr / self.height
         sv = self.fy * w[0] * tr / self.height
-        return np.array([[1.0, su, -su * self.cy], [0.0, 1.0 + sv, -sv * self.cy], [0.0, 0.0, 1.0]])
+        v_mid = self.height / 2.0
+        return np.array([[1.0, su, -su * v_mid], [0.0, 1.0 + sv, -sv * v_mid], [0.0, 0.0, 1.0]])
 
     def undistortion_maps(self) -> tuple[NDArray[np.int16], NDArray[np.uint16]]:
         """Fixed-point remap tables (``cv2.remap``) from an observed image to the ideal pinhole image

@@ -196,25 +196,15 @@ class TrackerParams:
         computed from the homography with the rolling-shutter shear removed when the frame's
         angular rate is given (`PlanarTracker.process`), and the covariance carries the corner
         displacement that the remaining rate uncertainty causes: per corner at row v,
-        ``f sigma_w rolling_shutter_s |v - cy| / H`` px, added in quadrature.
+        ``f sigma_w rolling_shutter_s |v - H/2| / H`` px, added in quadrature
+        (`CameraModel.rolling_shutter_map`).
     rate_std_rad_s : float
         Spread of the camera's angular rate (rad/s, per axis) assumed for the rolling-shutter
         term when no rate is given: inspection yaws reach about 25 deg/s (0.35 rad/s is their RMS
         plus margin), so the covariance stays honest, if loose, while the drone turns.
-    rate_error_std_rad_s, rate_error_fraction : float
-        Error of a given angular rate, per axis: ``hypot(rate_error_std_rad_s,
-        rate_error_fraction |w_perp|)`` (rad/s). The fraction covers the gyro's scale error, the
-        rate's timing against the exposure and what the affine shear model leaves out; measured on
-        the simulator: without it the NEES grows with the rate (to ~500 at 25 deg/s, 2 m) while
-        the errors do not.
-    exposure_s : float
-        Exposure time (s): while the camera turns, the image is smeared over
-        ``L = f |w_perp| exposure_s`` px, and ECC fits the smeared object slightly stretched along
-        the motion, an error the rate does not remove.
-    blur_sigma_fraction : float
-        Corner noise per pixel of smear, ``blur_sigma_fraction L`` px added in quadrature (``w``
-        the given rate, or ``rate_std_rad_s`` without one). Calibrated with the corner noise
-        (`SIMULATOR_CORNER_SIGMA_PX`).
+    rate_error_std_rad_s : float
+        Error of a given angular rate (rad/s, per axis): gyro noise and the rate's timing against
+        the exposure.
     ecc_max_template_width_px : int
         Template width cap for ECC (px).
     limits : PlausibilityLimits
@@ -237,17 +227,13 @@ class TrackerParams:
     rolling_shutter_s: float = 0.0
     rate_std_rad_s: float = 0.35
     rate_error_std_rad_s: float = 0.02
-    rate_error_fraction: float = 0.1
-    exposure_s: float = 0.0
-    blur_sigma_fraction: float = 0.4
     ecc_max_template_width_px: int = 160
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
     def __post_init__(self) -> None:
         for name in ("corner_sigma_px", "jump_distance_m", "jump_angle_deg", "max_distance_m"):
             check_positive(f"TrackerParams.{name}", getattr(self, name))
-        for name in ("rolling_shutter_s", "rate_std_rad_s", "rate_error_std_rad_s", "rate_error_fraction",
-                     "exposure_s", "blur_sigma_fraction"):
+        for name in ("rolling_shutter_s", "rate_std_rad_s", "rate_error_std_rad_s"):
             if check_finite(f"TrackerParams.{name}", getattr(self, name)) < 0.0:
                 raise ValueError(f"TrackerParams.{name} must be >= 0; got {getattr(self, name)!r}")
 
@@ -271,8 +257,7 @@ class TrackerParams:
         if video is not None:
             values["corner_sigma_px"] = SIMULATOR_CORNER_SIGMA_PX
             values["rolling_shutter_s"] = float(video.rolling_shutter_s)
-            values["exposure_s"] = float(video.exposure_time_s)
-        for name in ("corner_sigma_px", "rolling_shutter_s", "exposure_s"):
+        for name in ("corner_sigma_px", "rolling_shutter_s"):
             v = getattr(camera, name, None)
             if v is not None:
                 values[name] = float(v)
@@ -281,8 +266,9 @@ class TrackerParams:
 
 
 # Calibrated on the simulator's front camera pipeline (rolling shutter compensated from the true
-# rate, blur, exposure drift, 2 grey-level noise), 1-2 m, hover and +-12 deg yaws: the value that
-# makes the mean NEES of the 6-dof pose 6 (benchmarks/bench_perception.py prints the calibration).
+# rate, motion blur, exposure drift, 2 grey-level noise), 1-2 m, hover and +-12 deg yaws: the value
+# that makes the mean NEES of the 6-dof pose 6 (measured 6.4 at 0.05 px, 5.9 at 0.055 over seven
+# flights; benchmarks/bench_perception.py prints the calibrated value over its own flights).
 SIMULATOR_CORNER_SIGMA_PX = 0.05
 
 
@@ -405,7 +391,7 @@ class PlanarTracker:
         return ""
 
     def _verify(self, gray: NDArray[np.uint8], h_init: NDArray[np.float64], min_corr: float, *,
-                shutter: tuple[NDArray[np.float64] | None, float, float], robust: bool = False
+                shutter: tuple[NDArray[np.float64] | None, float], robust: bool = False
                 ) -> tuple[NDArray[np.float64] | None, ObjectPose | None, float, float, str]:
         """ECC-refine, check correlation and plausibility, compute the pose:
         (h, pose, ECC rho, verification correlation, reason). ``robust`` (tracking): occluded
@@ -433,33 +419,30 @@ class PlanarTracker:
             return None, None, res.correlation, corr, why
         return res.homography, pose, res.correlation, corr, ""
 
-    def _shutter(self, rate: object) -> tuple[tuple[NDArray[np.float64] | None, float, float], str]:
-        """((rolling-shutter map to undo or None, rate error std (rad/s), smear rate (rad/s)), fault)."""
+    def _shutter(self, rate: object) -> tuple[tuple[NDArray[np.float64] | None, float], str]:
+        """((rolling-shutter map to undo or None, rate uncertainty (rad/s)), fault)."""
         p = self.params
         if rate is None:
-            return (None, p.rate_std_rad_s, p.rate_std_rad_s), ""
+            return (None, p.rate_std_rad_s), ""
         try:
-            w = np.asarray(rate, dtype=float).reshape(3)
-            a = self.model.rolling_shutter_map(w, p.rolling_shutter_s) if p.rolling_shutter_s > 0.0 else None
+            a = self.model.rolling_shutter_map(rate, p.rolling_shutter_s)
         except (ValueError, TypeError) as exc:
             self._counts["bad_rate"] += 1
-            return (None, p.rate_std_rad_s, p.rate_std_rad_s), f"rate ignored: {exc}"
-        w_perp = math.hypot(w[0], w[1])
-        return (a, math.hypot(p.rate_error_std_rad_s, p.rate_error_fraction * w_perp), w_perp), ""
+            return (None, p.rate_std_rad_s), f"rate ignored: {exc}"
+        return (a if p.rolling_shutter_s > 0.0 else None, p.rate_error_std_rad_s), ""
 
     def _pose_of(self, h: NDArray[np.float64], used: float,
-                 shutter: tuple[NDArray[np.float64] | None, float, float]) -> ObjectPose:
+                 shutter: tuple[NDArray[np.float64] | None, float]) -> ObjectPose:
         """The pose of a verified homography: rolling shutter removed when the rate is known, corner
-        noise from `corner_sigma_px`, the rolling-shutter and the smear terms (`TrackerParams`)."""
+        noise from `corner_sigma_px` and the rolling-shutter term (`TrackerParams`)."""
         p = self.params
-        a, rate_std, smear_rate = shutter
-        f = 0.5 * (self.model.fx + self.model.fy)
+        a, rate_std = shutter
         sigma2 = p.corner_sigma_px**2 / max(used, 0.25)
         if p.rolling_shutter_s > 0.0:
             corners = project_object_corners(h, self.template)
-            rms_rows = math.sqrt(float(np.mean((corners[:, 1] - self.model.cy) ** 2)))
+            rms_rows = math.sqrt(float(np.mean((corners[:, 1] - 0.5 * self.model.height) ** 2)))
+            f = 0.5 * (self.model.fx + self.model.fy)
             sigma2 += (f * rate_std * p.rolling_shutter_s * rms_rows / self.model.height) ** 2
-        sigma2 += (p.blur_sigma_fraction * f * smear_rate * p.exposure_s) ** 2
         h_pose = h if a is None else np.linalg.solve(a, h)  # observed = A ideal  =>  ideal = A^-1 observed
         return pose_from_homography(h_pose, self.template, self.model, corner_sigma_px=math.sqrt(sigma2))
 
@@ -581,7 +564,7 @@ class PlanarTracker:
                                 fault="; ".join(f for f in (fault, f"numerical: {msg}") if f))
 
     def _track_or_recover(self, gray: NDArray[np.uint8], predicted_homography: NDArray[np.float64] | None,
-                          predicted_distance: float | None, shutter: tuple[NDArray[np.float64] | None, float, float],
+                          predicted_distance: float | None, shutter: tuple[NDArray[np.float64] | None, float],
                           t0: float, fault: str) -> TrackResult:
         """Fig. 3.9 on a prepared image (see `process`)."""
         p = self.params

@@ -86,3 +86,21 @@ def test_finite_and_positive_checks_name_the_value():
         CameraModel(640, 360, 500.0, 500.0, math.nan, 180.0)
     with pytest.raises(ValueError, match="CameraModel.width"):
         CameraModel(640.5, 360, 500.0, 500.0, 320.0, 180.0)
+
+
+def test_rolling_shutter_map_matches_the_simulator_pipeline():
+    """The tracker's rolling-shutter map equals the simulator camera pipeline's shear for the same rates."""
+    from labdrone.drone.sim.camera import CameraPipeline
+    from labdrone.drone.sim.config import VideoConfig
+    from labdrone.drone.sim.render import Renderer
+
+    lab = load_lab(default_lab_path())
+    video = VideoConfig(rolling_shutter_s=0.03)
+    pipe = CameraPipeline(lab.front_camera, video, Renderer(lab), np.random.default_rng(0))
+    cam = CameraModel.from_config(lab.front_camera, images_are_pinhole=True)
+    for omega in ([0.0, 0.44, 0.0], [0.3, -0.2, 0.1], [-0.5, 0.0, 0.0]):
+        np.testing.assert_allclose(cam.rolling_shutter_map(omega, 0.03)[:2], pipe.rolling_shutter_affine(np.array(omega)),
+                                   atol=1e-12)
+    np.testing.assert_allclose(cam.rolling_shutter_map([0.0, 0.0, 0.0], 0.03), np.eye(3))
+    with pytest.raises(ValueError, match="omega_camera"):
+        cam.rolling_shutter_map([math.nan, 0.0, 0.0], 0.03)

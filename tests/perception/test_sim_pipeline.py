@@ -161,9 +161,9 @@ def test_yaw_at_one_metre_and_rolling_shutter_compensation(flights):
     _report("yaw 1 m, rate given", res_w, pos_w, ang_w)
     _report("yaw 1 m, no rate", res_n, pos_n, ang_n)
     assert np.isfinite(pos_w).mean() >= 0.95 and np.isfinite(pos_n).mean() >= 0.95
-    assert np.nanmedian(pos_w) <= 0.02 and np.nanmedian(ang_w) <= 1.0  # measured 0.25 cm, 0.15 deg
+    assert np.nanmedian(pos_w) <= 0.02 and np.nanmedian(ang_w) <= 1.0  # measured 0.22 cm, 0.15 deg
     assert np.nanmedian(pos_n) <= 0.02 and np.nanmedian(ang_n) <= 1.0  # measured 0.81 cm, 0.61 deg
-    assert np.nanmedian(pos_w) < 0.5 * np.nanmedian(pos_n)  # measured ratio 0.31
+    assert np.nanmedian(pos_w) < 0.5 * np.nanmedian(pos_n)  # measured ratio 0.27
     assert all(r.status is not TrackStatus.LOST or not r.jumped for r in res_w)  # no false jump while turning
 
 
@@ -187,8 +187,8 @@ def test_covariance_is_calibrated_within_chi_square_bounds(flights):
           f"without the rate {np.mean(nees_no_rate):.2f}; per flight "
           f"{[round(float(np.nanmean(a)), 2) for a in with_rate]}")
     assert n >= 50
-    assert lo <= np.mean(nees) <= hi  # measured 4.93 in 4.65..7.57 (n = 61); 6.0 over 7 other flights
-    assert np.mean(nees_no_rate) <= hi  # measured 0.50: loose without the rate, never overconfident
+    assert lo <= np.mean(nees) <= hi  # measured 5.87 in 4.65..7.57 (n = 61); 6.4 over 7 other flights
+    assert np.mean(nees_no_rate) <= hi  # measured 0.67: loose without the rate, never overconfident
 
 
 def test_no_false_detection_through_the_camera_pipeline():

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import re
+from types import SimpleNamespace
 
 import cv2
 import numpy as np
@@ -16,7 +17,14 @@ from labdrone.perception.homography_pose import (
     pose_from_homography,
     predict_homography,
 )
-from labdrone.perception.tracking import PlanarTracker, TrackMethod, TrackStatus
+from labdrone.lab import default_lab_path, load_lab
+from labdrone.perception.tracking import (
+    SIMULATOR_CORNER_SIGMA_PX,
+    PlanarTracker,
+    TrackerParams,
+    TrackMethod,
+    TrackStatus,
+)
 
 
 def _noisy(image, rng, sigma=2.0):
@@ -214,3 +222,40 @@ def test_non_finite_predicted_distance_is_ignored(panel, camera, background, syn
         r = PlanarTracker(panel, camera).process(image, predicted_distance=d)
         assert r.status is TrackStatus.DETECTED, (d, r.reason)
         assert _error(r, pose)[0] < 0.03
+
+
+def test_tracker_params_for_a_camera_of_the_lab():
+    """for_camera: the simulator's video gives the calibrated corner noise and the readout time; a field on
+    the camera config wins; invalid values are refused with the field named."""
+    lab = load_lab(default_lab_path())
+    p = TrackerParams.for_camera(lab.front_camera, video=lab.sim.video)
+    assert (p.corner_sigma_px, p.rolling_shutter_s) == (
+        SIMULATOR_CORNER_SIGMA_PX, lab.sim.video.rolling_shutter_s)
+    assert TrackerParams.for_camera(lab.front_camera) == TrackerParams()  # a real camera: the defaults
+    assert TrackerParams.for_camera(SimpleNamespace(corner_sigma_px=0.3), video=lab.sim.video).corner_sigma_px == 0.3
+    assert TrackerParams.for_camera(lab.front_camera, jump_distance_m=0.2).jump_distance_m == 0.2
+    with pytest.raises(ValueError, match="corner_sigma_px"):
+        TrackerParams(corner_sigma_px=0.0)
+    with pytest.raises(ValueError, match="rolling_shutter_s"):
+        TrackerParams(rolling_shutter_s=-0.01)
+
+
+def test_camera_rate_removes_the_rolling_shutter_shear(panel, camera, background, synth):
+    """A frame sheared as a rolling shutter turning at 0.5 rad/s: with the rate given the pose error is the
+    unsheared one; a NaN rate is ignored, named as a fault and counted."""
+    rng = np.random.default_rng(17)
+    params = TrackerParams(rolling_shutter_s=0.03)
+    pose = synth.view_pose(1.0, offset=(0.0, 0.12))  # the panel below the middle row: the shear moves it
+    image = _noisy(synth.render(panel, camera, pose, background)[0], rng)
+    omega = np.array([0.0, 0.5, 0.0])
+    a = camera.rolling_shutter_map(omega, 0.03)
+    sheared = cv2.warpAffine(image, a[:2], camera.size, flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)
+    err = {}
+    for name, rate in (("none", None), ("rate", omega)):
+        r = PlanarTracker(panel, camera, params=params).process(sheared, camera_rate_rad_s=rate)
+        assert r.found, r.reason
+        err[name] = _error(r, pose)
+    assert err["rate"][0] < 0.005 and err["rate"][0] < 0.3 * err["none"][0], err  # measured 0.1 cm vs 1.4 cm
+    tracker = PlanarTracker(panel, camera, params=params)
+    r = tracker.process(sheared, camera_rate_rad_s=np.array([np.nan, 0.0, 0.0]))
+    assert r.found and r.fault.startswith("rate ignored:") and tracker.counts["bad_rate"] == 1
