@@ -33,12 +33,15 @@ import os
 import socket
 import threading
 from dataclasses import dataclass, replace
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Protocol
 
 from labdrone.drone.types import CameraId, Command, Frame, NavdataSample, StateBit
 
 from . import at, navdata, video
 from .errors import ProtocolError
+
+if TYPE_CHECKING:
+    from labdrone.lab import LabConfig
 
 __all__ = ["ArDroneLink", "LinkStats", "ArDroneClient"]
 
@@ -50,6 +53,16 @@ _MAX_QUEUED_NAVDATA = 4000  # 20 s at 200 Hz; older samples are dropped if nobod
 
 class _Clock(Protocol):
     def now(self) -> float: ...
+
+
+def _check_port(name: str, value: object, *, lo: int) -> None:
+    if not (isinstance(value, int) and lo <= value <= 65535):
+        raise ValueError(f"ArDroneLink.{name} must be an integer port in {lo}..65535; got {value!r}")
+
+
+def _check_positive(name: str, value: object) -> None:
+    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
+        raise ValueError(f"ArDroneLink.{name} must be a finite number > 0 (s); got {value!r}")
 
 
 @dataclass(frozen=True)
@@ -102,10 +115,25 @@ class ArDroneLink:
     color: bool = False
     connect_timeout_s: float = 1.0
 
+    def __post_init__(self) -> None:
+        for name in ("at_port", "navdata_port", "video_port"):
+            _check_port(name, getattr(self, name), lo=1)
+        if self.local_navdata_port is not None:
+            _check_port("local_navdata_port", self.local_navdata_port, lo=0)
+        for name in ("at_period_s", "navdata_timeout_s", "ack_timeout_s", "connect_timeout_s"):
+            _check_positive(name, getattr(self, name))
+        for name in ("navdata_delay_s", "video_delay_s"):
+            v = getattr(self, name)
+            if v is not None and not (math.isfinite(v) and 0.0 <= v < 5.0):
+                raise ValueError(f"ArDroneLink.{name} must be None or in [0, 5) s; got {v!r}")
+        if not (isinstance(self.config_retries, int) and self.config_retries >= 0):
+            raise ValueError(f"ArDroneLink.config_retries must be an integer >= 0; got {self.config_retries!r}")
+
     @classmethod
-    def from_port_base(cls, base: int, *, host: str = "127.0.0.1", **options: Any) -> "ArDroneLink":
-        """The drone's port layout shifted: navdata ``base``, video ``base + 1``, AT ``base + 2``."""
-        return cls(host=host, navdata_port=base, video_port=base + 1, at_port=base + 2, **options)
+    def from_port_base(cls, base: int, *, host: str = "127.0.0.1") -> "ArDroneLink":
+        """The drone's port layout shifted: navdata ``base``, video ``base + 1``, AT ``base + 2``
+        (other options: ``dataclasses.replace`` the result)."""
+        return cls(host=host, navdata_port=base, video_port=base + 1, at_port=base + 2)
 
     @classmethod
     def from_environment(cls, environ: dict[str, str] | None = None) -> "ArDroneLink":
@@ -122,7 +150,7 @@ class ArDroneLink:
                 raise ValueError(f"LABDRONE_ARDRONE_PORT_BASE: expected an integer port; got {base!r}") from None
             if not 1 <= b <= 65533:
                 raise ValueError(f"LABDRONE_ARDRONE_PORT_BASE: expected 1..65533; got {b}")
-            link = replace(link, navdata_port=b, video_port=b + 1, at_port=b + 2)
+            link = replace(cls.from_port_base(b, host=link.host))
         return link
 
 
@@ -157,7 +185,7 @@ class _PendingConfig:
     t_phase: float | None = None
 
 
-def _delay(link_value: float | None, lab: Any, section: str, default: float) -> float:
+def _delay(link_value: float | None, lab: "LabConfig | None", section: str, default: float) -> float:
     if link_value is not None:
         return float(link_value)
     sim = getattr(lab, "sim", None)
@@ -182,7 +210,7 @@ class ArDroneClient:
         Multi-configuration session (non-zero uint32); None draws one from ``os.urandom``.
     """
 
-    def __init__(self, *, clock: _Clock, lab: Any = None, link: ArDroneLink | None = None,
+    def __init__(self, *, clock: _Clock, lab: "LabConfig | None" = None, link: ArDroneLink | None = None,
                  session_id: int | None = None) -> None:
         self._clock = clock
         self.link = link if link is not None else ArDroneLink.from_environment()
@@ -336,6 +364,16 @@ class ArDroneClient:
                 video_waiting_idr=c["video_waiting_idr"], frames_superseded=c["frames_superseded"],
                 last_error=self._last_error,
             )
+
+    @property
+    def navdata_delay_s(self) -> float:
+        """Delay (s) subtracted from a navdata packet's arrival to date its capture."""
+        return self._navdata_delay
+
+    @property
+    def video_delay_s(self) -> float:
+        """Delay (s) subtracted from a frame's arrival to date its exposure."""
+        return self._video_delay
 
     @property
     def configs_pending(self) -> int:
