@@ -1,15 +1,22 @@
-"""Benchmark: ticking a 60-node tree loaded from BT.CPP XML vs the same tree built in py_trees.
+"""Benchmark: ticking trees loaded from BT.CPP XML vs the same trees built by hand.
 
-Figures (medians over repeated batches, same process, same machine):
-- ``tick_xml_ms``: one tick of the tree loaded by ``labdrone.executive`` from XML;
-- ``tick_direct_ms``: one tick of the same structure built directly from py_trees classes;
-- ``tick_ratio``: the two above (target <= 1.3);
+Both sides use the same node classes (our `Leaf` subclasses — `AlwaysSuccess`, `AlwaysFailure`,
+`BatteryAbove`, `ScriptAction` — and the same py_trees composites/decorators, or ours where the
+builder uses ours), so a ratio measures what loading from XML adds per tick (wrappers, bindings,
+scopes), not the difference between our leaves and py_trees' ``Success``/``Failure``.
+
+Figures (medians over repeated, interleaved batches, same process):
+- plain tree (60 nodes: ReactiveSequence/ReactiveFallback/Inverter over literal leaves):
+  ``tick_xml_ms``, ``tick_direct_ms``, ``tick_ratio`` (target <= 1.3);
+- ported tree (typed ports bound to ``{key}`` read every tick, a ``SubTree`` with remapping, a
+  ``Precondition``, a ``Script``): ``ported_tick_xml_ms``, ``ported_tick_direct_ms``,
+  ``ported_tick_ratio``;
 - ``load_xml_ms``: reading and building the 60-node XML file;
 - ``runner_cycle_ms``: one cycle of the `Runner` (simulated clock, flight record scanning all 60
   nodes) around the XML tree: what the executive itself adds per tick.
 
-The tree is memory-less (ReactiveSequence/ReactiveFallback) so every node is ticked on every
-tick, and returns SUCCESS each time. Run: ``python benchmarks/bench_tree.py [--json]``.
+The trees are memory-less (Reactive*) so every node is ticked on every tick, and return SUCCESS
+each time. Run: ``python benchmarks/bench_tree.py [--json]``.
 """
 
 from __future__ import annotations
@@ -24,9 +31,15 @@ from pathlib import Path
 
 import cv2
 import py_trees
+from py_trees.common import Status
 
+from labdrone.behaviours import BatteryAbove, Blackboard, NavdataCache, PortValues
+from labdrone.behaviours.ports import parse_binding
+from labdrone.drone.types import ControlState, NavdataSample, StateBit
 from labdrone.executive.builder import load_tree
 from labdrone.executive.clock import SimClock
+from labdrone.executive.decorators import Precondition, SubTree
+from labdrone.executive.leaves import AlwaysFailure, AlwaysSuccess, ScriptAction
 from labdrone.executive.record import FlightRecord
 from labdrone.executive.registry import NodeRegistry, Services
 from labdrone.executive.runner import Runner
@@ -64,9 +77,18 @@ def to_xml(node: tuple, indent: str = "    ") -> str:
     return f"{indent}<{tag}>\n{inner}{indent}</{tag}>\n"
 
 
-def to_py_trees(node: tuple) -> py_trees.behaviour.Behaviour:
+def _ports(specs: tuple, bb: Blackboard | None = None, **texts: str) -> PortValues:
+    """Port bindings as the builder makes them (defaults, then the given texts) in scope ``bb``."""
+    by_name = {p.name: p for p in specs}
+    bindings = {p.name: parse_binding(p, p.default) for p in specs if p.has_default}
+    bindings.update({k: parse_binding(by_name[k], v) for k, v in texts.items()})
+    return PortValues(by_name, bindings, bb if bb is not None else Blackboard())
+
+
+def to_direct(node: tuple) -> py_trees.behaviour.Behaviour:
+    """The plain tree built by hand: py_trees composites, our leaf classes (as the builder uses)."""
     tag, children = node
-    kids = [to_py_trees(c) for c in children]
+    kids = [to_direct(c) for c in children]
     if tag == "ReactiveSequence":
         return py_trees.composites.Sequence(tag, memory=False, children=kids)
     if tag == "ReactiveFallback":
@@ -74,10 +96,64 @@ def to_py_trees(node: tuple) -> py_trees.behaviour.Behaviour:
     if tag == "Inverter":
         return py_trees.decorators.Inverter(tag, kids[0])
     if tag == "AlwaysSuccess":
-        return py_trees.behaviours.Success(tag)
+        return AlwaysSuccess(tag, ports=_ports(AlwaysSuccess.PORTS))
     if tag == "AlwaysFailure":
-        return py_trees.behaviours.Failure(tag)
+        return AlwaysFailure(tag, ports=_ports(AlwaysFailure.PORTS))
     raise ValueError(f"bench spec: unknown tag {tag!r}")
+
+
+PORTED_XML = """<root BTCPP_format="4" main_tree_to_execute="Ported">
+  <BehaviorTree ID="Ported">
+    <ReactiveSequence>
+      <Script code="count := 1"/>
+      <BatteryAbove threshold="{min_battery}"/>
+      <SubTree ID="Check" level="{min_battery}"/>
+      <Precondition if="armed" else="FAILURE"><AlwaysSuccess/></Precondition>
+      <ReactiveFallback><AlwaysFailure/><BatteryAbove threshold="{min_battery}"/></ReactiveFallback>
+    </ReactiveSequence>
+  </BehaviorTree>
+  <BehaviorTree ID="Check">
+    <ReactiveSequence><BatteryAbove threshold="{level}"/><AlwaysSuccess/></ReactiveSequence>
+  </BehaviorTree>
+</root>
+"""
+
+
+def _navdata() -> NavdataCache:
+    """A cache holding one hovering sample at 80 % battery (BatteryAbove reads it every tick)."""
+    cache = NavdataCache()
+    cache.ingest([NavdataSample(t_capture=0.0, t_received=0.0, seq=0, state=StateBit.NAVDATA_DEMO | StateBit.FLYING,
+                                control_state=ControlState.HOVERING, battery=0.8, roll=0.0, pitch=0.0, yaw=0.0,
+                                altitude=1.0, vx=0.0, vy=0.0)], 0.0)
+    return cache
+
+
+def _entries(bb: Blackboard) -> None:
+    bb.set("min_battery", "0.3")  # a string entry, converted by the float port on every read
+    bb.set("armed", True)
+
+
+def ported_direct(navdata: NavdataCache) -> py_trees.behaviour.Behaviour:
+    """`PORTED_XML` built by hand from the same classes the builder uses."""
+    root_bb = Blackboard()
+    _entries(root_bb)
+
+    precondition_ports = NodeRegistry.default().get("Precondition").ports
+
+    def battery(bb: Blackboard, key: str) -> BatteryAbove:
+        return BatteryAbove("BatteryAbove", ports=_ports(BatteryAbove.PORTS, bb, threshold="{" + key + "}"), navdata=navdata)
+
+    sub_bb = Blackboard(parent=root_bb, remap={"level": "min_battery"})
+    check = SubTree("Check", py_trees.composites.Sequence("ReactiveSequence", memory=False, children=[
+        battery(sub_bb, "level"), AlwaysSuccess("AlwaysSuccess", ports=_ports(AlwaysSuccess.PORTS, sub_bb))]),
+        tree_id="Check", blackboard=sub_bb)
+    pre = Precondition("Precondition", AlwaysSuccess("AlwaysSuccess", ports=_ports(AlwaysSuccess.PORTS, root_bb)),
+                       ports=_ports(precondition_ports, root_bb, **{"if": "armed", "else": "FAILURE"}), skip=Status.SUCCESS)
+    fallback = py_trees.composites.Selector("ReactiveFallback", memory=False, children=[
+        AlwaysFailure("AlwaysFailure", ports=_ports(AlwaysFailure.PORTS, root_bb)), battery(root_bb, "min_battery")])
+    return py_trees.composites.Sequence("ReactiveSequence", memory=False, children=[
+        ScriptAction("Script", ports=_ports(ScriptAction.PORTS, root_bb, code="count := 1")),
+        battery(root_bb, "min_battery"), check, pre, fallback])
 
 
 def per_tick_ms(root: py_trees.behaviour.Behaviour, *, ticks: int, batches: int) -> float:
@@ -114,19 +190,33 @@ def main(argv: list[str] | None = None) -> int:
             loads.append((time.perf_counter() - t0) * 1e3)
     if loaded.node_count() != n:
         raise SystemExit(f"bench: loaded {loaded.node_count()} nodes, expected {n}")
-    direct = to_py_trees(tree_spec)
-    # interleave the two measurements so drifting machine load hits both alike
-    xml_ms, direct_ms = [], []
+    direct = to_direct(tree_spec)
+    navdata = _navdata()
+    with tempfile.TemporaryDirectory() as tmp:
+        ported_path = Path(tmp) / "ported.xml"
+        ported_path.write_text(PORTED_XML)
+        ported = load_tree(ported_path, registry=registry, services=Services(clock=SimClock(), navdata=navdata))
+    _entries(ported.blackboard)
+    ported_by_hand = ported_direct(navdata)
+    if ported.node_count() != sum(1 for _ in ported_by_hand.iterate()):
+        raise SystemExit(f"bench: ported tree has {ported.node_count()} nodes loaded, "
+                         f"{sum(1 for _ in ported_by_hand.iterate())} by hand")
+    # interleave the measurements so drifting machine load hits every side alike
+    xml_ms, direct_ms, pxml_ms, pdirect_ms = [], [], [], []
     for _ in range(3):
         xml_ms.append(per_tick_ms(loaded.root, ticks=args.ticks, batches=args.batches))
         direct_ms.append(per_tick_ms(direct, ticks=args.ticks, batches=args.batches))
-    if loaded.root.status != py_trees.common.Status.SUCCESS or direct.status != py_trees.common.Status.SUCCESS:
-        raise SystemExit("bench: the trees did not succeed; the spec is wrong")
+        pxml_ms.append(per_tick_ms(ported.root, ticks=args.ticks, batches=args.batches))
+        pdirect_ms.append(per_tick_ms(ported_by_hand, ticks=args.ticks, batches=args.batches))
+    for label, root in (("plain XML", loaded.root), ("plain direct", direct), ("ported XML", ported.root),
+                        ("ported direct", ported_by_hand)):
+        if root.status != Status.SUCCESS:
+            raise SystemExit(f"bench: the {label} tree ended {root.status.name}, not SUCCESS; the spec is wrong")
     cycles = []
     for _ in range(args.batches):
         forever = py_trees.decorators.SuccessIsRunning("forever", loaded.root)  # keep the runner going
         services = Services(clock=SimClock())
-        record = FlightRecord(forever, keep=False)
+        record = FlightRecord(forever, keep=False)  # no drone: no navdata wait, no failsafe landing
         runner = Runner(forever, services=services, max_time=(args.ticks - 1) / 30.0, record=record)
         t0 = time.perf_counter()
         result = runner.run()
@@ -138,16 +228,24 @@ def main(argv: list[str] | None = None) -> int:
         "tick_xml_ms": statistics.median(xml_ms),
         "tick_direct_ms": statistics.median(direct_ms),
         "tick_ratio": statistics.median(xml_ms) / statistics.median(direct_ms),
+        "ported_nodes": ported.node_count(),
+        "ported_tick_xml_ms": statistics.median(pxml_ms),
+        "ported_tick_direct_ms": statistics.median(pdirect_ms),
+        "ported_tick_ratio": statistics.median(pxml_ms) / statistics.median(pdirect_ms),
         "load_xml_ms": statistics.median(loads),
         "runner_cycle_ms": statistics.median(cycles),
     }
     if args.json:
         print(json.dumps(figures))
     else:
-        print(f"tree of {n} nodes (every node ticked each tick)")
-        print(f"  tick, loaded from XML : {figures['tick_xml_ms']:.4f} ms (median)")
-        print(f"  tick, built in py_trees: {figures['tick_direct_ms']:.4f} ms (median)")
-        print(f"  ratio XML / direct     : {figures['tick_ratio']:.3f}  (target <= 1.3)")
+        print(f"plain tree of {n} nodes (every node ticked each tick; same node classes both sides)")
+        print(f"  tick, loaded from XML  : {figures['tick_xml_ms']:.4f} ms (median)")
+        print(f"  tick, built by hand    : {figures['tick_direct_ms']:.4f} ms (median)")
+        print(f"  ratio XML / by hand    : {figures['tick_ratio']:.3f}  (target <= 1.3)")
+        print(f"ported tree of {figures['ported_nodes']} nodes ({{key}} ports, SubTree remap, Precondition, Script)")
+        print(f"  tick, loaded from XML  : {figures['ported_tick_xml_ms']:.4f} ms (median)")
+        print(f"  tick, built by hand    : {figures['ported_tick_direct_ms']:.4f} ms (median)")
+        print(f"  ratio XML / by hand    : {figures['ported_tick_ratio']:.3f}  (target <= 1.3)")
         print(f"  XML load + build       : {figures['load_xml_ms']:.3f} ms (median of 30)")
         print(f"  runner cycle (tick + record of 60 nodes): {figures['runner_cycle_ms']:.4f} ms (median)")
     return 0
