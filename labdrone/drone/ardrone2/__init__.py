@@ -13,7 +13,6 @@ The AR.Drone's own units and FRD signs are converted in this package and nowhere
 
 from .at import AtEncoder, ConfigIds, float_to_int, int_to_float
 from .client import ArDroneClient, ArDroneLink, LinkStats
-from .emulator import ArDroneEmulator, EmulatorPorts, EmulatorSnapshot
 from .errors import ProtocolError
 
 __all__ = [
@@ -29,3 +28,15 @@ __all__ = [
     "float_to_int",
     "int_to_float",
 ]
+
+_EMULATOR_NAMES = ("ArDroneEmulator", "EmulatorPorts", "EmulatorSnapshot")
+
+
+def __getattr__(name: str) -> object:
+    # The emulator is imported on first use: the driver does not need the simulator, and
+    # ``python -m labdrone.drone.ardrone2.emulator`` must not find it imported already.
+    if name in _EMULATOR_NAMES:
+        from . import emulator
+
+        return getattr(emulator, name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

@@ -170,8 +170,8 @@ class ArDroneEmulator:
         self._navdata_paused = False
         self._frame_number = 0
         self.config: dict[str, str] = {}
-        self.sent_samples: collections.deque[tuple[int, NavdataSample]] = collections.deque(maxlen=_RECORD_SAMPLES)
-        self.sent_images: collections.deque[tuple[int, NDArray[np.uint8]]] = collections.deque(maxlen=_RECORD_IMAGES)
+        self._sent_samples: collections.deque[tuple[int, NavdataSample]] = collections.deque(maxlen=_RECORD_SAMPLES)
+        self._sent_images: collections.deque[tuple[int, NDArray[np.uint8]]] = collections.deque(maxlen=_RECORD_IMAGES)
         # counters
         self.at_packets = 0
         self.at_rejected = 0
@@ -247,12 +247,12 @@ class ArDroneEmulator:
     def recorded_samples(self) -> list[tuple[int, NavdataSample]]:
         """(navdata sequence, the simulator's sample it encoded) of the latest packets sent."""
         with self._lock:
-            return list(self.sent_samples)
+            return list(self._sent_samples)
 
     def recorded_image(self, frame_number: int) -> NDArray[np.uint8] | None:
         """The source image of PaVE frame ``frame_number`` if still recorded."""
         with self._lock:
-            for n, image in self.sent_images:
+            for n, image in self._sent_images:
                 if n == frame_number:
                     return image
         return None
@@ -332,7 +332,7 @@ class ArDroneEmulator:
             elif takeoff and not self._ref_takeoff and fw.control_state == ControlState.LANDED:
                 self._com_lost = False
                 self.sim.takeoff()
-            elif not takeoff and fw.control_state.airborne and fw.control_state != ControlState.LANDING:
+            elif not takeoff and fw.motors_on and fw.control_state != ControlState.LANDING:
                 self.sim.land()
             self._ref_takeoff, self._ref_emergency = takeoff, emergency
         elif m.name in ("PCMD", "PCMD_MAG"):
@@ -411,7 +411,7 @@ class ArDroneEmulator:
 
     def _packet(self, s: NavdataSample, t: float) -> bytes:
         self._nav_seq += 1
-        self.sent_samples.append((self._nav_seq, s))
+        self._sent_samples.append((self._nav_seq, s))
         bits = self._state_bits(s.state, t)
         if self._demo is None:
             return navdata.build_packet(state=bits, seq=self._nav_seq)
@@ -507,7 +507,7 @@ class ArDroneEmulator:
             self._frame_number = encoder.frame_number
             if chunks:
                 with self._lock:
-                    self.sent_images.append((encoder.frame_number, frame.image))
+                    self._sent_images.append((encoder.frame_number, frame.image))
             with self._video_send_lock:
                 try:
                     for c in chunks:

@@ -5,7 +5,8 @@ Each frame on the stream is a PaVE header (reference/ardrone2-protocol.md, ARDro
 units. The header is 64 bytes on current firmware, 68 on some: ``header_size`` says, and the
 extra bytes are skipped. `PaveStreamParser` cuts a TCP byte stream into frames and resynchronises
 on the next "PaVE" signature after garbage or a corrupt header (each counted). `H264Decoder`
-(PyAV) starts at an IDR frame, after any decode error waits for the next one, and returns images
+(PyAV) starts at an intra frame (IDR, or I with its SPS/PPS), after any decode error waits
+for the next one, and returns images
 cropped from the encoded size (640x368) to the displayed size (640x360) in **grayscale** (the
 luma plane; the simulator renders grayscale too) or BGR on request.
 
@@ -213,10 +214,12 @@ class H264Decoder:
             self._size = size
             self._restart()
         if not self._synced:
-            if h.frame_type != FRAME_IDR:
+            # a headers-only frame (SPS/PPS) is fed whatever the state; pictures wait for an intra
+            # frame (the 2.0 sends SPS/PPS in front of its IDR and I frames)
+            if h.frame_type not in (FRAME_IDR, FRAME_I, FRAME_HEADERS):
                 self.skipped_waiting_idr += 1
                 return None
-            self._synced = True
+            self._synced = h.frame_type != FRAME_HEADERS
         try:
             pictures = self._ctx.decode(av.Packet(frame.payload))  # type: ignore[union-attr]
         except (av.FFmpegError, ValueError):
