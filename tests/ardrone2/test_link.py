@@ -325,3 +325,32 @@ def test_emergency_cuts_and_the_toggle_clears_it(pair):
     client.reset_emergency()
     wait_for(lambda: (n := client.poll_navdata()) and not n[-1].emergency, 3.0, "the emergency cleared")
     assert emu.command_counts["REF"] > 10
+
+
+def test_executive_session_builds_the_client_from_the_environment(lab, monkeypatch):
+    """``--drone ardrone``: open_session's factory builds an ArDroneClient that, pointed at the
+    emulator by LABDRONE_ARDRONE_HOST/_PORT_BASE, configures the link and delivers navdata."""
+    from labdrone.executive.session import open_session
+
+    probe = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    probe.bind(("127.0.0.1", 0))
+    base = probe.getsockname()[1]  # free now; the emulator takes base .. base + 2 at once
+    probe.close()
+    try:
+        emu = ArDroneEmulator(lab, ports=EmulatorPorts.from_base(base), seed=5).start()
+    except OSError:
+        pytest.skip(f"ports {base}..{base + 2} were taken meanwhile")
+    monkeypatch.setenv("LABDRONE_ARDRONE_HOST", "127.0.0.1")
+    monkeypatch.setenv("LABDRONE_ARDRONE_PORT_BASE", str(base))
+    try:
+        session = open_session("ardrone")
+        try:
+            drone = session.services.drone
+            assert isinstance(drone, ArDroneClient) and not session.simulated
+            assert (drone.link.navdata_port, drone.link.at_port) == (base, base + 2)
+            wait_for(lambda: drone.configs_pending == 0, 8.0, "the configuration")
+            assert wait_for(drone.poll_navdata, 2.0, "navdata")
+        finally:
+            session.close()
+    finally:
+        emu.close()
