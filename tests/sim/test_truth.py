@@ -10,7 +10,7 @@ import pytest
 
 from labdrone.drone.sim.dynamics import PlantState
 from labdrone.drone.sim.truth import GroundTruth
-from labdrone.drone.types import CameraId, ControlState, NavdataSample, StateBit
+from labdrone.drone.types import CameraId, Command, ControlState, NavdataSample, StateBit, VisualPose
 
 
 def _fill(truth: GroundTruth, seconds: float) -> None:
@@ -73,3 +73,22 @@ def test_compact_truth_answers_the_same_queries():
     assert not arrays["navdata_delivered"][0] and arrays["frame_camera_to_world"].shape == (len(frames), 4, 4)
     with pytest.raises(ValueError):
         truth.states[0, 0] = 5.0  # a view into the record, not a copy to scribble on
+
+
+def test_poses_and_commands_round_trip_through_the_columns():
+    """A VisualPose and a Command recorded come back equal (arrays compared, source name kept)."""
+    truth = GroundTruth()
+    rot = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+    pose = VisualPose(t_capture=1.25, position_map=np.array([0.1, -0.2, 0.3]), camera_to_map=rot, tracking=True,
+                      quality=0.8, source="sim_slam_sensor", map_id=2)
+    truth.record_visual_pose(pose, 1.4)
+    truth.record_command(1.3, Command(roll=0.1, pitch=-0.2, gaz=0.3, yaw=-0.4))
+    truth.record_command(1.33, Command.hover_command())
+    back, arrival = truth.visual_poses_sent[0]
+    assert arrival == 1.4 and (back.t_capture, back.tracking, back.quality, back.source, back.map_id) == (
+        1.25, True, 0.8, "sim_slam_sensor", 2)
+    np.testing.assert_array_equal(back.position_map, pose.position_map)
+    np.testing.assert_array_equal(back.camera_to_map, rot)
+    (t0, c0), (t1, c1) = truth.commands_applied
+    assert (t0, c0.roll, c0.pitch, c0.gaz, c0.yaw, c0.hover) == (1.3, 0.1, -0.2, 0.3, -0.4, False)
+    assert t1 == 1.33 and c1.hover

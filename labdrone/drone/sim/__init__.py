@@ -9,10 +9,12 @@
 
 Modelled (each configurable in ``[sim]``): on-board tilt/yaw-rate/climb loops with their own lags
 (not the estimator's), linear + quadratic drag, tilt lift loss, climb/airspeed coupling, combined
-tilt saturation, altitude ceiling, wind with gusts, scheduled x/y/z/yaw kicks, collisions with
+tilt saturation, altitude ceiling, climb/descent asymmetry, wind with gusts, scheduled x/y/z/yaw
+kicks (velocity impulses or hand displacements), collisions with
 walls, ceiling and benches (emergency), crash on hard floor contact; the firmware's state machine,
 flow-based hover hold (it drifts with the flow bias), com watchdog and com-lost landing, battery;
-navdata noise/bias/yaw drift/flow dropouts over plain surfaces/ultrasound steps/delays/jitter/loss;
+navdata at 200 / n Hz with noise/bias/yaw drift/flow dropouts over plain surfaces/ultrasound along
+the tilted body axis onto floor and bench tops/delays/jitter/loss; frames on the cameras' own clocks;
 camera exposure drift, noise, rolling shutter, motion blur, dropped and corrupted frames, optional
 plumb-bob distortion; a SLAM sensor model with unknown scale, drift, loss and re-initialisation.
 

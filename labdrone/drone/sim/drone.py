@@ -264,7 +264,7 @@ class SimDrone:
         before = fw.control_state
         if kind == "pcmd":
             fw.on_pcmd(arg, t)  # type: ignore[arg-type]
-            self.truth.commands_applied.append((t, arg))  # type: ignore[arg-type]
+            self.truth.record_command(t, arg)  # type: ignore[arg-type]
         elif kind == "takeoff":
             fw.on_takeoff(t)
         elif kind == "land":
@@ -372,7 +372,7 @@ class SimDrone:
                 self._slam_thumbnail = self.renderer.render("front", camera_to_world, t=t, scale=_THUMBNAIL_SCALE)
             pose = self.slam.observe(t, camera_to_world, yaw_rate=state.yaw_rate, thumbnail=self._slam_thumbnail)
             pose_arrival = arrival + SLAM_PROCESSING_S
-            self.truth.visual_poses_sent.append((pose, pose_arrival))
+            self.truth.record_visual_pose(pose, pose_arrival)
             self._pose_link.push(pose_arrival, pose)
             if len(self.slam.maps) != len(self.truth.events_of("slam_map")) + 1:
                 self.truth.record_event(t, "slam_map", f"map {self.slam.map.map_id} scale {self.slam.map.scale:.3f}")

@@ -10,13 +10,14 @@ nothing a mission decides can lean on the truth.
 Storage is compact: growable numpy columns (+25 % capacity when full, amortised O(1)), not
 objects: per 5 ms step the state (10 float64), time, control state and battery (~100 bytes);
 per navdata packet (t_capture, t_received, seq, delivered); per frame (times, camera, seq, the
-4x4 true pose), never an image. A 15 min flight holds ~20 MB instead of ~95 MB of objects.
-`frames` and `navdata_sent` are read-only sequence views that build their records on access.
+4x4 true pose), never an image; per SLAM pose and applied command their numbers. A 15 min flight
+holds ~25 MB instead of ~95 MB of objects. `frames`, `navdata_sent`, `visual_poses_sent` and
+`commands_applied` are read-only sequence views that build their records on access.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -109,59 +110,25 @@ class _Columns:
         return sum(a.nbytes for a in self._data.values())
 
 
-class _FrameView(Sequence):
-    """``GroundTruth.frames``: a read-only sequence of `FrameRecord` built from the columns."""
+class _RecordView(Sequence):
+    """A read-only sequence over `_Columns` whose items ``build(i)`` makes on access."""
 
-    def __init__(self, cols: _Columns) -> None:
-        self._cols = cols
-
-    def __len__(self) -> int:
-        return len(self._cols)
-
-    def _record(self, i: int) -> FrameRecord:
-        c = self._cols
-        rx = float(c.view("t_received")[i])
-        return FrameRecord(float(c.view("t_capture")[i]), None if np.isnan(rx) else rx,
-                           _CAMERAS[int(c.view("camera")[i])], int(c.view("seq")[i]),
-                           np.array(c.view("camera_to_world")[i]))
-
-    def __getitem__(self, i):  # type: ignore[override]
-        if isinstance(i, slice):
-            return [self._record(k) for k in range(*i.indices(len(self)))]
-        n = len(self)
-        if not -n <= i < n:
-            raise IndexError(f"GroundTruth.frames: index {i} out of range for {n} frames")
-        return self._record(i % n)
-
-    def __iter__(self) -> Iterator[FrameRecord]:
-        return (self._record(i) for i in range(len(self)))
-
-
-class _NavdataView(Sequence):
-    """``GroundTruth.navdata_sent``: a read-only sequence of (`NavdataRecord`, delivered)."""
-
-    def __init__(self, cols: _Columns) -> None:
-        self._cols = cols
+    def __init__(self, cols: _Columns, build, what: str) -> None:
+        self._cols, self._build, self._what = cols, build, what
 
     def __len__(self) -> int:
         return len(self._cols)
 
-    def _record(self, i: int) -> tuple[NavdataRecord, bool]:
-        c = self._cols
-        rx = float(c.view("t_received")[i])
-        return (NavdataRecord(float(c.view("t_capture")[i]), None if np.isnan(rx) else rx, int(c.view("seq")[i])),
-                bool(c.view("delivered")[i]))
-
     def __getitem__(self, i):  # type: ignore[override]
         if isinstance(i, slice):
-            return [self._record(k) for k in range(*i.indices(len(self)))]
+            return [self._build(k) for k in range(*i.indices(len(self)))]
         n = len(self)
         if not -n <= i < n:
-            raise IndexError(f"GroundTruth.navdata_sent: index {i} out of range for {n} packets")
-        return self._record(i % n)
+            raise IndexError(f"GroundTruth.{self._what}: index {i} out of range for {n} records")
+        return self._build(i % n)
 
-    def __iter__(self) -> Iterator[tuple[NavdataRecord, bool]]:
-        return (self._record(i) for i in range(len(self)))
+    def __iter__(self):
+        return (self._build(i) for i in range(len(self)))
 
 
 class GroundTruth:
@@ -175,9 +142,14 @@ class GroundTruth:
         self._frames = _Columns({"t_capture": ((), np.float64), "t_received": ((), np.float64),
                                  "camera": ((), np.int8), "seq": ((), np.int64),
                                  "camera_to_world": ((4, 4), np.float64)}, capacity=512)
+        self._poses = _Columns({"t_capture": ((), np.float64), "arrival": ((), np.float64),
+                                "position_map": ((3,), np.float64), "camera_to_map": ((3, 3), np.float64),
+                                "tracking": ((), np.bool_), "quality": ((), np.float64), "map_id": ((), np.int32),
+                                "source": ((), np.int8)}, capacity=512)
+        self._pose_sources: list[str] = []
+        self._commands = _Columns({"t": ((), np.float64), "rpgy": ((4,), np.float64), "hover": ((), np.bool_)},
+                                  capacity=512)
         self.events: list[TruthEvent] = []
-        self.visual_poses_sent: list[tuple[VisualPose, float]] = []  # (pose, arrival time); 30 Hz at most
-        self.commands_applied: list[tuple[float, Command]] = []  # 30 Hz
         self.slam_maps: list = []  # SlamMap objects, set by the simulator
 
     # -- recording (the simulator) ------------------------------------------------------------
@@ -198,6 +170,18 @@ class GroundTruth:
         self._frames.append(t_capture=t_capture, t_received=np.nan if t_received is None else t_received,
                             camera=_CAMERAS.index(camera), seq=seq, camera_to_world=camera_to_world)
 
+    def record_visual_pose(self, pose: VisualPose, arrival: float) -> None:
+        """A pose the SLAM sensor model sent, arriving at ``arrival`` (s)."""
+        if pose.source not in self._pose_sources:
+            self._pose_sources.append(pose.source)
+        self._poses.append(t_capture=pose.t_capture, arrival=arrival, position_map=pose.position_map,
+                           camera_to_map=pose.camera_to_map, tracking=pose.tracking, quality=pose.quality,
+                           map_id=pose.map_id, source=self._pose_sources.index(pose.source))
+
+    def record_command(self, t: float, command: Command) -> None:
+        """A PCMD as the drone applied it at ``t`` (s)."""
+        self._commands.append(t=t, rpgy=(command.roll, command.pitch, command.gaz, command.yaw), hover=command.hover)
+
     def record_event(self, t: float, kind: str, detail: str = "") -> None:
         self.events.append(TruthEvent(t, kind, detail))
 
@@ -208,8 +192,8 @@ class GroundTruth:
 
     @property
     def nbytes(self) -> int:
-        """Bytes held by the numpy columns (states, navdata, frames; capacity included)."""
-        return self._states.nbytes + self._navdata.nbytes + self._frames.nbytes
+        """Bytes held by the numpy columns (states, navdata, frames, poses, commands; spare capacity included)."""
+        return sum(c.nbytes for c in (self._states, self._navdata, self._frames, self._poses, self._commands))
 
     @property
     def t(self) -> NDArray[np.float64]:
@@ -238,12 +222,48 @@ class GroundTruth:
     @property
     def frames(self) -> Sequence[FrameRecord]:
         """Every frame taken, in order (`FrameRecord`s built on access)."""
-        return _FrameView(self._frames)
+        return _RecordView(self._frames, self._frame, "frames")
 
     @property
     def navdata_sent(self) -> Sequence[tuple[NavdataRecord, bool]]:
         """Every navdata packet sent, in order: (`NavdataRecord`, delivered)."""
-        return _NavdataView(self._navdata)
+        return _RecordView(self._navdata, self._navdata_record, "navdata_sent")
+
+    @property
+    def visual_poses_sent(self) -> Sequence[tuple[VisualPose, float]]:
+        """Every SLAM-sensor pose sent, in order: (`VisualPose`, arrival time (s))."""
+        return _RecordView(self._poses, self._pose, "visual_poses_sent")
+
+    @property
+    def commands_applied(self) -> Sequence[tuple[float, Command]]:
+        """Every PCMD the drone applied, in order: (time (s), `Command`)."""
+        return _RecordView(self._commands, self._command, "commands_applied")
+
+    def _frame(self, i: int) -> FrameRecord:
+        c = self._frames
+        rx = float(c.view("t_received")[i])
+        return FrameRecord(float(c.view("t_capture")[i]), None if np.isnan(rx) else rx,
+                           _CAMERAS[int(c.view("camera")[i])], int(c.view("seq")[i]),
+                           np.array(c.view("camera_to_world")[i]))
+
+    def _navdata_record(self, i: int) -> tuple[NavdataRecord, bool]:
+        c = self._navdata
+        rx = float(c.view("t_received")[i])
+        return (NavdataRecord(float(c.view("t_capture")[i]), None if np.isnan(rx) else rx, int(c.view("seq")[i])),
+                bool(c.view("delivered")[i]))
+
+    def _pose(self, i: int) -> tuple[VisualPose, float]:
+        c = self._poses
+        pose = VisualPose(t_capture=float(c.view("t_capture")[i]), position_map=np.array(c.view("position_map")[i]),
+                          camera_to_map=np.array(c.view("camera_to_map")[i]), tracking=bool(c.view("tracking")[i]),
+                          quality=float(c.view("quality")[i]), source=self._pose_sources[int(c.view("source")[i])],
+                          map_id=int(c.view("map_id")[i]))
+        return pose, float(c.view("arrival")[i])
+
+    def _command(self, i: int) -> tuple[float, Command]:
+        c = self._commands
+        r, p, g, y = (float(v) for v in c.view("rpgy")[i])
+        return float(c.view("t")[i]), Command(roll=r, pitch=p, gaz=g, yaw=y, hover=bool(c.view("hover")[i]))
 
     def at(self, t: float) -> TruthSample:
         """The true state at ``t`` (s): linear between records (yaw the short way), discrete
