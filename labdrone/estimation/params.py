@@ -4,16 +4,20 @@ The model is the tum_ardrone one (reference/tum-ardrone.md, ``DroneKalmanFilter.
 constants c1..c8 are kept with their original values and units so a reader can compare them with
 the source. There angles are in degrees:
 
-- roll/pitch:  d(phi)/dt   = c3 * (c4 * clip(u_roll, +-0.5) - phi)        [deg, deg/s]
+- roll/pitch:  d(phi)/dt   = c3 * (c4 * clip(u_roll, +-clip) - phi)       [deg, deg/s], clip 0.5
 - yaw rate:    d(psidot)/dt = c5 * (c6 * u_yaw - psidot)                  [deg/s, deg/s^2]
 - horizontal:  dv/dt        = c1 * (c2 * f - v),  f = horizontal part of the thrust axis  [m/s]
 - vertical:    dvz/dt       = c7 * (c8 * u_gaz * k - vz), k = 2 when u_gaz < 0            [m/s]
 
 Code using these converts degrees to radians at its edge; the state is SI.
+
+tum's command gains c4, c6, c8 belong to its own firmware configuration; `PredictionParams.for_firmware`
+sets them from the ``control:*`` limits a drone is configured with (`FirmwareLimits`), keeping the lags.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -36,6 +40,56 @@ class PredictionParams:
     max_command_age_s: float = 0.2  # an older command is ignored by the model
     descend_gain: float = 2.0  # k for u_gaz < 0
 
+    @classmethod
+    def for_firmware(cls, limits: FirmwareLimits, base: PredictionParams | None = None
+                     ) -> PredictionParams:
+        """``base`` (default: tum's constants) with its command gains set by the firmware limits.
+
+        The firmware turns a normalised PCMD value ``u`` into a set-point ``u * limit``: a tilt
+        of ``u * euler_angle_max``, a yaw rate of ``u * control_yaw``, a climb rate of
+        ``u * control_vz_max`` (``|u| <= 1``). The model's command gains are those set-points
+        per unit command, so they follow the configured limits:
+
+        - ``c4 = degrees(euler_angle_max)``, and the tilt saturates at ``|u| = 1``
+          (``tilt_command_clip = 1``): the firmware clamps the command there, so the configured
+          ``euler_angle_max`` is the largest tilt commanded;
+        - ``c6 = degrees(control_yaw)``;
+        - ``c8 = control_vz_max``.
+
+        Kept from ``base``: the lags ``c1, c3, c5, c7`` (the response of the airframe and of the
+        firmware's inner loops, not of the scaling), ``c2`` (horizontal speed per unit thrust
+        tilt, a drag property), ``descend_gain`` (tum's fitted up/down asymmetry; the vertical
+        loop's behaviour, not a configured limit) and ``max_command_age_s``.
+
+        Assumption: tum_ardrone's c4 = 24 deg, c6 = 90 deg/s, c8 = 0.6 m/s were fitted on
+        flights with its own firmware configuration (its launch file sets none, so whatever the
+        drone held), and its tilt clip of 0.5 caps the modelled tilt at 12 deg. They are not a
+        property of the AR.Drone: with the lab's ``control:*`` keys (0.21 rad, 1.75 rad/s,
+        0.7 m/s) a unit roll command asks for 12 deg, not 24 deg, and a unit yaw command for
+        100 deg/s, not 90 deg/s. The firmware's inner loops are taken to reach their set-points
+        (steady state gain 1); a drone that under- or overshoots them needs the gains refitted
+        from logged flights, not this scaling.
+
+        Parameters
+        ----------
+        limits : FirmwareLimits
+            The ``control:*`` values the drone is configured with (rad, rad/s, m/s).
+        base : PredictionParams, optional
+            Model whose lags and remaining constants are kept (default ``PredictionParams()``).
+
+        Returns
+        -------
+        PredictionParams
+        """
+        if not isinstance(limits, FirmwareLimits):
+            raise TypeError("PredictionParams.for_firmware: limits must be a FirmwareLimits; "
+                            f"got {type(limits).__name__}")
+        limits.check()
+        base = cls() if base is None else base
+        return dataclasses.replace(base, c4=math.degrees(limits.euler_angle_max),
+                                   c6=math.degrees(limits.control_yaw), c8=limits.control_vz_max,
+                                   tilt_command_clip=1.0)
+
     @property
     def tilt_per_command(self) -> float:
         """rad of roll/pitch per unit command (c4 in rad)."""
@@ -57,3 +111,14 @@ class FirmwareLimits:
     euler_angle_max: float = 0.21  # rad, roll/pitch at |u| = 1
     control_vz_max: float = 0.7  # m/s, climb rate at |u_gaz| = 1 (700 mm/s)
     control_yaw: float = 1.75  # rad/s, yaw rate at |u_yaw| = 1
+
+    def check(self) -> FirmwareLimits:
+        """``self`` if every limit is a finite positive number, else ValueError naming it."""
+        for name in ("euler_angle_max", "control_vz_max", "control_yaw"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"FirmwareLimits.{name} must be a finite number > 0; got {value!r}")
+        if self.euler_angle_max >= math.pi / 2:
+            raise ValueError("FirmwareLimits.euler_angle_max is in rad and must be < pi/2; "
+                             f"got {self.euler_angle_max!r}")
+        return self
