@@ -15,7 +15,12 @@ Figures
 - tracking (ECC + checks + pose + covariance) per frame over an approach from 3 m to 0.6 m, and the
   pose error by distance;
 - false detections of the tracker on frames without the instrument;
-- the landing pad in the bottom camera (320x240): tracking time and drone position error.
+- the landing pad in the bottom camera (320x240): tracking time and drone position error;
+- through the simulator's camera pipeline (`SimDrone` frames: rolling shutter, blur, exposure
+  drift, corrupted slices, drops): pose error hovering and yawing at 1 m (with and without the
+  camera rate), the mean NEES with `SIMULATOR_CORNER_SIGMA_PX` and the corner noise that would
+  make it 6, and false detections on >= 300 frames without the instrument (0 of 300 bounds the
+  rate at 1 % with 95 % confidence, rule of three).
 
 Usage: ``python benchmarks/bench_perception.py [--json] [--quick]``.
 """
@@ -23,6 +28,7 @@ Usage: ``python benchmarks/bench_perception.py [--json] [--quick]``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -33,12 +39,15 @@ import numpy as np
 
 cv2.setNumThreads(1)
 
+from labdrone.drone.sim import SimDrone  # noqa: E402
 from labdrone.drone.sim.render import Renderer  # noqa: E402
-from labdrone.estimation.frames import make_transform, pose_to_transform, rot_x, rot_y  # noqa: E402
-from labdrone.lab import default_lab_path, load_lab  # noqa: E402
+from labdrone.drone.types import CameraId, Command  # noqa: E402
+from labdrone.estimation.frames import invert_transform, make_transform, pose_to_transform, rot_x, rot_y  # noqa: E402
+from labdrone.lab import HomeConfig, default_lab_path, load_lab  # noqa: E402
 from labdrone.perception import (  # noqa: E402
     CameraModel,
     PlanarTracker,
+    TrackerParams,
     TrackStatus,
     body_to_world_from_object,
     pose_difference,
@@ -82,6 +91,108 @@ def box_hit(det, h_true, tpl):
     c_true = project_object_corners(h_true, tpl)
     c_est = project_object_corners(det.homography, tpl)
     return det.detected and float(np.abs(c_est - c_true).max()) < 0.25 * float(np.ptp(c_true[:, 0]))
+
+
+TICK_S = 1.0 / 30.0
+
+
+def pilot(state, target, yaw_target):
+    """PD position/yaw control on the true state (stands in for the autopilot)."""
+    c, s = math.cos(state.yaw), math.sin(state.yaw)
+    e = target - state.position
+    ex, ey = c * e[0] + s * e[1], -s * e[0] + c * e[1]
+    vx, vy = c * state.velocity[0] + s * state.velocity[1], -s * state.velocity[0] + c * state.velocity[1]
+
+    def clip(v):
+        return float(max(-0.5, min(0.5, v)))
+
+    return Command(roll=clip(-(1.2 * ey - 1.5 * vy)), pitch=clip(1.2 * ex - 1.5 * vx), gaz=clip(1.5 * e[2]),
+                   yaw=clip(1.5 * math.remainder(yaw_target - state.yaw, 2 * math.pi)))
+
+
+def camera_rate(drone, c2b, t, dt=0.0025):
+    """True camera angular velocity (3,) rad/s, camera frame, by central difference of the attitude."""
+    def c2w(tt):
+        s = drone.truth.at(tt)
+        return pose_to_transform(s.position, s.roll, s.pitch, s.yaw) @ c2b
+
+    a, b = c2w(t - dt), c2w(t + dt)
+    return cv2.Rodrigues(a[:3, :3].T @ b[:3, :3])[0].ravel() / (2 * dt)
+
+
+def sim_flight(lab, seed, distance, yaw_amplitude_deg, n_frames):
+    """(frames, truth camera_to_object, camera rate) of a SimDrone holding ``distance`` m in front
+    of the oscilloscope, yawing +-``yaw_amplitude_deg`` with a 3 s period (25 deg/s at 12 deg)."""
+    o2w = lab.instrument("oscilloscope").plane_to_world(0.0)
+    home = (o2w[0, 3] - distance, o2w[1, 3])
+    lab = dataclasses.replace(lab, home=HomeConfig(home, 0.0))
+    drone = SimDrone(lab, seed=seed)
+    target = np.array([home[0], home[1], o2w[2, 3] + 0.05])
+    drone.takeoff()
+    t, kept = 0.0, []
+    while len(kept) < n_frames:
+        t += TICK_S
+        drone.step_to(t)
+        yaw = math.radians(yaw_amplitude_deg) * math.sin(2 * math.pi * max(0.0, t - 6.0) / 3.0)
+        drone.send(pilot(drone.truth.at(t), target, yaw) if t > 3.0 else Command.hover_command())
+        f = drone.latest_frame()
+        if t > 6.0 and f is not None and f.camera is CameraId.FRONT:
+            kept.append(f)
+    rec = {(r.camera, r.seq): r for r in drone.truth.frames}
+    c2b = lab.front_camera.camera_to_body
+    return [(f, invert_transform(o2w) @ rec[(f.camera, f.seq)].camera_to_world, camera_rate(drone, c2b, f.t_capture))
+            for f in kept]
+
+
+def sim_run(lab, frames, *, use_rate, corner_sigma_px=None):
+    """(position errors m, angle errors deg, NEES) of the found frames, and the number found."""
+    camera = CameraModel.from_config(lab.front_camera, images_are_pinhole=None)
+    extra = {} if corner_sigma_px is None else {"corner_sigma_px": corner_sigma_px}
+    tracker = PlanarTracker(template_from_config(lab.instrument("oscilloscope")), camera,
+                            params=TrackerParams.for_camera(lab.front_camera, video=lab.sim.video, **extra))
+    pos, ang, nees = [], [], []
+    for f, c2o, rate in frames:
+        r = tracker.process(f.image, camera_rate_rad_s=rate if use_rate else None)
+        if not r.found:
+            continue
+        dt, da = pose_difference(r.camera_to_object, c2o)
+        est = r.camera_to_object
+        e = np.concatenate([c2o[:3, 3] - est[:3, 3], cv2.Rodrigues(c2o[:3, :3] @ est[:3, :3].T)[0].ravel()])
+        pos.append(dt), ang.append(math.degrees(da)), nees.append(float(e @ np.linalg.solve(r.covariance, e)))
+    return np.array(pos), np.array(ang), np.array(nees), len(pos)
+
+
+def sim_false_detections(lab, n_frames, seeds_and_homes):
+    """(false detections, frames, median CPU ms) on SimDrone frames without the oscilloscope: the
+    drone spinning at ~25 deg/s at several places of the room, climbing slowly."""
+    camera = CameraModel.from_config(lab.front_camera, images_are_pinhole=None)
+    tracker = PlanarTracker(template_from_config(lab.instrument("oscilloscope")), camera,
+                            params=TrackerParams.for_camera(lab.front_camera, video=lab.sim.video))
+    false = m = 0
+    cpu: list[float] = []
+    per_home = int(math.ceil(n_frames / len(seeds_and_homes)))
+    for seed, home in seeds_and_homes:
+        drone = SimDrone(dataclasses.replace(lab, home=HomeConfig(home[:2], home[2])), seed=seed)
+        drone.takeoff()
+        t, k, records = 0.0, 0, {}
+        while k < per_home:
+            t += TICK_S
+            drone.step_to(t)
+            drone.send(Command(yaw=0.25, gaz=0.15 if t < 8.0 else 0.0) if t > 3.0 else Command.hover_command())
+            f = drone.latest_frame()
+            if t < 4.0 or f is None or f.camera is not CameraId.FRONT:
+                continue
+            if (f.camera, f.seq) not in records:
+                records = {(r.camera, r.seq): r for r in drone.truth.frames}
+            if drone.renderer.visible_fraction("oscilloscope", "front", records[(f.camera, f.seq)].camera_to_world) > 0:
+                continue
+            tracker.reset()
+            r, _, c = timed(tracker.process, f.image)
+            false += r.found
+            cpu.append(c)
+            k += 1
+            m += 1
+    return false, m, 1e3 * float(np.median(cpu))
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -221,6 +332,31 @@ def main(argv: list[str] | None = None) -> int:
         "pad_found_rate": pad_found / n_pad,
     })
 
+    # ---------------------------------------------------------------- the simulator's camera pipeline
+    n_sim = 40 if args.quick else 120
+    sim = {}
+    for name, seed, dist, amp in (("hover_1m", 31, 1.0, 0.0), ("yaw_1m", 32, 1.0, 12.0), ("yaw_2m", 33, 2.0, 12.0)):
+        frames = sim_flight(lab, seed, dist, amp, n_sim)
+        for use_rate in (True, False):
+            sim[name, use_rate] = sim_run(lab, frames, use_rate=use_rate)
+        figures[f"sim_{name}_found_rate"] = sim[name, True][3] / len(frames)
+        for use_rate, tag in ((True, "rate"), (False, "no_rate")):
+            pos, ang, _, _ = sim[name, use_rate]
+            figures[f"sim_{name}_{tag}_cm"] = 100 * float(np.median(pos))
+            figures[f"sim_{name}_{tag}_deg"] = float(np.median(ang))
+            figures[f"sim_{name}_{tag}_max_cm"] = 100 * float(np.max(pos))
+    nees = np.concatenate([sim[k, True][2] for k in ("hover_1m", "yaw_1m", "yaw_2m")])
+    figures["sim_mean_nees"] = float(np.mean(nees))
+    figures["sim_mean_nees_no_rate"] = float(np.mean(np.concatenate([sim[k, False][2] for k in ("hover_1m", "yaw_1m", "yaw_2m")])))
+    # NEES scales as 1 / sigma^2 while the corner noise dominates (with the rate given it does)
+    figures["sim_calibrated_corner_sigma_px"] = TrackerParams.for_camera(lab.front_camera, video=lab.sim.video
+                                                                         ).corner_sigma_px * math.sqrt(figures["sim_mean_nees"] / 6.0)
+    n_fd = 60 if args.quick else 300
+    false, m, cpu = sim_false_detections(lab, n_fd, [(41, (1.0, -0.8, 180.0)), (42, (0.5, 1.5, 90.0)),
+                                                     (43, (2.5, -1.2, -90.0))])
+    figures.update({"sim_false_detections": float(false), "sim_false_detection_frames": float(m),
+                    "sim_lost_frame_cpu_ms": cpu})
+
     if args.json:
         print(json.dumps(figures))
         return 0
@@ -248,6 +384,17 @@ def main(argv: list[str] | None = None) -> int:
           f"(a frame without it costs {f['lost_frame_cpu_ms']:.1f} ms CPU: template search, then SIFT)")
     print(f"Landing pad (bottom camera 320x240, 0.9-2.4 m): tracking {f['pad_tracking_ms']:.2f} ms, "
           f"drone position error {f['pad_position_error_cm']:.2f} cm, found {100 * f['pad_found_rate']:.0f} %")
+    print("Through the simulator's camera pipeline (SimDrone frames), median / max position error, median angle:")
+    for name, label in (("hover_1m", "hover at 1 m"), ("yaw_1m", "yaw +-12 deg (25 deg/s) at 1 m"),
+                        ("yaw_2m", "yaw +-12 deg (25 deg/s) at 2 m")):
+        print(f"  {label:32s}: rate given {f[f'sim_{name}_rate_cm']:.2f} / {f[f'sim_{name}_rate_max_cm']:.2f} cm, "
+              f"{f[f'sim_{name}_rate_deg']:.2f} deg; no rate {f[f'sim_{name}_no_rate_cm']:.2f} / "
+              f"{f[f'sim_{name}_no_rate_max_cm']:.2f} cm, {f[f'sim_{name}_no_rate_deg']:.2f} deg; "
+              f"found {100 * f[f'sim_{name}_found_rate']:.0f} %")
+    print(f"  mean NEES {f['sim_mean_nees']:.2f} with the rate (6 when calibrated), {f['sim_mean_nees_no_rate']:.2f} without; "
+          f"corner noise for NEES 6: {f['sim_calibrated_corner_sigma_px']:.3f} px")
+    print(f"  false detections {int(f['sim_false_detections'])}/{int(f['sim_false_detection_frames'])} frames without the "
+          f"instrument (spinning at 25 deg/s), {f['sim_lost_frame_cpu_ms']:.1f} ms CPU per frame")
     return 0
 
 

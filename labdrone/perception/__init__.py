@@ -35,7 +35,14 @@ from labdrone.perception.template import (
     template_from_config,
     to_gray,
 )
-from labdrone.perception.tracking import PlanarTracker, TrackerParams, TrackMethod, TrackResult, TrackStatus
+from labdrone.perception.tracking import (
+    SIMULATOR_CORNER_SIGMA_PX,
+    PlanarTracker,
+    TrackerParams,
+    TrackMethod,
+    TrackResult,
+    TrackStatus,
+)
 
 __all__ = [
     "ARDRONE2_FRONT_640X360",
@@ -67,6 +74,7 @@ __all__ = [
     "to_gray",
     "PlanarTracker",
     "TrackerParams",
+    "SIMULATOR_CORNER_SIGMA_PX",
     "TrackMethod",
     "TrackResult",
     "TrackStatus",

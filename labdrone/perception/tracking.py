@@ -36,7 +36,6 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable
-from typing import Any
 from dataclasses import dataclass, field
 from enum import Enum
 
@@ -44,7 +43,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.perception.camera import CameraModel, check_finite, check_positive
+from labdrone.perception.camera import CameraModel
 from labdrone.perception.detection import TemplateDetector, usable_distance
 from labdrone.perception.ecc import EccAligner
 from labdrone.perception.homography_pose import (
@@ -55,8 +54,9 @@ from labdrone.perception.homography_pose import (
     predict_homography,
     project_object_corners,
 )
-from labdrone.perception.plausibility import PlausibilityLimits, check_homography_geometry, check_pose_geometry
+from labdrone.perception.plausibility import check_homography_geometry, check_pose_geometry
 from labdrone.perception.sift_matching import SiftMatcher
+from labdrone.perception.tracker_params import SIMULATOR_CORNER_SIGMA_PX, TrackerParams
 from labdrone.perception.template import Template, to_gray
 
 __all__ = ["TrackStatus", "TrackMethod", "TrackResult", "TrackerParams", "PlanarTracker", "SIMULATOR_CORNER_SIGMA_PX"]
@@ -95,9 +95,11 @@ class TrackResult:
         Verification correlation of the final (ECC-refined) homography: template vs. the image
         warped back (`EccAligner.correlation`), 0 when lost.
     homography : ndarray (3, 3) or None
-        Template pixels to ideal image pixels (module docstring); None when lost.
+        Template pixels to ideal image pixels (module docstring), as observed (a rolling shutter's
+        shear included); None when lost.
     pose : ObjectPose or None
-        Camera pose relative to the object with its (6, 6) covariance; None when lost.
+        Camera pose relative to the object with its (6, 6) covariance, at the frame's capture
+        instant (the rolling-shutter shear removed when the camera rate was given); None when lost.
     corners_px : ndarray (4, 2) or None
         The object's outer corners in the *observed* (distorted) image (px), for display.
     elapsed_s : float
@@ -145,131 +147,6 @@ class TrackResult:
     @property
     def distance(self) -> float | None:
         return None if self.pose is None else self.pose.distance
-
-
-@dataclass(frozen=True)
-class TrackerParams:
-    """Thresholds of the Fig. 3.9 loop.
-
-    Attributes
-    ----------
-    max_distance_m : float
-        Farthest detection distance (sizes the matching template, see `TemplateDetector`).
-    near_distance_m : float
-        Below this (predicted or last known) distance, SIFT is tried first on recovery.
-    jump_distance_m, jump_angle_deg : float
-        Loss when consecutive poses differ by more (thesis D = 30 cm, beta = 15 deg; the angle is
-        the full rotation angle, which bounds each of the roll, pitch, yaw differences).
-    min_track_correlation : float
-        Lowest verification correlation (`EccAligner.correlation`: template vs. the image warped
-        back, unsmoothed, occluded pixels left out) accepted while tracking.
-    min_detect_correlation : float
-        The same, to confirm a new detection: high, because a false detection is worse than a
-        late one (8 free ECC parameters fit clutter up to about 0.84 on our cluttered frames).
-    template_threshold : float
-        Template matching alpha (thesis 0.8).
-    sift_ratio : float
-        Lowe ratio (thesis 0.8).
-    sift_min_inliers : int
-        SIFT inliers needed (thesis N = 8).
-    sift_image_scale : float
-        SIFT searches the image reduced by this factor, but not below 320 px wide (near, the
-        object is large: 0.5 keeps enough keypoints at 640x360 and costs ~12 ms instead of ~45 ms);
-        ECC then refines at full resolution.
-    sift_confident_inliers : int
-        With this many inliers a SIFT detection is confirmed at ``min_track_correlation`` instead
-        of ``min_detect_correlation`` (clutter gave at most 14 spread inliers in our tests).
-    min_inlier_fraction : float
-        While tracking, the share of the template's fixed pixels that must still match after
-        occluded pixels are rejected.
-    max_candidates : int
-        Template candidates verified by ECC per frame.
-    corner_sigma_px : float
-        Effective corner noise of an ECC homography for the covariance (px), before the
-        rolling-shutter term (see `rolling_shutter_s`); divided by the square root of the share of
-        the template that matched (an occluded view carries less information). The default 0.5 px
-        is an uncalibrated allowance for a real camera (H.264 compression, calibration error);
-        `SIMULATOR_CORNER_SIGMA_PX` is calibrated on the simulator's camera pipeline
-        (test_sim_pipeline: mean NEES within its chi-square bounds).
-    rolling_shutter_s : float
-        Top-to-bottom readout time of the camera (s); 0 for a global shutter. With it, a pose is
-        computed from the homography with the rolling-shutter shear removed when the frame's
-        angular rate is given (`PlanarTracker.process`), and the covariance carries the corner
-        displacement that the remaining rate uncertainty causes: per corner at row v,
-        ``f sigma_w rolling_shutter_s |v - H/2| / H`` px, added in quadrature
-        (`CameraModel.rolling_shutter_map`).
-    rate_std_rad_s : float
-        Spread of the camera's angular rate (rad/s, per axis) assumed for the rolling-shutter
-        term when no rate is given: inspection yaws reach about 25 deg/s (0.35 rad/s is their RMS
-        plus margin), so the covariance stays honest, if loose, while the drone turns.
-    rate_error_std_rad_s : float
-        Error of a given angular rate (rad/s, per axis): gyro noise and the rate's timing against
-        the exposure.
-    ecc_max_template_width_px : int
-        Template width cap for ECC (px).
-    limits : PlausibilityLimits
-    """
-
-    max_distance_m: float = 4.5
-    near_distance_m: float = 1.2
-    jump_distance_m: float = 0.30
-    jump_angle_deg: float = 15.0
-    min_track_correlation: float = 0.5
-    min_detect_correlation: float = 0.85
-    template_threshold: float = 0.8
-    sift_ratio: float = 0.8
-    sift_min_inliers: int = 8
-    sift_confident_inliers: int = 30
-    sift_image_scale: float = 0.5
-    min_inlier_fraction: float = 0.6
-    max_candidates: int = 3
-    corner_sigma_px: float = 0.5
-    rolling_shutter_s: float = 0.0
-    rate_std_rad_s: float = 0.35
-    rate_error_std_rad_s: float = 0.02
-    ecc_max_template_width_px: int = 160
-    limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
-
-    def __post_init__(self) -> None:
-        for name in ("corner_sigma_px", "jump_distance_m", "jump_angle_deg", "max_distance_m"):
-            check_positive(f"TrackerParams.{name}", getattr(self, name))
-        for name in ("rolling_shutter_s", "rate_std_rad_s", "rate_error_std_rad_s"):
-            if check_finite(f"TrackerParams.{name}", getattr(self, name)) < 0.0:
-                raise ValueError(f"TrackerParams.{name} must be >= 0; got {getattr(self, name)!r}")
-
-    @classmethod
-    def for_camera(cls, camera: Any, *, video: Any = None, **overrides: Any) -> "TrackerParams":
-        """Parameters for one camera of the lab description.
-
-        Parameters
-        ----------
-        camera : CameraConfig
-            ``labdrone.lab.CameraConfig``; a ``corner_sigma_px`` or ``rolling_shutter_s`` field on
-            it, if the lab description has one, is used.
-        video : VideoConfig, optional
-            The simulator's camera pipeline (``lab.sim.video``) when the images come from it: then
-            its ``rolling_shutter_s`` and `SIMULATOR_CORNER_SIGMA_PX` apply (unless the camera
-            config sets them).
-        **overrides
-            Any other `TrackerParams` field.
-        """
-        values: dict[str, Any] = {}
-        if video is not None:
-            values["corner_sigma_px"] = SIMULATOR_CORNER_SIGMA_PX
-            values["rolling_shutter_s"] = float(video.rolling_shutter_s)
-        for name in ("corner_sigma_px", "rolling_shutter_s"):
-            v = getattr(camera, name, None)
-            if v is not None:
-                values[name] = float(v)
-        values.update(overrides)
-        return cls(**values)
-
-
-# Calibrated on the simulator's front camera pipeline (rolling shutter compensated from the true
-# rate, motion blur, exposure drift, 2 grey-level noise), 1-2 m, hover and +-12 deg yaws: the value
-# that makes the mean NEES of the 6-dof pose 6 (measured 6.4 at 0.05 px, 5.9 at 0.055 over seven
-# flights; benchmarks/bench_perception.py prints the calibrated value over its own flights).
-SIMULATOR_CORNER_SIGMA_PX = 0.05
 
 
 class PlanarTracker:
