@@ -354,3 +354,28 @@ def test_executive_session_builds_the_client_from_the_environment(lab, monkeypat
             session.close()
     finally:
         emu.close()
+
+
+class _DeafEmulator(ArDroneEmulator):
+    """A drone that takes CONFIG commands but never acknowledges them."""
+
+    def _on_config(self, key, value, ids):
+        self.configs_refused += 1
+
+
+def test_configs_without_ack_are_retried_then_counted_failed(lab):
+    """No ACK: each CONFIG is re-sent config_retries times, then given up and counted; the link lives on."""
+    with _DeafEmulator(lab, ports=EmulatorPorts("127.0.0.1", 0, 0, 0), seed=6) as emu:
+        p = emu.ports
+        client = ArDroneClient(clock=WallClock(), lab=lab, link=ArDroneLink(
+            host="127.0.0.1", at_port=p.at, navdata_port=p.navdata, video_port=p.video, video=False,
+            ack_timeout_s=0.1, config_retries=1))
+        try:
+            wait_for(lambda: client.stats().configs_failed >= 3, 5.0, "three configs given up")
+            st = client.stats()
+            assert st.configs_acked == 0
+            assert st.last_error.startswith("no ACK for ") and "after 2 attempts" in st.last_error
+            assert emu.command_counts["CONFIG"] >= 2 * st.configs_failed  # first try + one retry each
+            assert st.navdata_bootstrap > 0 and st.navdata_malformed == 0  # still listening
+        finally:
+            client.close()

@@ -5,6 +5,8 @@ import struct
 import cv2
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 
 from labdrone.drone.ardrone2 import video as v
 from labdrone.drone.ardrone2.errors import ProtocolError
@@ -20,6 +22,9 @@ def _images(n, *, shape=(360, 640), seed=0):
 def _stream(images, **encoder_options):
     enc = v.H264Encoder(**encoder_options)
     return [c for i, im in enumerate(images) for c in enc.encode(im, timestamp_ms=33 * i)]
+
+
+_GOOD_FRAME = _stream(_images(1, shape=(64, 64)))[0]
 
 
 def test_pave_header_fields_at_the_reference_offsets():
@@ -135,3 +140,15 @@ def test_size_change_restarts_the_stream():
     dec = v.H264Decoder()
     out = [dec.decode(f) for f in frames]
     assert [o.shape for o in out] == [(360, 640)] * 3 + [(240, 320)] * 3
+
+
+@settings(max_examples=100, deadline=None)
+@given(st.binary(max_size=2000), st.integers(1, 500))
+def test_stream_parser_survives_any_bytes(noise, chunk):
+    """Arbitrary bytes (with stray signatures) fed in any chunking never raise; a good frame after
+    them still comes out."""
+    good = _GOOD_FRAME
+    data = noise.replace(b"x", b"PaVE") + good
+    parser = v.PaveStreamParser()
+    frames = [f for k in range(0, len(data), chunk) for f in parser.feed(data[k:k + chunk])]
+    assert frames and frames[-1].payload == v.PaveStreamParser().feed(good)[0].payload
