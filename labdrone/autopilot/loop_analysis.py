@@ -31,6 +31,7 @@ import control as ct
 import numpy as np
 from numpy.typing import NDArray
 
+from labdrone.autopilot.checks import check_nonnegative, check_positive
 from labdrone.autopilot.gains import AXES, AutopilotGains, AxisGains, check_axis
 from labdrone.estimation.params import FirmwareLimits, PredictionParams
 
@@ -137,13 +138,10 @@ def _controller(gains: AxisGains, factor: float) -> tuple[NDArray[np.float64], N
 
 def effective_delay(delay_s: float, rate_hz: float | None) -> float:
     """Command delay plus half a control period (zero-order hold), in s."""
-    if delay_s < 0.0 or not math.isfinite(delay_s):
-        raise ValueError(f"delay must be a finite number of seconds >= 0; got {delay_s!r}")
+    delay_s = check_nonnegative("effective_delay: delay_s", delay_s)
     if rate_hz is None:
         return delay_s
-    if rate_hz <= 0.0 or not math.isfinite(rate_hz):
-        raise ValueError(f"rate_hz must be a positive finite number or None; got {rate_hz!r}")
-    return delay_s + 0.5 / rate_hz
+    return delay_s + 0.5 / check_positive("effective_delay: rate_hz (or None)", rate_hz)
 
 
 def loop_polynomials(

@@ -25,7 +25,6 @@ Anti-windup (tum's ``i_term_increase`` plus conditional integration):
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 from labdrone.autopilot.checks import check_finite, check_positive

@@ -15,6 +15,8 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from labdrone.autopilot.checks import check_nonnegative
+
 __all__ = ["ReachCriteria", "ReachMonitor"]
 
 
@@ -40,9 +42,7 @@ class ReachCriteria:
 
     def __post_init__(self) -> None:
         for name in ("reach_distance", "reach_angle", "stay_distance", "stay_angle", "stay_time"):
-            v = float(getattr(self, name))
-            if not math.isfinite(v) or v < 0.0:
-                raise ValueError(f"ReachCriteria.{name} must be a finite number >= 0; got {v!r}")
+            check_nonnegative(f"ReachCriteria.{name}", getattr(self, name))
         if self.stay_distance < self.reach_distance or self.stay_angle < self.reach_angle:
             raise ValueError(
                 "ReachCriteria: the stay region must contain the entry region; got "
