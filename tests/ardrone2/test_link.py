@@ -119,7 +119,7 @@ def test_flight_signs_take_off_move_and_land(pair):
     assert np.mean([s.pitch for s in nav[3:]]) > 0.03  # nose down, rad (0.4 x 0.21 = 0.084 commanded)
     assert nav[-1].vx > 0.2
 
-    collect(client, 0.8)
+    collect(client, 0.4)  # let the hover hold brake a little
     a = emu.snapshot()
     nav = fly(client, Command(roll=0.4), 1.0)
     b = emu.snapshot()
