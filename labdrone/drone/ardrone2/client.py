@@ -302,7 +302,10 @@ class ArDroneClient:
             self._takeoff = False
             self._emergency_until = self._clock.now() + _EMERGENCY_PULSE_S
 
-    reset_emergency = emergency  # on the ground the same toggle clears the emergency
+    def reset_emergency(self) -> None:
+        """Clear an emergency once on the ground: the same REF toggle (not in the Drone interface,
+        as `SimDrone.reset_emergency`)."""
+        self.emergency()
 
     def send(self, command: Command) -> None:
         if not isinstance(command, Command):
@@ -353,7 +356,7 @@ class ArDroneClient:
         """The link's counters now."""
         with self._lock:
             c = self._counts
-            vf, vh, vg, vd = self._video_stats
+            _, vh, vg, vd = self._video_stats
             return LinkStats(
                 at_packets=c["at_packets"], navdata_received=c["navdata_received"],
                 navdata_malformed=c["navdata_malformed"], navdata_stale=c["navdata_stale"],
