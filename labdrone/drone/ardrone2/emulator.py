@@ -19,8 +19,10 @@ What it honours, as the firmware does (reference/ardrone2-protocol.md):
   AT*CTRL=5; keys applied: general:navdata_demo, general:navdata_options, general:com_watchdog,
   video:video_channel, control:euler_angle_max / control_vz_max / control_yaw (the simulated
   firmware's scaling); every key is recorded in `config`;
-- the com watchdog: no AT traffic for 50 ms sets state bit 30; after 0.25 s the drone stops
-  obeying the last PCMD and hovers; after ``general:com_watchdog`` (2 s) it sets COM_LOST and lands.
+- the com watchdog (timings from the lab's ``[sim.command]``): no AT traffic for ``watchdog_s``
+  (50 ms) sets state bit 30; after ``hover_after_s`` (0.25 s) the drone stops obeying the last
+  PCMD and hovers; after ``lost_s`` (2 s, or ``general:com_watchdog`` if configured) it sets
+  COM_LOST and lands.
 
 Not emulated: the configuration file on TCP 5559 (AT*CTRL=4 is accepted and ignored), the
 control port 5559, tag detection, magnetometer calibration (AT*CALIB is counted only).
@@ -153,7 +155,10 @@ class ArDroneEmulator:
         self._command = Command.hover_command()
         self._hovering_for_watchdog = False
         self._com_lost = False
-        self._lost_s = lab.sim.command.lost_s if lab.sim is not None else 2.0
+        link = lab.sim.command if lab.sim is not None else None  # the firmware's watchdog timings
+        self._watchdog_bit_s = link.watchdog_s if link is not None else _WATCHDOG_BIT_S
+        self._hover_after_s = link.hover_after_s if link is not None else _HOVER_AFTER_S
+        self._lost_s = link.lost_s if link is not None else 2.0
         self._ack = False
         self._demo: bool | None = None  # None: bootstrap
         self._options_mask: int | None = None
@@ -397,7 +402,7 @@ class ArDroneEmulator:
 
     def _state_bits(self, sample_state: StateBit, t: float) -> int:
         bits = int(sample_state) & ~int(_LINK_BITS)
-        if t - self._last_at_t > _WATCHDOG_BIT_S:
+        if t - self._last_at_t > self._watchdog_bit_s:
             bits |= StateBit.COM_WATCHDOG
         if self._com_lost:
             bits |= StateBit.COM_LOST
@@ -434,7 +439,7 @@ class ArDroneEmulator:
     def _watchdog(self, t: float) -> None:
         silent = t - self._last_at_t
         cs = self.sim.firmware.control_state
-        if silent > _HOVER_AFTER_S and not self._hovering_for_watchdog:
+        if silent > self._hover_after_s and not self._hovering_for_watchdog:
             self._hovering_for_watchdog = True
             self.sim.send(Command.hover_command())
         if silent > self._lost_s and cs.airborne and cs != ControlState.LANDING and not self._com_lost:
