@@ -60,6 +60,14 @@ class TrackerParams:
         is an uncalibrated allowance for a real camera (H.264 compression, calibration error);
         `SIMULATOR_CORNER_SIGMA_PX` is calibrated on the simulator's camera pipeline
         (test_sim_pipeline: mean NEES within its chi-square bounds).
+    clean_correlation : float
+        Verification correlation of a clean view, at which ``corner_sigma_px`` holds. Below it
+        the corner noise grows as ``sqrt((1 - rho^2) / (1 - clean_correlation^2))``: the
+        least-squares fit's parameter variance scales with the residual variance, which is the
+        share ``1 - rho^2`` of the image's the template does not explain (a corrupted slice, blur,
+        an occluder). It is never made smaller than at ``clean_correlation``. Measured on the
+        simulator: clean views 0.98 (2 m) to 0.99 (1 m); a frame whose lower third was a corrupted
+        slice, 0.83, with a 2.8 cm error at 1 m (ten times the usual).
     rolling_shutter_s : float
         Top-to-bottom readout time of the camera (s); 0 for a global shutter. With it, a pose is
         computed from the homography with the rolling-shutter shear removed when the frame's
@@ -96,12 +104,15 @@ class TrackerParams:
     rolling_shutter_s: float = 0.0
     rate_std_rad_s: float = 0.35
     rate_error_std_rad_s: float = 0.02
+    clean_correlation: float = 0.98
     ecc_max_template_width_px: int = 160
     limits: PlausibilityLimits = field(default_factory=PlausibilityLimits)
 
     def __post_init__(self) -> None:
         for name in ("corner_sigma_px", "jump_distance_m", "jump_angle_deg", "max_distance_m"):
             check_positive(f"TrackerParams.{name}", getattr(self, name))
+        if not 0.0 < check_finite("TrackerParams.clean_correlation", self.clean_correlation) < 1.0:
+            raise ValueError(f"TrackerParams.clean_correlation must be in (0, 1); got {self.clean_correlation!r}")
         for name in ("rolling_shutter_s", "rate_std_rad_s", "rate_error_std_rad_s"):
             if check_finite(f"TrackerParams.{name}", getattr(self, name)) < 0.0:
                 raise ValueError(f"TrackerParams.{name} must be >= 0; got {getattr(self, name)!r}")
@@ -136,6 +147,7 @@ class TrackerParams:
 
 # Calibrated on the simulator's front camera pipeline (rolling shutter compensated from the true
 # rate, motion blur, exposure drift, 2 grey-level noise), 1-2 m, hover and +-12 deg yaws: the value
-# that makes the mean NEES of the 6-dof pose 6 (measured 6.4 at 0.05 px, 5.9 at 0.055 over seven
-# flights; benchmarks/bench_perception.py prints the calibrated value over its own flights).
+# that makes the mean NEES of the 6-dof pose 6 with the correlation scaling (`clean_correlation`)
+# (measured 5.9 at 0.05 px, 5.4 at 0.055, over 13 flights of 80-120 frames, flight means 3.7-8.8;
+# benchmarks/bench_perception.py prints the value its own flights call for).
 SIMULATOR_CORNER_SIGMA_PX = 0.05

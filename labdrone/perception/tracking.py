@@ -290,7 +290,7 @@ class PlanarTracker:
         why = check_homography_geometry(res.homography, self.template, self.model, self.params.limits)
         if why:
             return None, None, res.correlation, corr, why
-        pose = self._pose_of(res.homography, used, shutter)
+        pose = self._pose_of(res.homography, corr, used, shutter)
         why = check_pose_geometry(pose, self.params.limits)
         if why:
             return None, None, res.correlation, corr, why
@@ -308,13 +308,16 @@ class PlanarTracker:
             return (None, p.rate_std_rad_s), f"rate ignored: {exc}"
         return (a if p.rolling_shutter_s > 0.0 else None, p.rate_error_std_rad_s), ""
 
-    def _pose_of(self, h: NDArray[np.float64], used: float,
+    def _pose_of(self, h: NDArray[np.float64], corr: float, used: float,
                  shutter: tuple[NDArray[np.float64] | None, float]) -> ObjectPose:
         """The pose of a verified homography: rolling shutter removed when the rate is known, corner
-        noise from `corner_sigma_px` and the rolling-shutter term (`TrackerParams`)."""
+        noise from `corner_sigma_px` scaled by the fit's residual (verification correlation
+        ``corr``) and the matched share ``used``, plus the rolling-shutter term (`TrackerParams`)."""
         p = self.params
         a, rate_std = shutter
-        sigma2 = p.corner_sigma_px**2 / max(used, 0.25)
+        # residual share of the fit relative to a clean view (`TrackerParams.clean_correlation`)
+        residual = max(1.0 - corr**2, 1.0 - p.clean_correlation**2) / (1.0 - p.clean_correlation**2)
+        sigma2 = p.corner_sigma_px**2 * residual / max(used, 0.25)
         if p.rolling_shutter_s > 0.0:
             corners = project_object_corners(h, self.template)
             rms_rows = math.sqrt(float(np.mean((corners[:, 1] - 0.5 * self.model.height) ** 2)))

@@ -187,7 +187,7 @@ def test_covariance_is_calibrated_within_chi_square_bounds(flights):
           f"without the rate {np.mean(nees_no_rate):.2f}; per flight "
           f"{[round(float(np.nanmean(a)), 2) for a in with_rate]}")
     assert n >= 50
-    assert lo <= np.mean(nees) <= hi  # measured 5.87 in 4.65..7.57 (n = 61); 6.4 over 7 other flights
+    assert lo <= np.mean(nees) <= hi  # measured 5.49 in 4.65..7.57 (n = 61); 5.9 over 13 flights, other seeds
     assert np.mean(nees_no_rate) <= hi  # measured 0.67: loose without the rate, never overconfident
 
 

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 from types import SimpleNamespace
@@ -259,3 +260,32 @@ def test_camera_rate_removes_the_rolling_shutter_shear(panel, camera, background
     tracker = PlanarTracker(panel, camera, params=params)
     r = tracker.process(sheared, camera_rate_rad_s=np.array([np.nan, 0.0, 0.0]))
     assert r.found and r.fault.startswith("rate ignored:") and tracker.counts["bad_rate"] == 1
+
+
+def test_covariance_grows_with_the_residual_of_a_corrupted_frame(panel, camera, background, synth):
+    """A frame whose lower third is a corrupted H.264 slice: correlation drops, the corner noise grows as
+    sqrt((1 - rho^2) / (1 - 0.98^2)), so the frame's NEES drops by that factor (it stays an outlier:
+    measured 804 -> 212; the covariance is widened, not made right, by the residual)."""
+    from labdrone.drone.sim.camera import CameraPipeline
+
+    rng = np.random.default_rng(18)
+    params = TrackerParams(corner_sigma_px=SIMULATOR_CORNER_SIGMA_PX)
+    pose = synth.view_pose(1.0)
+    clean = _noisy(synth.render(panel, camera, pose, background)[0], rng)
+    corrupted = CameraPipeline._corrupt(clean, 160, 24)  # the simulator's slice loss over the panel's lower third
+    out = {}
+    for name, p in (("scaled", params), ("unscaled", dataclasses.replace(params, clean_correlation=1e-6))):
+        tracker = PlanarTracker(panel, camera, params=p)
+        assert tracker.process(clean).found
+        r = tracker.process(corrupted)
+        assert r.status is TrackStatus.TRACKED, r.reason
+        est = r.camera_to_object
+        truth = invert_transform(pose)
+        e = np.concatenate([truth[:3, 3] - est[:3, 3], cv2.Rodrigues(truth[:3, :3] @ est[:3, :3].T)[0].ravel()])
+        out[name] = (r, float(e @ np.linalg.solve(r.covariance, e)))
+    r, nees = out["scaled"]
+    print(f"\ncorrupted slice: correlation {r.correlation:.3f}, NEES {out['unscaled'][1]:.0f} -> {nees:.0f}")
+    assert r.correlation < 0.95  # the slice is not explained by the template
+    ratio = (1.0 - r.correlation**2) / (1.0 - 0.98**2)
+    np.testing.assert_allclose(np.trace(r.covariance) / np.trace(out["unscaled"][0].covariance), ratio, rtol=1e-6)
+    assert nees < out["unscaled"][1] / 3.0
