@@ -32,7 +32,7 @@ def _fill(truth: GroundTruth, seconds: float) -> None:
                                k // 7 + 1, pose)
 
 
-def test_ninety_seconds_of_truth_take_under_four_megabytes():
+def test_ninety_seconds_of_truth_take_under_three_and_a_half_megabytes():
     """90 s (18000 states and navdata packets, ~2600 frames) used ~9.5 MB as objects; as numpy
     columns it is ~2.3 MB of data, under 3.5 MB allocated with the spare capacity (<= 25 %)."""
     truth = GroundTruth()
