@@ -22,7 +22,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -175,7 +174,7 @@ class MissionContext:
         self._last_progress = -math.inf
         self._localised = False
         self._lost_since = math.inf
-        self._poll_poses: Callable[[], list] | None = getattr(drone, "poll_visual_poses", None)
+        self._has_world_source = callable(getattr(drone, "poll_visual_poses", None))
         self._models: dict[CameraId, CameraModel] = {}
 
     # ------------------------------------------------------------------ what behaviours call
@@ -192,9 +191,9 @@ class MissionContext:
             self.stage_log.append((self.now(), name))
             self._progress(self.now(), force=True)
 
-    def note(self, kind: str, **detail: Any) -> None:
+    def note(self, event: str, **detail: Any) -> None:
         """A mission event for the flight record and the summary (e.g. "inspect_start")."""
-        self.log.events.append((self.now(), kind, detail))
+        self.log.events.append((self.now(), event, detail))
 
     def failed(self, node: str, why: str) -> None:
         """A mission step failed (its reason goes to the summary and the exit message)."""
@@ -287,9 +286,9 @@ class MissionContext:
         for sample in self.navdata.this_tick:
             est.add_navdata(sample)
         self._perceive(t)
-        if self._poll_poses is not None:
+        if self._has_world_source:
             world = self.switch.feeds(WORLD)
-            for pose in self._poll_poses():
+            for pose in self.drone.poll_visual_poses():
                 if world:
                     est.add_visual_pose(pose)
         if est.active_source != "none":
@@ -358,7 +357,7 @@ class MissionContext:
         return float(np.linalg.norm(landmark[:3, 3] - cam[:3, 3]))
 
     def _ground_command(self, command: Any) -> None:
-        self.note("ground_command", kind=command.kind.value, params=dict(command.params))
+        self.note("ground_command", command=command.kind.value, params=dict(command.params))
         if self.blackboard is None:
             return
         self.blackboard.set(f"ground_{command.kind.value}", command.t)

@@ -74,6 +74,7 @@ def settle(drone: Any, t: float, *, limit_s: float = 20.0) -> float:
     truth = getattr(drone, "truth", None)
     if truth is None or not hasattr(drone, "step_to") or len(truth) == 0:
         return t
+    t = max(t, float(getattr(drone, "t", t)))  # the runner's shutdown may have stepped it on already
     end = t + limit_s
     while t < end and truth.control_states[-1] not in (ControlState.LANDED, ControlState.DEFAULT):
         t += 0.1
@@ -197,7 +198,7 @@ def write_record(directory: str | Path, context: MissionContext, summary: Missio
         "summary": summary.as_dict(),
         "instrument": context.options.instrument,
         "stage_log": context.stage_log,
-        "events": [{"t": t, "kind": k, **v} for t, k, v in log.events],
+        "events": [{"t": t, "event": k, **v} for t, k, v in log.events],
         "source_switches": [asdict(e) for e in context.switch.events],
         "landmarks": {k: np.asarray(v).tolist() for k, v in context.landmarks.items()},
         "corrections_accepted": dict(est.accepted),
