@@ -215,13 +215,14 @@ def test_numerical_failure_inside_opencv_is_a_lost_frame(panel, camera, backgrou
 
 
 def test_non_finite_predicted_distance_is_ignored(panel, camera, background, synth):
-    """predicted_distance = inf, NaN, 0 or -1 does not narrow the search: the panel at 1.3 m is still detected."""
+    """predicted_distance = inf, NaN, 0 or -1 is no hint: the panel at 1.3 m is found by template matching
+    (tried first without a hint; inf used to narrow the search to 4.5 m, -1 to count as near: SIFT first)."""
     rng = np.random.default_rng(16)
     pose = synth.view_pose(1.3)
     image = _noisy(synth.render(panel, camera, pose, background)[0], rng)
     for d in (math.inf, math.nan, 0.0, -1.0):
         r = PlanarTracker(panel, camera).process(image, predicted_distance=d)
-        assert r.status is TrackStatus.DETECTED, (d, r.reason)
+        assert (r.status, r.method) == (TrackStatus.DETECTED, TrackMethod.TEMPLATE), (d, r.method, r.reason)
         assert _error(r, pose)[0] < 0.03
 
 
