@@ -426,7 +426,7 @@ class PlanarTracker:
         if predicted_homography is not None and self._h is not None:
             try:
                 predicted_homography = check_homography("predicted_homography", predicted_homography)
-            except ValueError as exc:
+            except (ValueError, TypeError) as exc:
                 self._counts["bad_prediction"] += 1
                 fault = f"prediction ignored: {exc}"
                 predicted_homography = None
