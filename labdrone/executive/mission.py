@@ -139,6 +139,11 @@ class MissionContext:
         Clock time between two camera snapshots with the tracked outline (s).
     """
 
+    LOST_HOVER_S = 0.5
+    """Once no pose source has corrected the filter for this long (s), the control hook sends the
+    hover command instead of the autopilot's: chasing a target from a position nobody measures
+    flies the drone away; the firmware's own hover holds it on its optical flow."""
+
     def __init__(self, *, lab: Any, drone: Any, clock: Any, navdata: Any, options: MissionOptions,
                  estimator: Estimator | None = None, autopilot: Autopilot | None = None,
                  bridge: Any = None, snapshot_every_s: float = 8.0) -> None:
@@ -366,13 +371,14 @@ class MissionContext:
             self.blackboard.set("instrument", self.lab.instruments[int(n)].name)
 
     def after_tick(self, t: float) -> None:
-        """1. the control command (autopilot towards its target, or hover) while the firmware flies;
+        """1. the control command (autopilot towards its target, or hover when there is no target
+        or localisation has been lost for `LOST_HOVER_S`) while the firmware flies;
         2. telemetry; 3. the flight-record row; 4. the progress line."""
         latest = self.navdata.latest
         command = None
         if latest is not None and latest.control_state in _FLYING and not latest.emergency:
             ap = self.autopilot
-            if ap.target is not None:
+            if ap.target is not None and self.localisation_lost_s(t) <= self.LOST_HOVER_S:
                 est = self.estimator
                 state = est.predict(t + est.config.control_delay_s)
                 scale_error = est.map_scale.accuracy if self.switch.feeds(WORLD) else None

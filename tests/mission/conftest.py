@@ -36,17 +36,22 @@ def lab_variant(directory: Path, extra: str = "", replace: dict[str, str] | None
     return str(path)
 
 
-def silence_after(method: str, t_fault: float):
+_NOTHING = {"poll_navdata": list, "poll_visual_poses": list, "latest_frame": lambda: None}
+
+
+def silence_after(t_fault: float, *methods: str):
     """A before-tick hook factory for `fly_mission`: from clock time ``t_fault`` on, the drone's
-    ``method`` (``poll_visual_poses``...) delivers nothing: that stream is lost on the way."""
+    ``methods`` (``poll_navdata``, ``poll_visual_poses``, ``latest_frame``) deliver nothing: those
+    streams are lost on the way (what was sent is drained and dropped)."""
     def factory(session):
         drone = session.services.drone
-        original = getattr(drone, method)
         state = {"installed": False}
 
         def hook(t: float) -> None:
             if t >= t_fault and not state["installed"]:
-                setattr(drone, method, lambda: (original(), [])[1])
+                for method in methods:
+                    original, empty = getattr(drone, method), _NOTHING[method]
+                    setattr(drone, method, lambda original=original, empty=empty: (original(), empty())[1])
                 state["installed"] = True
         return hook
     return factory

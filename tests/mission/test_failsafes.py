@@ -40,6 +40,7 @@ class GroundStation:
         self.url = f"udpout:127.0.0.1:{self.gcs.port.getsockname()[1]}"
         self.quiet_from, self.command_at, self.command = quiet_from, command_at, command
         self.next_beat = 0.0
+        self.last_beat = -math.inf
         self.sent_command = False
         self.heard = False
 
@@ -52,6 +53,7 @@ class GroundStation:
             if t >= self.next_beat and t < self.quiet_from:
                 self.gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
                 self.next_beat = t + 1.0
+                self.last_beat = t
             if t >= self.command_at and not self.sent_command:
                 self.gcs.mav.command_long_send(1, 1, *self.command)
                 self.sent_command = True
@@ -81,7 +83,9 @@ def test_ground_link_lost_returns_home_and_lands(lab_dir):
     run = fly_mission(MAIN_TREE, seed=6, setup=MissionSetup(inspect_s=8.0, mavlink_url=gcs.url), before_tick=gcs.factory)
     assert run.mission.failsafe == "ground_link_lost"
     t_failsafe = next(t for t, k, d in run.mission.log.events if k == "failsafe")
-    assert 14.0 + 5.0 <= t_failsafe <= 14.0 + 5.0 + 2.0
+    # the link timeout (lab failsafe.ground_link_timeout_s = 5 s) after the last heartbeat, plus a tick
+    assert 13.0 < gcs.last_beat < 14.0
+    assert gcs.last_beat + 5.0 <= t_failsafe <= gcs.last_beat + 5.0 + 0.2
     state, x = _final(run)
     assert state == ControlState.LANDED
     assert math.hypot(x[0], x[1]) <= 0.10
@@ -89,22 +93,27 @@ def test_ground_link_lost_returns_home_and_lands(lab_dir):
 
 def test_emergency_stop_cuts_the_motors():
     """COMPONENT_ARM_DISARM with the force code (21196) from the ground: the motors are cut
-    (firmware emergency) within half a second, without any landing sequence."""
+    (firmware emergency) within half a second, without any landing sequence, and the mission
+    does not go on."""
     disarm = (mavutil.mavlink.MAV_CMD_COMPONENT_ARM_DISARM, 0, 0, 21196, 0, 0, 0, 0, 0)
     gcs = GroundStation(command_at=6.0, command=disarm)
     run = fly_mission(MAIN_TREE, seed=7, setup=MissionSetup(mavlink_url=gcs.url), before_tick=gcs.factory,
                       max_time=12.0)
-    assert run.mission.failsafe == "emergency"
+    assert not run.result.ok
+    assert "DETECT" not in [n for _, n in run.mission.stage_log]
     truth = run.drone.truth
     cut = [e for e in truth.events if "emergency" in (e.detail + e.kind).lower()]
     assert cut and 6.0 <= cut[0].t <= 6.5
-    assert not any(e.kind == "state" and e.detail == "LANDING" for e in truth.events)
+    # it falls (down within 1 s of the cut), instead of a 0.45 m/s landing (> 2 s from 1 m)
+    down = next(e.t for e in truth.events if e.kind == "state" and e.detail.startswith("LANDED"))
+    assert down - cut[0].t < 1.0
+    assert not truth.control_states[-1].airborne
 
 
 def test_navdata_silent_lands_at_once():
     """No navdata from 6 s on: after 3 s of silence the tree lands (AT*REF land reaches the drone),
     failsafe navdata_silent."""
-    run = fly_mission(MAIN_TREE, seed=8, before_tick=silence_after("poll_navdata", 6.0), max_time=30.0)
+    run = fly_mission(MAIN_TREE, seed=8, before_tick=silence_after(6.0, "poll_navdata"), max_time=30.0)
     assert run.mission.failsafe == "navdata_silent"
     t_land = _landing_time(run.drone.truth)
     assert 9.0 <= t_land <= 9.0 + 0.5
@@ -112,22 +121,28 @@ def test_navdata_silent_lands_at_once():
 
 
 def test_localisation_lost_lands_in_place():
-    """The world source's poses stop reaching the estimator at 16 s (no object source yet): after
-    3 s without any pose correction the drone lands where it is, failsafe localisation_lost."""
-    run = fly_mission(MAIN_TREE, seed=9, before_tick=silence_after("poll_visual_poses", 16.0), max_time=40.0)
+    """The video link dies during the inspection (no frames, hence no homography and no SLAM poses):
+    3 s without any pose correction, the drone lands where it is, failsafe localisation_lost."""
+    run = fly_mission(MAIN_TREE, seed=9, setup=MissionSetup(inspect_s=30.0),
+                      before_tick=silence_after(33.0, "poll_visual_poses", "latest_frame"), max_time=60.0)
+    start = next(t for t, k, _ in run.mission.log.events if k == "inspect_start")
+    assert start < 33.0  # the fault hits during the inspection
     assert run.mission.failsafe == "localisation_lost"
     truth = run.drone.truth
     t_land = _landing_time(truth)
-    assert 19.0 <= t_land <= 20.5
-    where = truth.at(t_land).position
+    assert 36.0 <= t_land <= 37.0  # 3 s of nothing after the last pose, then the next ticks
+    where = truth.at(33.0).position
     state, x = _final(run)
     assert state == ControlState.LANDED
-    assert math.hypot(x[0] - where[0], x[1] - where[1]) < 0.3  # in place, not flown home
+    # in place, not flown home: over the plain floor patch neither the flow nor any pose source
+    # holds the drone: the firmware hovers on inertial dead reckoning and drifts (~0.7 m here)
+    assert math.hypot(x[0] - where[0], x[1] - where[1]) < 1.0
+    assert math.hypot(x[0], x[1]) > 3.0
 
 
 def test_exception_in_a_behaviour_lands(monkeypatch):
-    """A behaviour that raises mid-flight: the run stops with the exception as its reason and the
-    runner's shutdown lands the drone."""
+    """A behaviour that raises mid-flight: the leaf fails with the exception as its reason (the
+    executive turns leaf exceptions into FAILURE), the failsafe lands the drone where it is."""
     calls = {"n": 0}
 
     def broken(self):
@@ -139,7 +154,10 @@ def test_exception_in_a_behaviour_lands(monkeypatch):
     original = InitialiseLocalisation.update
     monkeypatch.setattr(InitialiseLocalisation, "update", broken)
     run = fly_mission(MAIN_TREE, seed=10, max_time=30.0)
-    assert run.result.reason.startswith("exception: RuntimeError")
-    assert run.result.landed_by_failsafe
+    assert run.result.leaf_exceptions == 1
+    assert run.mission.failsafe == "stage_failed"
+    assert "exception: RuntimeError: scale manoeuvre blew up" in run.summary.reason
+    t_land = _landing_time(run.drone.truth)
+    t_raise = next(t for t, k, _ in run.mission.log.events if k == "step_failed")
+    assert t_raise <= t_land <= t_raise + 0.5
     assert _final(run)[0] == ControlState.LANDED
-    assert np.isfinite(run.summary.landing_error_m)
