@@ -25,6 +25,7 @@ from typing import NamedTuple
 import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import NDArray
+from scipy.linalg.lapack import dposv, dpotrs
 from scipy.stats import chi2
 
 from .model import (STATE_DIM, YAW, Command4, ProcessNoise, ProcessNoiseBasis, model_constants,
@@ -34,17 +35,6 @@ from .params import PredictionParams
 __all__ = ["CorrectionResult", "DroneEkf", "gate_threshold"]
 
 _TWO_PI = 2.0 * math.pi
-
-try:  # numpy's own inverse gufunc, without np.linalg.inv's per-call wrapping (~4 us of 8 here)
-    from numpy.linalg import _umath_linalg
-
-    def _inv_spd(S: NDArray[np.float64]) -> NDArray[np.float64]:
-        # S = H P H' + R is SPD; a numerically singular S gives non-finite entries, which the
-        # gate (`not d2 <= threshold`) rejects.
-        return _umath_linalg.inv(S, signature="d->d")
-except ImportError:  # pragma: no cover - other numpy layouts
-    _inv_spd = np.linalg.inv
-
 
 def gate_threshold(dof: int, probability: float) -> float:
     """Squared Mahalanobis distance below which a ``dof``-dimensional innovation is accepted."""
@@ -157,7 +147,14 @@ class DroneEkf(ExtendedKalmanFilter):
         (navdata velocities rotated with the filter yaw, poses as position and Euler angles), and
         ``H`` being a row selection turns ``P H'`` into column picking: the same Joseph-form
         equations at about half the cost of the general path.
+
+        ``S`` is factored once (Cholesky, LAPACK ``dposv``) and the factor solves both
+        ``K' = S^-1 H P`` and ``S^-1 y``; a non positive-definite (or non-finite) ``S`` rejects
+        the measurement. A single row (the ultrasound height) takes a scalar path without LAPACK.
         """
+        if index.shape[0] == 1:
+            return self._correct_scalar(float(z[0]), int(index[0]), float(R[0, 0]),
+                                        bool(angle_rows), gate)
         x, P = self.x, self.P
         y = z - x.take(index)
         for i in angle_rows:
@@ -165,22 +162,52 @@ class DroneEkf(ExtendedKalmanFilter):
         # ndarray.take: the same as P[:, index], without fancy indexing's overhead (3x here)
         PHT = P.take(index, 1)
         S = PHT.take(index, 0) + R
-        # S is small (m <= 6) and SPD: its explicit inverse is cheaper here than a solve and
-        # as accurate (numpy.linalg.solve costs ~10 us of call overhead per use).
-        S_inv = _inv_spd(S)
-        d2 = float(y.dot(S_inv).dot(y))
         dof = y.shape[0]
+        # One Cholesky factorisation of the small SPD S (m <= 7): K' = S^-1 (P H')' and S^-1 y.
+        c, Kt, info = dposv(S, PHT.T, 1)  # lower=1 (positional: f2py's keyword parsing costs)
+        if info != 0:  # S not positive definite: nothing trustworthy to apply
+            return CorrectionResult(False, math.inf, dof)
+        w, _ = dpotrs(c, y, 1)
+        d2 = float(y.dot(w))
         if not math.isfinite(d2) or (gate and not d2 <= self._gates[dof - 1]):
             return CorrectionResult(False, d2, dof)
-        K = PHT.dot(S_inv)  # K = P H' S^-1
+        K = Kt.T  # K = P H' S^-1 (10, m)
         self.y, self.S, self.K = y, S, K
-        x = x + K.dot(y)
+        x = x + PHT.dot(w)  # K y
         x[YAW] = math.remainder(x[YAW], _TWO_PI)
         self.x = x
         # (I-KH)P with H a selection: P - K (HP) = P - K PH'
         A = P - K.dot(PHT.T)
-        # P = (I-KH)P(I-KH)' + KRK'  (Joseph form), (I-KH)' applied as A - (A H') K'
-        P = A - A.take(index, 1).dot(K.T) + K.dot(R).dot(K.T)
-        self.P = 0.5 * (P + P.T)
+        # Joseph form P = (I-KH)P(I-KH)' + KRK' = A - (A H') K' + K R K' = A - (A H' - K R) K'
+        P = A - (A.take(index, 1) - K.dot(R)).dot(Kt)
+        P += P.T
+        P *= 0.5
+        self.P = P
         self._log_likelihood = self._likelihood = self._mahalanobis = None
         return CorrectionResult(True, d2, dof)
+
+    def _correct_scalar(self, z: float, i: int, r: float, angle: bool, gate: bool) -> CorrectionResult:
+        """`correct_selected` of one state component ``x[i]`` with variance ``r``.
+
+        With ``s = P_ii + r`` and ``k = P e_i / s`` the Joseph form reduces (in exact arithmetic) to
+        ``P - p p' / s`` (``p = P e_i``): ``(I - k e_i') P e_i = p r / s = k r``, so the Joseph
+        correction terms ``-(A e_i) k' + r k k'`` cancel exactly. ``p p'`` is computed as an outer
+        product, so the result is exactly symmetric.
+        """
+        x, P = self.x, self.P
+        y = z - float(x[i])
+        if angle:
+            y = math.remainder(y, _TWO_PI)
+        p = P[:, i]
+        s = float(p[i]) + r
+        d2 = y * y / s if s > 0.0 else math.inf
+        if not math.isfinite(d2) or (gate and not d2 <= self._gates[0]):
+            return CorrectionResult(False, d2, 1)
+        k = p / s
+        self.y, self.S, self.K = np.array([y]), np.array([[s]]), k[:, None]
+        x = x + k * y
+        x[YAW] = math.remainder(x[YAW], _TWO_PI)
+        self.x = x
+        self.P = P - np.multiply.outer(p, p) * (1.0 / s)
+        self._log_likelihood = self._likelihood = self._mahalanobis = None
+        return CorrectionResult(True, d2, 1)

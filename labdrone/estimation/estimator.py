@@ -28,10 +28,12 @@ scale is good, or at once with a known metric scale), "object" (instrument/pad b
 "face" (PnP) or any label the caller gives. `corrections` records which source corrected the filter
 when; `active_source` is the source of the newest accepted pose if it is younger than
 ``tracking_timeout_s``. A source whose poses are gated ``relock_after`` times in a row is accepted
-ungated on the next one, after the covariance of the pose components is opened by the squared
-innovation (the filter was overconfident): it re-locks the filter, e.g. after a wrong floor-step
-decision, a fast-drifting navdata yaw, or when the executive switches sources whose frames
-disagree by a landmark error.
+ungated on the next one if that pose and the ``relock_after`` before it agree with each other (their
+innovations show one common offset: `Estimator._relock_consistent`), after the covariance of the
+pose components is opened by the squared innovation (the filter was overconfident): it re-locks the
+filter, e.g. after a wrong floor-step decision, a fast-drifting navdata yaw, or when the executive
+switches sources whose frames disagree by a landmark error. A burst of outliers, however long,
+does not agree with itself and stays gated.
 """
 
 from __future__ import annotations
@@ -45,7 +47,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..drone.types import Command, NavdataSample, VisualPose
-from .ekf import DroneEkf
+from .ekf import DroneEkf, gate_threshold
 from .frames import (BOTTOM_CAMERA_TO_BODY_ROTATION, FRONT_CAMERA_TO_BODY_ROTATION, Mat4,
                      camera_to_body, pose_to_transform)
 from .map_alignment import MapAlignment
@@ -77,7 +79,7 @@ class EstimatorConfig:
     horizon_s: float = 0.5  # how late a measurement may arrive and still be applied
     max_lag_s: float = 0.5  # filter pushed forward when `predict` asks further ahead than this
     tracking_timeout_s: float = 0.5  # a pose source "tracks" while it corrected within this
-    relock_after: int = 5  # consecutive gated poses of one source -> next one accepted ungated
+    relock_after: int = 5  # gated poses of one source in a row -> next one re-locks, if they agree
     gate_probability: float = 0.9999
     max_commands: int = 512
     max_pending: int = 400  # measurements held unapplied before the filter catches up anyway
@@ -166,6 +168,7 @@ class Estimator:
         self.map_scale = map_scale or MapScaleEstimator()
         self.alignment = MapAlignment(self.camera_to_body[world_camera], frames_to_align=frames_to_align)
         self.navdata_observer = NavdataObserver(self.noise, altitude=altitude)
+        self._relock_thresholds: dict[int, float] = {}
         self._visual_R = np.diag([self.noise.visual_xy**2, self.noise.visual_xy**2,
                                   self.noise.visual_z**2] + [self.noise.visual_angle**2] * 3)
         self.reset()
@@ -187,7 +190,9 @@ class Estimator:
         self._z_from_altitude = position is None
         self.t_filter = t
         self.navdata_observer.reset()
-        self._aux = (-math.inf, "none", "", 0)  # last pose t, its source, gated-streak source, count
+        # last pose t, its source, gated-streak source, streak length, the streak's newest poses as
+        # (innovation (6,), R (6, 6), filter pose covariance (6, 6)) for the re-lock test
+        self._aux = (-math.inf, "none", "", 0, ())
         self._events: list[list] = []  # [t, kind, payload, checkpoint, outcome]
         self._times: list[float] = []
         self._n_applied = 0  # events[:n] are applied (have checkpoints), the rest are pending
@@ -383,6 +388,44 @@ class Estimator:
                                        self.camera_to_body[camera])
         self._insert([t_capture, _POSE, (z, R, source), None, None])
 
+    def _relock_consistent(self, candidates: tuple) -> bool:
+        """Whether the newest gated poses of one source agree with each other (re-lock test).
+
+        ``candidates`` holds, for each pose, its innovation ``d_i`` (6,) against the filter,
+        its noise ``R_i`` and the filter's pose covariance ``P_i`` then. A source that really
+        moved its frame (a landmark stored off, a map re-initialised, a wrong floor-step
+        decision) shows the same offset in every innovation; a burst of outliers does not. The
+        test is the chi-square test of homogeneity: with ``C_i = R_i + (P_i - P_0)`` (the
+        pose noise plus the filter's own drift since the first candidate, which moves the
+        innovations too) and the weighted mean ``d = (sum C_i^-1)^-1 sum C_i^-1 d_i``,
+        ``sum (d_i - d)' C_i^-1 (d_i - d)`` is chi-square with ``6 (k - 1)`` dof; the poses
+        agree when it is inside the gate probability. Angle differences are wrapped.
+        """
+        k = len(candidates)
+        if k < 2:
+            return True
+        P0 = candidates[0][2]
+        infos, weighted = [], np.zeros(6)
+        ref = candidates[-1][0]
+        ds = []
+        for d, R, P in candidates:
+            d = d.copy()
+            d[3:] = ref[3:] + (d[3:] - ref[3:] + math.pi) % (2.0 * math.pi) - math.pi
+            drift = np.clip(np.diag(P - P0), 0.0, None)
+            info = np.linalg.inv(R + np.diag(drift))
+            infos.append(info)
+            weighted += info @ d
+            ds.append(d)
+        mean = np.linalg.solve(sum(infos), weighted)
+        stat = sum(float((d - mean) @ info @ (d - mean)) for d, info in zip(ds, infos))
+        return stat <= self._homogeneity_threshold(6 * (k - 1))
+
+    def _homogeneity_threshold(self, dof: int) -> float:
+        threshold = self._relock_thresholds.get(dof)
+        if threshold is None:
+            threshold = self._relock_thresholds[dof] = gate_threshold(dof, self.config.gate_probability)
+        return threshold
+
     # ------------------------------------------------------------------ delayed fusion
     def _state_near(self, t: float) -> NDArray[np.float64]:
         """The state after the newest applied measurement at or before ``t`` (10,)."""
@@ -497,13 +540,18 @@ class Estimator:
                                      gate=m.alt_dv == 0.0)
         else:
             z, R, source = payload
-            t_pose, last_source, streak_source, streak = self._aux
-            relock = streak_source == source and streak >= self.config.relock_after
+            t_pose, last_source, streak_source, streak, candidates = self._aux
+            y = z - ekf.x.take(_POSE_INDEX)
+            y[3:] = (y[3:] + math.pi) % (2.0 * math.pi) - math.pi
+            P_pose = ekf.P.take(_POSE_INDEX, 0).take(_POSE_INDEX, 1)
+            if streak_source != source:
+                streak, candidates = 0, ()
+            candidates = (candidates + ((y, R, P_pose),))[-(self.config.relock_after + 1):]
+            relock = streak >= self.config.relock_after and self._relock_consistent(candidates)
             if relock:
-                # The filter has been inconsistent with this source for relock_after poses: it is
-                # overconfident. Open its covariance by the innovation so this pose re-locks it.
-                y = z - ekf.x[_POSE_INDEX]
-                y[3:] = (y[3:] + math.pi) % (2.0 * math.pi) - math.pi
+                # The filter has been inconsistent with this source for relock_after poses that
+                # agree with each other: it is overconfident. Open its covariance by the
+                # innovation so this pose re-locks it.
                 P = ekf.P.copy()
                 P[_POSE_INDEX, _POSE_INDEX] += y * y
                 ekf.P = P
@@ -512,10 +560,10 @@ class Estimator:
             if result.accepted:
                 if relock and event[4] is None:
                     self.relocks += 1
-                self._aux = (t, source, "", 0)
+                self._aux = (t, source, "", 0, ())
                 self.navdata_observer.check_pose(float(z[2]), float(R[2, 2]), float(ekf.x[Z]))
             else:
-                self._aux = (t_pose, last_source, source, streak + 1 if streak_source == source else 1)
+                self._aux = (t_pose, last_source, source, streak + 1, candidates)
             if event[4] is None:
                 self.corrections.append(Correction(t, source, result.accepted, result.mahalanobis2))
             self._count(event, "accepted" if result.accepted else "gated", source)

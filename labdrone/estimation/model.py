@@ -109,7 +109,10 @@ def command_vector(command: Command | None) -> Command4 | None:
 
 def _valid(u: Command4 | None) -> bool:
     # tum: a command with any |component| > 1.01 is ignored by the model.
-    return u is not None and max(abs(u[0]), abs(u[1]), abs(u[2]), abs(u[3])) <= 1.01
+    if u is None:
+        return False
+    a, b, c, d = u
+    return -1.01 <= a <= 1.01 and -1.01 <= b <= 1.01 and -1.01 <= c <= 1.01 and -1.01 <= d <= 1.01
 
 
 # Flat indices (row * 10 + col) of the entries of F that differ from the identity, in the order

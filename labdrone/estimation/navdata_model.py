@@ -53,6 +53,8 @@ _LANDED_VZ_STD = 0.05  # m/s, vertical velocity of a drone standing on the floor
 _NO_FLOW_VELOCITY_STD = 100.0  # m/s
 # ControlState.airborne as a set (the property builds a tuple per call; this runs at 200 Hz)
 _AIRBORNE = frozenset(s for s in ControlState if s.airborne)
+# StateBit.VISION as a plain int: IntFlag's own `&` builds a new flag member in Python (~1.5 us)
+_VISION_BIT = int(StateBit.VISION)
 _TWO_PI = 2.0 * math.pi
 
 
@@ -383,7 +385,7 @@ class NavdataObserver:
                 if has_z:
                     values.append(floor)
             values.append(0.0)
-        flow = landed or bool(sample.state & StateBit.VISION)
+        flow = landed or bool(int(sample.state) & _VISION_BIT)
         index, R, angle_rows = self._layout(tracking, yaw_row, has_z, landed, flow)
         if yaw_row:
             R = R.copy()
