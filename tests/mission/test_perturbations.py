@@ -24,13 +24,16 @@ from .conftest import INSPECT_THEN_LAND, lab_variant
 
 pytestmark = pytest.mark.slow
 
-KICKS = (("x", 30.0, 0.8), ("y", 36.0, 0.8), ("yaw", 42.0, 60.0), ("z", 48.0, 0.6))  # axis, t (s), delta
+KICKS = (("x", 32.0, 0.8), ("y", 38.0, 0.8), ("yaw", 44.0, 120.0), ("z", 50.0, 0.6))  # axis, t (s), delta
 RECOVERY_S = 5.0
+# the height loop descends at half its climb gain (the model's doubled descent, see Autopilot):
+# back from a 16 cm push up takes ~7 s
+RECOVERY_Z_S = 9.0
 
 
 def _view_errors(run, t_from: float, t_to: float):
-    """(t, lateral error m, angle deg) of the true camera against the stand-off view of the true
-    instrument, every 30 ms in [t_from, t_to]."""
+    """(t, lateral error m, angle deg, 3-D error m) of the true camera against the stand-off view
+    of the true instrument, every 30 ms in [t_from, t_to]."""
     mission, truth = run.mission, run.drone.truth
     inst = mission.lab.instrument("oscilloscope")
     desired = fronto_parallel_camera_to_object(mission.lab.mission.instrument_standoff_m)
@@ -40,7 +43,8 @@ def _view_errors(run, t_from: float, t_to: float):
         s = truth.states[i]
         c2o = invert_transform(inst.plane_to_world(float(truth.t[i]))) @ pose_to_transform(s[0:3], s[6], s[7], s[8]) @ c2b
         err = c2o[:3, 3] - desired[:3, 3]
-        out.append((truth.t[i], math.hypot(err[0], err[1]), math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3]))))
+        out.append((truth.t[i], math.hypot(err[0], err[1]), math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3])),
+                    float(np.linalg.norm(err))))
     return np.array(out)
 
 
@@ -56,38 +60,45 @@ def kicked(lab_dir):
     kicks = "".join(f'\n[[sim.kicks]]\nt_s = {t}\naxis = "{axis}"\ndelta = {d}\n' for axis, t, d in KICKS)
     (lab_dir / "kicks").mkdir()
     lab = lab_variant(lab_dir / "kicks", kicks)
-    return fly_mission(INSPECT_THEN_LAND, seed=2, lab_path=lab, setup=MissionSetup(inspect_s=26.0))
+    return fly_mission(INSPECT_THEN_LAND, seed=2, lab_path=lab, setup=MissionSetup(inspect_s=34.0))
 
 
 def test_kicks_happen_during_the_inspection(kicked):
     """Precondition: every kick hits while the drone inspects, and the inspection completes."""
     start, end = _inspection(kicked)
-    assert all(start < t < end - RECOVERY_S for _, t, _ in KICKS), (start, end)
+    assert all(start < t < end - (RECOVERY_Z_S if a == "z" else RECOVERY_S) for a, t, _ in KICKS), (start, end)
     assert kicked.result.ok, kicked.summary.reason
     assert len(kicked.drone.truth.events_of("kick")) == len(KICKS)
 
 
 @pytest.mark.parametrize("axis,t_kick,delta", KICKS)
 def test_recovers_from_each_kick(kicked, axis, t_kick, delta):
-    """Each kick pushes the view off (> 5 cm or > 5 deg, so it really was a kick); within 5 s the
-    instrument is centred again (lateral < 5 cm, angle < 5 deg) and stays so for 1 s."""
-    err = _view_errors(kicked, t_kick, t_kick + RECOVERY_S + 1.0)
-    assert np.max(err[:, 1]) > 0.05 or np.max(err[:, 2]) > 5.0
+    """Each kick pushes the camera off the stand-off view (> 10 cm or > 5 deg, so it really was a
+    kick); within 5 s (z: 9 s) the instrument is centred again (lateral < 5 cm, angle < 5 deg)
+    for 1 s."""
+    window = RECOVERY_Z_S if axis == "z" else RECOVERY_S
+    err = _view_errors(kicked, t_kick, t_kick + window + 1.0)
+    assert np.max(err[:, 3]) > 0.10 or np.max(err[:, 2]) > 5.0
     ok = (err[:, 1] < 0.05) & (err[:, 2] < 5.0)
     hold = 34  # samples of 30 ms: 1 s
     settled = [k for k in range(len(err) - hold) if ok[k:k + hold].all()]
-    assert settled and err[settled[0], 0] - t_kick <= RECOVERY_S, f"{axis} kick not recovered"
+    assert settled and err[settled[0], 0] - t_kick <= window, f"{axis} kick not recovered"
 
 
 def test_z_kick_is_told_from_a_floor_step(kicked):
-    """The estimator classified the vertical jump as a kick (not a floor step): the true height
-    came back to the stand-off view's height within 5 cm."""
-    assert kicked.mission.estimator.kicks >= 1
+    """The vertical kick was taken as motion, not as a floor step: it really moved the drone
+    (> 10 cm up), the true height came back within 5 cm of where it was, and the estimated
+    height agrees with the truth within 5 cm (a floor-step reading would have shifted it)."""
     t_z = KICKS[3][1]
     truth = kicked.drone.truth
     before = truth.at(t_z - 0.5).position[2]
-    after = truth.at(t_z + RECOVERY_S).position[2]
+    peak = max(truth.at(t_z + 0.1 * k).position[2] for k in range(20))
+    after = truth.at(t_z + RECOVERY_Z_S).position[2]
+    assert peak - before > 0.10
     assert abs(after - before) < 0.05
+    rows = kicked.mission.log.rows
+    est_z = next(r[3] for r in rows if r[0] >= t_z + RECOVERY_Z_S)
+    assert abs(est_z - after) < 0.05
 
 
 @pytest.fixture(scope="module")
@@ -95,22 +106,29 @@ def carried(lab_dir):
     moving = lab_dir / "moving"
     moving.mkdir()
     path = ('\n[[instruments.path]]\nt_s = 0.0\ncenter_m = [5.55, 0.9, 1.05]\nfacing_deg = 180.0\n'
-            '[[instruments.path]]\nt_s = 30.0\ncenter_m = [5.55, 0.9, 1.05]\nfacing_deg = 180.0\n'
-            '[[instruments.path]]\nt_s = 50.0\ncenter_m = [5.55, 0.4, 1.05]\nfacing_deg = 180.0\n')
+            '[[instruments.path]]\nt_s = 42.0\ncenter_m = [5.55, 0.9, 1.05]\nfacing_deg = 180.0\n'
+            '[[instruments.path]]\nt_s = 62.0\ncenter_m = [5.55, 0.4, 1.05]\nfacing_deg = 180.0\n')
     # the keyframes go right after the oscilloscope's own keys (TOML: sub-tables of the last [[instruments]])
     lab = lab_variant(moving, replace={r'(screen_px = \[40, 40, 300, 230\].*\n)': r'\1' + path.replace('\\', '\\\\')})
-    return fly_mission(INSPECT_THEN_LAND, seed=4, lab_path=lab, setup=MissionSetup(inspect_s=30.0))
+    return fly_mission(INSPECT_THEN_LAND, seed=4, lab_path=lab, setup=MissionSetup(inspect_s=34.0))
 
 
 def test_carried_instrument_is_followed(carried):
     """While the oscilloscope is carried 0.5 m along the bench (2.5 cm/s), the drone follows it:
-    lateral error under 5 cm for at least 90 % of the time it moves, and the drone ends 0.5 m
-    (+-5 cm) further along y than it started the inspection."""
+    lateral error under 5 cm for at least 90 % of the time it moves, and the camera ends 0.5 m
+    (+-10 cm) further along y, centred (5 cm) on the instrument's new place."""
     assert carried.result.ok, carried.summary.reason
     start, end = _inspection(carried)
-    assert start < 30.0 and end > 50.0, (start, end)
-    err = _view_errors(carried, 30.0, 50.0)
+    assert start < 42.0 and end > 62.0, (start, end)
+    err = _view_errors(carried, 42.0, 62.0)
     assert np.mean((err[:, 1] < 0.05) & (err[:, 2] < 5.0)) >= 0.90
     truth = carried.drone.truth
-    dy = truth.at(51.0).position[1] - truth.at(29.0).position[1]
-    assert dy == pytest.approx(-0.5, abs=0.05)
+    c2b = carried.mission.camera_to_body[CameraId.FRONT]
+
+    def camera_y(t: float) -> float:
+        s = truth.at(t)
+        return float((pose_to_transform(s.position, s.roll, s.pitch, s.yaw) @ c2b)[1, 3])
+
+    # each end is within the 5 cm centring band: the displacement within twice that
+    assert camera_y(63.0) - camera_y(41.0) == pytest.approx(-0.5, abs=0.10)
+    assert np.all(_view_errors(carried, 63.0, 64.0)[:, 1] < 0.05)
