@@ -363,7 +363,8 @@ class Estimator:
 
     def add_object_pose(self, t_capture: float, camera_to_object: Mat4, object_to_world: Mat4,
                         covariance: NDArray[np.float64], *, camera: str = "front",
-                        source: str = "object") -> None:
+                        source: str = "object",
+                        landmark_covariance: NDArray[np.float64] | None = None) -> None:
         """A camera pose relative to a landmark (see `object_pose.object_pose_observation`).
 
         Parameters
@@ -380,12 +381,16 @@ class Estimator:
             "front" or "bottom".
         source : str
             Label in `corrections` and `active_source` ("object", "pad", "face", ...).
+        landmark_covariance : ndarray (6, 6), optional
+            Covariance of the landmark's stored pose ``object_to_world``, (dt m, dtheta rad) in
+            the world frame; propagated to first order into the observation's noise
+            (`object_pose.object_pose_observation`). Default None: the landmark is exact.
         """
         t_capture = check_time("Estimator.add_object_pose", t_capture)
         if camera not in self.camera_to_body:
             raise ValueError(f"Estimator.add_object_pose: camera must be 'front' or 'bottom'; got {camera!r}")
         z, R = object_pose_observation(camera_to_object, object_to_world, covariance,
-                                       self.camera_to_body[camera])
+                                       self.camera_to_body[camera], landmark_covariance)
         self._insert([t_capture, _POSE, (z, R, source), None, None])
 
     def _relock_consistent(self, candidates: tuple) -> bool:
