@@ -315,6 +315,19 @@ def test_full_navdata_mode_rate_and_accelerometers(lab):
         assert abs(np.mean([s.ax for s in samples])) < 0.1
 
 
+def test_a_second_emergency_request_does_not_toggle_the_motors_back_on(pair):
+    """The REF emergency bit toggles: once navdata reports EMERGENCY, another emergency() (a
+    second failsafe asking in the same second) sends no new pulse and the motors stay cut."""
+    emu, client = pair
+    client.emergency()
+    wait_for(lambda: any(s.emergency for s in client.poll_navdata()), 3.0, "the EMERGENCY bit")
+    time.sleep(0.4)  # the first pulse has ended: a new one would be a rising edge
+    client.emergency()
+    time.sleep(0.6)
+    assert emu.sim.firmware.emergency
+    assert all(s.emergency for s in client.poll_navdata())
+
+
 def test_emergency_cuts_and_the_toggle_clears_it(pair):
     """emergency() raises the EMERGENCY state bit (motors cut); the same toggle on the ground clears it."""
     emu, client = pair

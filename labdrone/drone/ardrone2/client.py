@@ -297,15 +297,26 @@ class ArDroneClient:
             self._takeoff = False
 
     def emergency(self) -> None:
-        """Hold the REF emergency bit for a moment (the firmware toggles on its rising edge)."""
+        """Cut the motors: hold the REF emergency bit for a moment (the firmware toggles on its
+        rising edge).
+
+        The bit is a toggle, so a drone whose newest navdata already reports EMERGENCY is left
+        alone: several failsafes (the ground kill switch, the tree's MotorsOff) may ask in the same
+        second, and a second pulse would clear the emergency and let the motors restart.
+        """
         with self._lock:
             self._takeoff = False
+            if self._last_state & StateBit.EMERGENCY:
+                return
             self._emergency_until = self._clock.now() + _EMERGENCY_PULSE_S
 
     def reset_emergency(self) -> None:
         """Clear an emergency once on the ground: the same REF toggle (not in the Drone interface,
-        as `SimDrone.reset_emergency`)."""
-        self.emergency()
+        as `SimDrone.reset_emergency`); does nothing when no emergency is reported."""
+        with self._lock:
+            if not self._last_state & StateBit.EMERGENCY:
+                return
+            self._emergency_until = self._clock.now() + _EMERGENCY_PULSE_S
 
     def send(self, command: Command) -> None:
         if not isinstance(command, Command):
