@@ -57,7 +57,8 @@ class SearchInstrument(FlightLeaf):
     PORTS = (
         _INSTRUMENT,
         PortSpec("distance", "float", default="2.8", minimum=0.8, maximum=4.5, description="viewing distance (m)"),
-        PortSpec("sweep_deg", "float", default="60", minimum=0, maximum=180, description="largest heading offset (deg)"),
+        PortSpec("sweep_deg", "float", default="60", minimum=0, maximum=180,
+                 description="largest heading offset (deg)"),
         PortSpec("step_deg", "float", default="20", minimum=5, maximum=90, description="heading step (deg)"),
         PortSpec("dwell", "duration", default="1.5", description="look this long at each heading (s)"),
         PortSpec("confirm", "int", default="3", minimum=1, maximum=30, description="consecutive detections needed"),
@@ -163,7 +164,8 @@ class LocaliseInstrument(FlightLeaf):
             landmark = average_transform(self.placements)
             m.landmarks[self.instrument] = landmark
             m.note("landmark", name=self.instrument, position=landmark[:3, 3].tolist(), spread=spread)
-            self.feedback_message = f"{self.instrument} at {np.round(landmark[:3, 3], 2).tolist()} (spread {spread:.3f} m)"
+            where = np.round(landmark[:3, 3], 2).tolist()
+            self.feedback_message = f"{self.instrument} at {where} (spread {spread:.3f} m)"
             return Status.SUCCESS
         if m.now() - self.t0 > self.timeout:
             self.feedback_message = f"only {len(self.placements)}/{self.n} placements of {self.instrument}"

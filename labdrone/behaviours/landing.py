@@ -93,7 +93,8 @@ class AlignOverPad(FlightLeaf):
         x = m.state().x
         err = math.hypot(x[0] - self.setpoint.x, x[1] - self.setpoint.y)
         tracked = m.fresh_track(PAD, 0.5) is not None
-        ok = tracked and err <= self.tolerance and abs(x[2] - self.setpoint.z) < 0.15 and math.hypot(x[3], x[4]) <= self.max_speed
+        ok = (tracked and err <= self.tolerance and abs(x[2] - self.setpoint.z) < 0.15
+              and math.hypot(x[3], x[4]) <= self.max_speed)
         if ok:
             if math.isnan(self.t_in):
                 self.t_in = now
@@ -103,7 +104,8 @@ class AlignOverPad(FlightLeaf):
         else:
             self.t_in = math.nan
         if now - self.t0 > self.timeout:
-            self.feedback_message = f"not aligned within {self.timeout:.0f} s (error {err:.2f} m, pad {'seen' if tracked else 'unseen'})"
+            seen = "seen" if tracked else "unseen"
+            self.feedback_message = f"not aligned within {self.timeout:.0f} s (error {err:.2f} m, pad {seen})"
             return Status.FAILURE
         self.feedback_message = f"aligning: {err:.3f} m off the pad centre"
         return Status.RUNNING

@@ -103,7 +103,8 @@ class LocalisationAlive(MissionLeaf):
 
     NODE_ID = "LocalisationAlive"
     KIND = "Condition"
-    PORTS = (PortSpec("max_lost", "duration", default="3", description="longest accepted time without any pose source (s)"),)
+    PORTS = (PortSpec("max_lost", "duration", default="3",
+                      description="longest accepted time without any pose source (s)"),)
     DESCRIPTION = "FAILURE when no pose source has corrected the EKF for max_lost s (after the first fix)"
 
     def update(self) -> Status:

@@ -435,7 +435,9 @@ class MissionContext:
 
     def _progress(self, t: float, *, force: bool = False) -> None:
         out = self.options.progress
-        if out is None or self.stage == "IDLE" or (not force and t - self._last_progress < self.options.progress_period_s):
+        if out is None or self.stage == "IDLE":
+            return
+        if not force and t - self._last_progress < self.options.progress_period_s:
             return
         self._last_progress = t
         latest = self.navdata.latest

@@ -162,7 +162,8 @@ def format_summary(s: MissionSummary) -> str:
     lines.append(f"  tracking losses {s.tracking_losses}, source hand-overs {s.source_switches}, "
                  f"battery at the end {100 * s.battery_end:.0f} %")
     if s.landed is not None:
-        lines.append(f"  {'landed' if s.landed else 'NOT landed'}, {100 * s.landing_error_m:.1f} cm from the pad centre")
+        landed = "landed" if s.landed else "NOT landed"
+        lines.append(f"  {landed}, {100 * s.landing_error_m:.1f} cm from the pad centre")
     return "\n".join(lines)
 
 

@@ -43,7 +43,8 @@ class MissionSetup:
     quiet: bool = True
 
 
-def attach_mission(services: Services, *, lab: Any, simulated: bool, setup: MissionSetup) -> tuple[Services, MissionContext]:
+def attach_mission(services: Services, *, lab: Any, simulated: bool,
+                   setup: MissionSetup) -> tuple[Services, MissionContext]:
     """``services`` with the mission's services filled in, and the `MissionContext`."""
     instrument = setup.instrument or lab.instruments[0].name
     inspect_s = lab.mission.inspect_s if setup.inspect_s is None else float(setup.inspect_s)

@@ -7,7 +7,6 @@ from __future__ import annotations
 import math
 import time
 
-import numpy as np
 import pytest
 from pymavlink import mavutil
 
@@ -51,7 +50,8 @@ class GroundStation:
             if not self.heard:
                 return
             if t >= self.next_beat and t < self.quiet_from:
-                self.gcs.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_GCS, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+                mav = mavutil.mavlink
+                self.gcs.mav.heartbeat_send(mav.MAV_TYPE_GCS, mav.MAV_AUTOPILOT_INVALID, 0, 0, 0)
                 self.next_beat = t + 1.0
                 self.last_beat = t
             if t >= self.command_at and not self.sent_command:
@@ -80,7 +80,8 @@ def test_ground_link_lost_returns_home_and_lands(lab_dir):
     """A ground station that stops its heartbeats at 14 s: after the 5 s link timeout the mission
     turns to failsafe ground_link_lost, flies home and lands on the pad."""
     gcs = GroundStation(quiet_from=14.0)
-    run = fly_mission(MAIN_TREE, seed=6, setup=MissionSetup(inspect_s=8.0, mavlink_url=gcs.url), before_tick=gcs.factory)
+    run = fly_mission(MAIN_TREE, seed=6, setup=MissionSetup(inspect_s=8.0, mavlink_url=gcs.url),
+                      before_tick=gcs.factory)
     assert run.mission.failsafe == "ground_link_lost"
     t_failsafe = next(t for t, k, d in run.mission.log.events if k == "failsafe")
     # the link timeout (lab failsafe.ground_link_timeout_s = 5 s) after the last heartbeat, plus a tick

@@ -41,10 +41,11 @@ def _view_errors(run, t_from: float, t_to: float):
     out = []
     for i in np.nonzero((truth.t >= t_from) & (truth.t <= t_to))[0][::6]:
         s = truth.states[i]
-        c2o = invert_transform(inst.plane_to_world(float(truth.t[i]))) @ pose_to_transform(s[0:3], s[6], s[7], s[8]) @ c2b
+        c2w = pose_to_transform(s[0:3], s[6], s[7], s[8]) @ c2b
+        c2o = invert_transform(inst.plane_to_world(float(truth.t[i]))) @ c2w
         err = c2o[:3, 3] - desired[:3, 3]
-        out.append((truth.t[i], math.hypot(err[0], err[1]), math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3])),
-                    float(np.linalg.norm(err))))
+        angle = math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3]))
+        out.append((truth.t[i], math.hypot(err[0], err[1]), angle, float(np.linalg.norm(err))))
     return np.array(out)
 
 
