@@ -10,8 +10,11 @@ navdata, re-filtered after every delayed visual pose, that object overhead is a 
 (measured in benchmarks/bench_estimation.py). filterpy's ``predict``/``update`` still work on this
 object (tests check both give the same numbers as `propagate`/`correct`).
 
-Corrections go through `DroneEkf.correct` rather than filterpy's ``update``: the same equations
-(Joseph form), plus what filterpy's update lacks and this filter needs on every measurement:
+Corrections go through `DroneEkf.correct` (Joseph form) or, for every measurement this filter
+makes (a selection of state components), `DroneEkf.correct_selected` / `correct_scalar` (the same
+update in the standard form, symmetrised: equal to the Joseph form for the optimal gain, checked
+against filterpy's update in the tests) rather than filterpy's ``update``; plus what filterpy's
+update lacks and this filter needs on every measurement:
 Mahalanobis gating before the state is touched, wrapped angle residuals, and no ``deepcopy`` of
 the measurement (filterpy deep-copies ``z`` on every update, which costs more than the
 arithmetic at 200 Hz). ``x`` is a 1-D array (10,) here; filterpy's methods accept it.
@@ -28,13 +31,14 @@ from numpy.typing import NDArray
 from scipy.linalg.lapack import dposv, dpotrs
 from scipy.stats import chi2
 
-from .model import (STATE_DIM, YAW, Command4, ProcessNoise, ProcessNoiseBasis, model_constants,
-                    predict_with_jacobian_fast)
+from .model import (_EYE, _F_INDEX, _F_INDEX_NO_COMMAND, STATE_DIM, YAW, Command4, ProcessNoise,
+                    ProcessNoiseBasis, _step, model_constants)
 from .params import PredictionParams
 
 __all__ = ["CorrectionResult", "DroneEkf", "gate_threshold"]
 
 _TWO_PI = 2.0 * math.pi
+_N_F = len(_F_INDEX)
 
 def gate_threshold(dof: int, probability: float) -> float:
     """Squared Mahalanobis distance below which a ``dof``-dimensional innovation is accepted."""
@@ -94,12 +98,18 @@ class DroneEkf(ExtendedKalmanFilter):
         """
         if dt <= 0.0:
             return
-        self.x, F = predict_with_jacobian_fast(self.x, u, dt, self._consts)
+        # model.predict_with_jacobian_fast, inlined (this runs ~300 times per second of flight)
+        x_new, F_values = _step(self.x.tolist(), u, dt, self._consts, True)
+        F = _EYE.copy()
+        F.flat[_F_INDEX if len(F_values) == _N_F else _F_INDEX_NO_COMMAND] = F_values
+        self.x = np.array(x_new)
         self.F = F
         self._step_dt = dt
         self.Q = Q = self._q_basis(dt)
         # P = F P F' + Q  (filterpy's predict, without the prior copies)
-        self.P = F.dot(self.P).dot(F.T) + Q
+        P = F.dot(self.P).dot(F.T)
+        P += Q
+        self.P = P
 
     def predict(self, u=None) -> None:
         """filterpy's ``predict(u)``: one `propagate` step of the last step length (filterpy's own
@@ -145,16 +155,16 @@ class DroneEkf(ExtendedKalmanFilter):
 
         Every observation model of this filter is of this form once expressed in the world frame
         (navdata velocities rotated with the filter yaw, poses as position and Euler angles), and
-        ``H`` being a row selection turns ``P H'`` into column picking: the same Joseph-form
-        equations at about half the cost of the general path.
+        ``H`` being a row selection turns ``P H'`` into column picking: the same update at about
+        half the cost of the general path.
 
         ``S`` is factored once (Cholesky, LAPACK ``dposv``) and the factor solves both
         ``K' = S^-1 H P`` and ``S^-1 y``; a non positive-definite (or non-finite) ``S`` rejects
         the measurement. A single row (the ultrasound height) takes a scalar path without LAPACK.
         """
         if index.shape[0] == 1:
-            return self._correct_scalar(float(z[0]), int(index[0]), float(R[0, 0]),
-                                        bool(angle_rows), gate)
+            return self.correct_scalar(float(z[0]), int(index[0]), float(R[0, 0]),
+                                       angle=bool(angle_rows), gate=gate)
         x, P = self.x, self.P
         y = z - x.take(index)
         for i in angle_rows:
@@ -176,18 +186,23 @@ class DroneEkf(ExtendedKalmanFilter):
         x = x + PHT.dot(w)  # K y
         x[YAW] = math.remainder(x[YAW], _TWO_PI)
         self.x = x
-        # (I-KH)P with H a selection: P - K (HP) = P - K PH'
-        A = P - K.dot(PHT.T)
-        # Joseph form P = (I-KH)P(I-KH)' + KRK' = A - (A H') K' + K R K' = A - (A H' - K R) K'
-        P = A - (A.take(index, 1) - K.dot(R)).dot(Kt)
-        P += P.T
-        P *= 0.5
-        self.P = P
+        # P = (I-KH)P = P - K H P = P - PH' K', symmetrised. For the gain K = P H' S^-1 this is
+        # the Joseph form's matrix ((I-KH)P(I-KH)' + KRK' = A - (A H' - K R) K' with A H' = K R);
+        # the Joseph form's extra terms only guard against a gain that is not that one, and here
+        # K comes from the Cholesky factor of S. Five fewer small-matrix operations on the 200 Hz
+        # path; tests/estimation/test_ekf.py checks it against filterpy's Joseph update (1e-12)
+        # and symmetric positive definite over 5000 steps with a 1 mrad pose every 7th.
+        A = P - PHT.dot(Kt)
+        A += A.T
+        A *= 0.5
+        self.P = A
         self._log_likelihood = self._likelihood = self._mahalanobis = None
         return CorrectionResult(True, d2, dof)
 
-    def _correct_scalar(self, z: float, i: int, r: float, angle: bool, gate: bool) -> CorrectionResult:
-        """`correct_selected` of one state component ``x[i]`` with variance ``r``.
+    def correct_scalar(self, z: float, i: int, r: float, *, angle: bool = False,
+                       gate: bool = True) -> CorrectionResult:
+        """`correct_selected` of one state component: measurement ``z`` of ``x[i]`` with variance
+        ``r`` (``angle``: the residual is wrapped).
 
         With ``s = P_ii + r`` and ``k = P e_i / s`` the Joseph form reduces (in exact arithmetic) to
         ``P - p p' / s`` (``p = P e_i``): ``(I - k e_i') P e_i = p r / s = k r``, so the Joseph

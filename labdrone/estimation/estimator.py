@@ -63,9 +63,7 @@ __all__ = ["Correction", "EstimatorConfig", "Estimator", "check_time"]
 
 _POSE_INDEX = np.array([0, 1, 2, ROLL, PITCH, YAW], dtype=np.intp)
 _POSE_ANGLE_ROWS = (3, 4, 5)
-_Z_INDEX = np.array([Z], dtype=np.intp)
 _POSE_INDEX.setflags(write=False)
-_Z_INDEX.setflags(write=False)
 _NAV, _POSE = 0, 1
 
 
@@ -541,8 +539,7 @@ class Estimator:
                     P = ekf.P.copy()
                     P[VZ, VZ] += m.alt_dv * m.alt_dv
                     ekf.P = P
-                ekf.correct_selected(np.array([m.alt_z]), _Z_INDEX, np.array([[m.alt_std**2]]),
-                                     gate=m.alt_dv == 0.0)
+                ekf.correct_scalar(m.alt_z, Z, m.alt_std * m.alt_std, gate=m.alt_dv == 0.0)
         else:
             z, R, source = payload
             t_pose, last_source, streak_source, streak, candidates = self._aux

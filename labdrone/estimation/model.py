@@ -154,9 +154,10 @@ def _step(x: list[float], u: Command4 | None, dt: float, consts: tuple[float, ..
     cr, sr = math.cos(roll), math.sin(roll)
     cp, sp = math.cos(pitch), math.sin(pitch)
     cy, sy = math.cos(yaw), math.sin(yaw)
+    cysp, sysp = cy * sp, sy * sp
     # Horizontal part of the thrust axis: third column of body_to_world (eq. 3.3-3.4).
-    f_x = cy * sp * cr + sy * sr
-    f_y = sy * sp * cr - cy * sr
+    f_x = cysp * cr + sy * sr
+    f_y = sysp * cr - cy * sr
     a = dt * c1
     g_vx = a * (c2 * f_x - vx)
     g_vy = a * (c2 * f_y - vy)
@@ -169,15 +170,15 @@ def _step(x: list[float], u: Command4 | None, dt: float, consts: tuple[float, ..
              math.remainder(yaw + dt * yaw_rate + h * g_yaw, _TWO_PI), yaw_rate + g_yaw]
     if not jacobian:
         return x_new, None
-    c = dt * c5
     ac2 = a * c2
-    # d f_x / d(roll, pitch, yaw), d f_y / d(roll, pitch, yaw), times a c2
-    dvx = (ac2 * (-cy * sp * sr + sy * cr), ac2 * cy * cp * cr, ac2 * (-sy * sp * cr + cy * sr))
-    dvy = (ac2 * (-sy * sp * sr - cy * cr), ac2 * sy * cp * cr, ac2 * (cy * sp * cr + sy * sr))
-    F_values = [dt - h * a, dt - h * a, dt - h * b, dt - h * c,
-                dvx[0], dvx[1], dvx[2], dvy[0], dvy[1], dvy[2],
-                h * dvx[0], h * dvx[1], h * dvx[2], h * dvy[0], h * dvy[1], h * dvy[2],
-                1.0 - a, 1.0 - a, 1.0 - b, 1.0 - dt * c3, 1.0 - dt * c3, 1.0 - c]
+    # a c2 d f / d(roll, pitch, yaw); d f_x / d yaw = -f_y and d f_y / d yaw = f_x
+    vx_r, vx_p, vx_y = ac2 * (sy * cr - cysp * sr), ac2 * cy * cp * cr, -ac2 * f_y
+    vy_r, vy_p, vy_y = -ac2 * (sysp * sr + cy * cr), ac2 * sy * cp * cr, ac2 * f_x
+    d_pos, d_tilt = dt - h * a, 1.0 - dt * c3
+    F_values = [d_pos, d_pos, dt - h * b, dt - h * dt * c5,
+                vx_r, vx_p, vx_y, vy_r, vy_p, vy_y,
+                h * vx_r, h * vx_p, h * vx_y, h * vy_r, h * vy_p, h * vy_y,
+                1.0 - a, 1.0 - a, 1.0 - b, d_tilt, d_tilt, 1.0 - dt * c5]
     return x_new, F_values
 
 

@@ -120,3 +120,41 @@ def test_covariance_stays_symmetric_positive_definite():
             assert np.linalg.eigvalsh(ekf.P).min() > 0.0
     assert accepted == 5000
     assert np.linalg.eigvalsh(ekf.P).min() > 0.0
+
+
+def test_scalar_path_matches_filterpy_and_stays_symmetric():
+    """A one-row correct_selected (the ultrasound height) takes the scalar path: filterpy's
+    update to rounding, an exactly symmetric P, and the gate on y^2 / (P_ii + r)."""
+    rng = np.random.default_rng(4)
+    for i in (2, 5, YAW):
+        P = _random_spd(rng)
+        x = rng.normal(size=10)
+        H = np.zeros((1, 10))
+        H[0, i] = 1.0
+        z = np.array([x[i] + 0.2])
+        ours = DroneEkf()
+        ours.x, ours.P = x.copy(), P.copy()
+        res = ours.correct_selected(z, np.array([i]), np.array([[0.05]]), gate=False)
+        assert res.accepted and res.mahalanobis2 == pytest.approx(0.04 / (P[i, i] + 0.05), rel=1e-12)
+        ref = ExtendedKalmanFilter(dim_x=10, dim_z=1)
+        ref.x, ref.P, ref.R = x.copy(), P.copy(), np.array([[0.05]])
+        ref.update(z, lambda s: H, lambda s: H @ s)
+        expected = ref.x.copy()
+        expected[YAW] = math.remainder(expected[YAW], 2 * math.pi)
+        np.testing.assert_allclose(ours.x, expected, atol=1e-12)
+        np.testing.assert_allclose(ours.P, ref.P, atol=1e-12)
+        np.testing.assert_array_equal(ours.P, ours.P.T)
+    ekf = DroneEkf(gate_probability=0.999)
+    ekf.P = np.eye(10) * 0.01
+    assert not ekf.correct_scalar(1.0, 2, 0.01).accepted  # 1 / 0.02 = 50 > 10.83
+    np.testing.assert_array_equal(ekf.P, np.eye(10) * 0.01)
+
+
+def test_non_positive_definite_innovation_covariance_is_rejected():
+    """An S that is not positive definite (a negative R) rejects the measurement, state untouched."""
+    ekf = DroneEkf()
+    ekf.P = np.eye(10) * 0.01
+    x0 = ekf.x.copy()
+    res = ekf.correct_selected(np.array([0.1, 0.0]), np.array([0, 1]), np.diag([-1.0, 0.01]), gate=False)
+    assert not res.accepted and math.isinf(res.mahalanobis2)
+    np.testing.assert_array_equal(ekf.x, x0)
