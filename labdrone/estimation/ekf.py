@@ -63,6 +63,11 @@ class CorrectionResult(NamedTuple):
     dof: int
 
 
+# CorrectionResult(...) goes through namedtuple's Python-level __new__; the hot paths build the
+# same tuple directly (half the cost; twice per navdata packet).
+_tuple_new = tuple.__new__
+
+
 class DroneEkf(ExtendedKalmanFilter):
     """10-state EKF: (x, y, z, vx, vy, vz, roll, pitch, yaw, yaw_rate), thesis eq. 3.1, SI and rad.
 
@@ -176,11 +181,11 @@ class DroneEkf(ExtendedKalmanFilter):
         # One Cholesky factorisation of the small SPD S (m <= 7): K' = S^-1 (P H')' and S^-1 y.
         c, Kt, info = dposv(S, PHT.T, 1)  # lower=1 (positional: f2py's keyword parsing costs)
         if info != 0:  # S not positive definite: nothing trustworthy to apply
-            return CorrectionResult(False, math.inf, dof)
+            return _tuple_new(CorrectionResult, (False, math.inf, dof))
         w, _ = dpotrs(c, y, 1)
         d2 = float(y.dot(w))
         if not math.isfinite(d2) or (gate and not d2 <= self._gates[dof - 1]):
-            return CorrectionResult(False, d2, dof)
+            return _tuple_new(CorrectionResult, (False, d2, dof))
         K = Kt.T  # K = P H' S^-1 (10, m)
         self.y, self.S, self.K = y, S, K
         x = x + PHT.dot(w)  # K y
@@ -197,7 +202,7 @@ class DroneEkf(ExtendedKalmanFilter):
         A *= 0.5
         self.P = A
         self._log_likelihood = self._likelihood = self._mahalanobis = None
-        return CorrectionResult(True, d2, dof)
+        return _tuple_new(CorrectionResult, (True, d2, dof))
 
     def correct_scalar(self, z: float, i: int, r: float, *, angle: bool = False,
                        gate: bool = True) -> CorrectionResult:
@@ -217,7 +222,7 @@ class DroneEkf(ExtendedKalmanFilter):
         s = float(p[i]) + r
         d2 = y * y / s if s > 0.0 else math.inf
         if not math.isfinite(d2) or (gate and not d2 <= self._gates[0]):
-            return CorrectionResult(False, d2, 1)
+            return _tuple_new(CorrectionResult, (False, d2, 1))
         k = p / s
         self.y, self.S, self.K = np.array([y]), np.array([[s]]), k[:, None]
         x = x + k * y
@@ -225,4 +230,4 @@ class DroneEkf(ExtendedKalmanFilter):
         self.x = x
         self.P = P - np.multiply.outer(p, p) * (1.0 / s)
         self._log_likelihood = self._likelihood = self._mahalanobis = None
-        return CorrectionResult(True, d2, 1)
+        return _tuple_new(CorrectionResult, (True, d2, 1))

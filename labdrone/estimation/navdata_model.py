@@ -390,4 +390,6 @@ class NavdataObserver:
         if yaw_row:
             R = R.copy()
             R[4, 4] = yaw_row_var
-        return NavMeasurement(np.array(values), index, R, angle_rows, alt_z, self.noise.altitude, alt_dv)
+        # tuple.__new__: NavMeasurement(...) without namedtuple's Python-level __new__ (200 Hz)
+        return tuple.__new__(NavMeasurement, (np.array(values), index, R, angle_rows, alt_z,
+                                              self.noise.altitude, alt_dv))
