@@ -28,7 +28,7 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.autopilot import Autopilot, AutopilotGains, Setpoint
+from labdrone.autopilot import Autopilot, AutopilotGains, AxisGains, Setpoint
 from labdrone.drone.types import CameraId, Command, ControlState
 from labdrone.estimation import Estimator, StateEstimate
 from labdrone.estimation.frames import matrix_to_euler, pose_to_transform
@@ -48,15 +48,18 @@ STAGES: tuple[str, ...] = tuple(_STAGE_IDS)
 def precision_gains(travel: AutopilotGains) -> AutopilotGains:
     """The horizontal loops stiffened for holding a view of a landmark (the inspection, the pad).
 
-    The travel gains (kp 0.35, kd 0.35: PM 54 deg at 100 ms, 45 deg at 200 ms) leave the drone
-    wandering 5-9 cm in the simulator's gusts (0.05 m/s, tau 2 s: the loop's crossover is near
-    the gust band), over the 5 cm of a centred inspection. kp 0.6, ki 0.04, kd 0.55 (integral
-    zone and limits kept): ``loop_analysis.analyse_axis`` gives PM 44 deg, GM 11.4 dB at the 100 ms
-    command delay (31 deg, 6.3 dB at 200 ms) and 6 % overshoot; only used for holds of a few
-    centimetres around a target, where the localisation is the homography's.
+    The travel gains (kp 0.35, ki 0.03, kd 0.35: PM 54 deg at 100 ms, 45 deg at 200 ms) leave the
+    drone wandering 5-9 cm in the simulator's gusts (0.05 m/s, tau 2 s) and a 2-3 cm standing
+    offset (attitude trim) that their integral takes tens of seconds to remove, over the 5 cm of a
+    centred inspection. kp 0.6, ki 0.15, kd 0.55 (integral zone 0.2 m and limits kept):
+    ``loop_analysis.analyse_axis`` gives PM 44 deg, GM 11.4 dB at the 100 ms command delay
+    (31 deg, 6.3 dB at 200 ms), 21 % overshoot on a step inside the integral zone; used only for
+    holds of a few centimetres around a target localised by the homography.
     """
-    horizontal = dataclasses.replace(travel.x, kp=0.6, ki=0.04, kd=0.55)
-    return dataclasses.replace(travel, x=horizontal, y=dataclasses.replace(travel.y, kp=0.6, ki=0.04, kd=0.55))
+    def stiff(axis: AxisGains) -> AxisGains:
+        return dataclasses.replace(axis, kp=0.6, ki=0.15, kd=0.55)
+
+    return dataclasses.replace(travel, x=stiff(travel.x), y=stiff(travel.y))
 
 
 @dataclass(frozen=True)
