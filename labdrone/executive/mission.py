@@ -156,6 +156,7 @@ class MissionContext:
         self.navdata = navdata
         self.options = options
         lab.instrument(options.instrument)  # fails early, naming the known ones
+        self.instrument = options.instrument  # the one asked for (a ground command may change it)
         self.camera_to_body = {CameraId.FRONT: lab.front_camera.camera_to_body,
                                CameraId.BOTTOM: lab.bottom_camera.camera_to_body}
         self.estimator = estimator if estimator is not None else Estimator(
@@ -371,7 +372,9 @@ class MissionContext:
         self.blackboard.set(f"ground_{command.kind.value}", command.t)
         n = command.params.get("instrument")
         if n is not None and 0 <= int(n) < len(self.lab.instruments):
-            self.blackboard.set("instrument", self.lab.instruments[int(n)].name)
+            # read by the instrument leaves when they start: effective until the search begins
+            self.instrument = self.lab.instruments[int(n)].name
+            self.blackboard.set("instrument", self.instrument)
 
     def after_tick(self, t: float) -> None:
         """1. the control command (autopilot towards its target, or hover when there is no target
@@ -434,7 +437,7 @@ class MissionContext:
             health=Health(navdata=self.navdata.age(t) < 0.5, vision=est.source != "none", tracker=found,
                           tracker_enabled=self.request is not None),
             home_world=tuple(float(v) for v in self.landmarks[PAD][:3, 3]),
-            instrument=self.instrument_index(self.options.instrument), failsafe=self.failsafe, named_values=named)
+            instrument=self.instrument_index(self.instrument), failsafe=self.failsafe, named_values=named)
 
     def _progress(self, t: float, *, force: bool = False) -> None:
         out = self.options.progress
