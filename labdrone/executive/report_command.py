@@ -134,14 +134,14 @@ def make_report(record: str | Path, out: str | Path | None = None) -> list[Path]
                    label=f"estimate ({name})")
     for name, T in meta["landmarks"].items():
         T = np.asarray(T)
-        ax.plot(T[0][3], T[1][3], marker="s" if name == "pad" else "^", ms=9, ls="", label=f"landmark {name}")
+        ax.plot(T[0][3], T[1][3], marker="s" if name == "pad" else "^", ms=8, ls="", label=f"landmark {name}")
         normal = -T[0][2], -T[1][2]  # the panel's outward normal (frame z points into the plane)
         if name != "pad":
             ax.arrow(T[0][3], T[1][3], 0.5 * normal[0], 0.5 * normal[1], width=0.01, color="#444444")
     ax.set_xlabel("x (m, world)")
     ax.set_ylabel("y (m, world)")
-    ax.set_aspect("equal")
-    ax.legend(fontsize=7, markerscale=3)
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.legend(fontsize=7, loc="best")
     ax.set_title("XY path seen from above")
     fig.tight_layout()
     written.append(out / "path.png")
