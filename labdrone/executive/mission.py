@@ -49,15 +49,15 @@ def precision_gains(travel: AutopilotGains) -> AutopilotGains:
     """The horizontal loops stiffened for holding a view of a landmark (the inspection, the pad).
 
     The travel gains (kp 0.35, ki 0.03, kd 0.35: PM 54 deg at 100 ms, 45 deg at 200 ms) leave the
-    drone wandering 5-9 cm in the simulator's gusts (0.05 m/s, tau 2 s) and a 2-3 cm standing
-    offset (attitude trim) that their integral takes tens of seconds to remove, over the 5 cm of a
-    centred inspection. kp 0.6, ki 0.15, kd 0.55 (integral zone 0.2 m and limits kept):
+    drone wandering 5-9 cm in the simulator's gusts (0.05 m/s, tau 2 s), over the 5 cm of a
+    centred inspection. kp 0.6, ki 0.04, kd 0.55 (integral zone 0.2 m and limits kept):
     ``loop_analysis.analyse_axis`` gives PM 44 deg, GM 11.4 dB at the 100 ms command delay
-    (31 deg, 6.3 dB at 200 ms), 21 % overshoot on a step inside the integral zone; used only for
-    holds of a few centimetres around a target localised by the homography.
+    (31 deg, 6.3 dB at 200 ms), 6 % overshoot; used only for holds of a few centimetres around a
+    target localised by the homography. (ki 0.15 removed a standing 2 cm offset on single seeds
+    but wound up and oscillated over a 20-seed campaign: 5/20 approaches never settled.)
     """
     def stiff(axis: AxisGains) -> AxisGains:
-        return dataclasses.replace(axis, kp=0.6, ki=0.15, kd=0.55)
+        return dataclasses.replace(axis, kp=0.6, ki=0.04, kd=0.55)
 
     return dataclasses.replace(travel, x=stiff(travel.x), y=stiff(travel.y))
 
