@@ -314,7 +314,7 @@ class Estimator:
         t = sample.t_capture
         if t > self._t_newest_nav:
             self._t_newest_nav = t
-            self.map_scale.add_altitude(t, sample.altitude)
+            self.map_scale.add_altitude(t, sample.altitude, roll=sample.roll, pitch=sample.pitch)
         self._insert([t, _NAV, sample, None, None])
 
     def add_visual_pose(self, pose: VisualPose) -> None:

@@ -17,8 +17,14 @@ drop it; displacements under 0.1 m are dropped; outliers are samples whose own r
 - only the vertical displacement is used (the thesis' eq. 3.8); tum adds horizontal displacements
   from integrated navdata velocities, which drift;
 - the interval end points average both streams over the same window (thesis: the ultrasound is
-  averaged over a small window); averaging only one stream would lag it behind the other while
-  the drone moves;
+  averaged over a small window), and at the same instants: the visual mean is taken over the
+  frames in the window, the ultrasound over a quadratic fitted to its readings and evaluated at
+  those frames' times (`MapScaleEstimator._averages`). Averaging only one stream, or the two
+  over their own sample times, dates the two end values differently while the drone moves
+  (8-40 ms here: a -2.6 % scale bias on the simulator's up/down manoeuvre for one seed);
+- the ultrasound is a range along the body's -z axis; with the navdata roll and pitch it is
+  projected to the world vertical (height over a level surface) before use, so a tilt that
+  differs between the two ends of an interval (1/cos 10 deg = +1.5 %) does not enter ``dz_m``;
 - `accuracy` is the jackknife relative standard error of ``lam`` (from the samples' own scatter,
   so it reflects the real noise rather than the assumed sigmas); ``good`` tests it.
 """
@@ -86,8 +92,9 @@ class ScaleSample:
 class MapScaleEstimator:
     """Estimates the map scale ``lam`` (map units per metre) from an up-and-down manoeuvre.
 
-    Feed it every ultrasound reading (`add_altitude`) and every visual height (`add_visual`:
-    the camera height along the world vertical, in map units, with the tracking flag).
+    Feed it every ultrasound reading (`add_altitude`: the range along the body -z axis, with the
+    attitude it was measured at) and every visual height (`add_visual`: the camera height along
+    the world vertical, in map units, with the tracking flag), each with its capture time.
 
     Parameters (keyword-only)
     ----------
@@ -166,8 +173,15 @@ class MapScaleEstimator:
             self._spoiled = reason
             self.rejected[reason] += 1
 
-    def add_altitude(self, t: float, altitude: float) -> None:
-        """One ultrasound reading ``altitude`` (m) captured at ``t`` (s)."""
+    def add_altitude(self, t: float, altitude: float, *, roll: float = 0.0, pitch: float = 0.0) -> None:
+        """One ultrasound reading captured at ``t`` (s).
+
+        ``altitude`` (m) is the range along the body's -z axis (`NavdataSample.altitude`),
+        ``roll``, ``pitch`` (rad) the attitude of the same packet: the reading used is the height
+        over a level surface, ``altitude cos(roll) cos(pitch)`` (the world-z component of the
+        body -z ray, row 3 of `frames.euler_to_matrix`).
+        """
+        altitude = altitude * math.cos(roll) * math.cos(pitch)
         if not math.isnan(self._t_alt) and t - self._t_alt > self.max_gap_s:
             self._spoil("gap", t)
         if not math.isnan(self._alt_prev) and abs(altitude - self._alt_prev) > self.altitude_jump:
@@ -216,12 +230,54 @@ class MapScaleEstimator:
             buf.popleft()
 
     def _averages(self, t: float) -> tuple[float, float] | None:
+        """End-point values (visual map units, ultrasound m) at the instants of the visual frames.
+
+        The visual value is the mean of the tracked frames in ``[t - window_s, t]``; the ultrasound
+        value is the mean, over those very frame times, of a least-squares quadratic in time
+        fitted to the readings of the same window. Plain means of the two streams describe
+        different instants: frames fall where the camera clock puts them (30 Hz: the newest at
+        ``t``, the oldest up to 1/30 s inside the window; a dropped frame shifts them), readings
+        cover the window evenly (200 Hz), so the two mean times differ by 8-40 ms, and at a
+        0.6 m/s climb that alone is 0.5-2.5 cm, 2-8 % of a 0.3 m sample. The fit keeps the
+        ultrasound's averaging (every reading counts) and follows an acceleration inside the
+        window. None when a stream has too few values, or the readings do not reach the frames'
+        first and last times to within ``max_gap_s`` (navdata later than video: a later frame
+        completes the end point).
+        """
         t_from = t - self.window_s
-        vis = [h for (tv, h) in self._vis if tv >= t_from]
-        alt = [a for (ta, a) in self._alt if t_from <= ta <= t]
-        if len(vis) < 2 or len(alt) < 2:
+        vis = [(tv, h) for (tv, h) in self._vis if tv >= t_from]
+        alt = [(ta, a) for (ta, a) in self._alt if t_from <= ta <= t]
+        n_v, n = len(vis), len(alt)
+        if n_v < 2 or n < 3:
             return None
-        return sum(vis) / len(vis), sum(alt) / len(alt)
+        if alt[0][0] > vis[0][0] + self.max_gap_s or alt[-1][0] < vis[-1][0] - self.max_gap_s:
+            return None
+        t_c = sum(v[0] for v in vis) / n_v
+        inv_w = 1.0 / self.window_s  # time in windows, centred on the frames: well conditioned
+        m2 = sum(((v[0] - t_c) * inv_w) ** 2 for v in vis) / n_v
+        # Normal equations of y = c0 + c1 x + c2 x^2 (x = (t - t_c) / window, y = reading - first),
+        # solved by Cramer's rule; the fit's mean over the frames is c0 + c2 mean(x_v^2), since
+        # mean(x_v) = 0. Plain Python: this runs for every frame, on ~50 readings.
+        y0 = alt[0][1]
+        s1 = s2 = s3 = s4 = b0 = b1 = b2 = 0.0
+        for ta, a in alt:
+            x = (ta - t_c) * inv_w
+            x2 = x * x
+            y = a - y0
+            s1 += x
+            s2 += x2
+            s3 += x2 * x
+            s4 += x2 * x2
+            b0 += y
+            b1 += x * y
+            b2 += x2 * y
+        m00 = s2 * s4 - s3 * s3
+        det = n * m00 - s1 * (s1 * s4 - s3 * s2) + s2 * (s1 * s3 - s2 * s2)
+        if not det > 0.0:  # readings at fewer than 3 distinct times
+            return None
+        c0 = (b0 * m00 - s1 * (b1 * s4 - s3 * b2) + s2 * (b1 * s3 - s2 * b2)) / det
+        c2 = (b0 * (s1 * s3 - s2 * s2) + b1 * (s1 * s2 - n * s3) + b2 * (n * s2 - s1 * s1)) / det
+        return sum(v[1] for v in vis) / n_v, y0 + c0 + c2 * m2
 
     def _update(self) -> None:
         ratios = np.array([s.ratio for s in self.samples])

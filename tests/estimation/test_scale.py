@@ -111,3 +111,83 @@ def test_accuracy_is_the_jackknife_of_the_closed_form():
     jack = math.sqrt((n - 1) / n * np.sum((loo - loo.mean()) ** 2))
     assert est.kept == n
     assert est.accuracy == pytest.approx(jack / est.scale, rel=1e-9)
+
+
+def _height(t):
+    """Up/down at up to 0.47 m/s with accelerations up to 0.56 m/s^2 (m)."""
+    return 1.2 + 0.4 * np.sin(2 * math.pi * t / 5.3)
+
+
+def _plain_mean_ratio(t_nav, alt, t_vis, h_vis, sample, window):
+    """A sample's ratio with each stream averaged over its own times in the window (the bias)."""
+    ends = []
+    for t in (sample.t_start, sample.t_end):
+        v = (t_vis >= t - window) & (t_vis <= t)
+        a = (t_nav >= t - window) & (t_nav <= t)
+        ends.append((h_vis[v].mean(), alt[a].mean()))
+    return (ends[1][0] - ends[0][0]) / (ends[1][1] - ends[0][1])
+
+
+def test_end_points_pair_the_streams_at_the_same_instants():
+    """Noise-free 200 Hz ultrasound and 30 Hz frames on their own clock (offset phase, dropped
+    frames): every sample's ratio is lam within 0.05 %, while averaging each stream over its own
+    times in the same windows puts some sample off by more than 1 % (the bias this removes)."""
+    lam, est = 0.43, MapScaleEstimator()
+    t_nav = np.arange(0.0, 30.0, 1.0 / 200.0)
+    t_vis = 0.0123 + np.arange(0, 30 * 30 - 1) / 30.0
+    t_vis = t_vis[np.arange(t_vis.size) % 11 != 5]  # the video link drops a frame now and then
+    alt, h_vis = _height(t_nav), lam * _height(t_vis)
+    i = 0
+    for tv, hv in zip(t_vis, h_vis):
+        while i < t_nav.size and t_nav[i] <= tv + 0.06:  # navdata arrives before the video
+            est.add_altitude(t_nav[i], alt[i])
+            i += 1
+        est.add_visual(tv, hv, True)
+    assert len(est.samples) >= 10
+    ratios = np.array([s.ratio for s in est.samples])
+    np.testing.assert_allclose(ratios, lam, rtol=5e-4)  # quadratic fit of a sine over 0.25 s
+    plain = np.array([_plain_mean_ratio(t_nav, alt, t_vis, h_vis, s, est.window_s) for s in est.samples])
+    assert np.max(np.abs(plain / lam - 1.0)) > 0.01
+    assert est.scale == pytest.approx(lam, rel=5e-4)
+
+
+def test_ultrasound_range_is_projected_to_the_vertical():
+    """A range along the tilted body -z axis (pitch and roll up to 10 deg, not in step with the
+    height) with its attitude gives every sample's ratio within 0.05 %; the same ranges taken
+    as heights put some sample off by more than 0.5 %."""
+    lam = 1.7
+    t_nav = np.arange(0.0, 30.0, 1.0 / 200.0)
+    t_vis = np.arange(0.0, 30.0, 1.0 / 30.0)
+    pitch = math.radians(10.0) * np.sin(2 * math.pi * t_nav / 3.1)
+    roll = math.radians(6.0) * np.cos(2 * math.pi * t_nav / 5.3)
+    slant = _height(t_nav) / (np.cos(roll) * np.cos(pitch))
+    results = []
+    for with_attitude in (True, False):
+        est = MapScaleEstimator()
+        i = 0
+        for tv in t_vis:
+            while i < t_nav.size and t_nav[i] <= tv + 0.06:
+                if with_attitude:
+                    est.add_altitude(t_nav[i], slant[i], roll=roll[i], pitch=pitch[i])
+                else:
+                    est.add_altitude(t_nav[i], slant[i])
+                i += 1
+            est.add_visual(tv, lam * _height(tv), True)
+        assert len(est.samples) >= 10
+        results.append(np.array([s.ratio for s in est.samples]) / lam - 1.0)
+    assert np.max(np.abs(results[0])) < 5e-4
+    assert np.max(np.abs(results[1])) > 5e-3
+
+
+def test_an_end_point_waits_for_ultrasound_covering_its_frames():
+    """Frames newer than the newest ultrasound reading form no end point (no lagged value); once
+    the readings cover them, the next frame does."""
+    est = MapScaleEstimator()
+    for k in range(100):  # readings up to 0.495 s
+        est.add_altitude(k / 200.0, 1.0)
+    for k in range(10, 20):  # frames 0.33 .. 0.63 s: the last ones are past the readings
+        est.add_visual(k / 30.0, 0.5, True)
+    assert est._averages(19 / 30.0) is None
+    for k in range(100, 140):
+        est.add_altitude(k / 200.0, 1.0)
+    assert est._averages(19 / 30.0) == pytest.approx((0.5, 1.0), rel=1e-12)
