@@ -21,7 +21,8 @@ drop it; displacements under 0.1 m are dropped; outliers are samples whose own r
   frames in the window, the ultrasound over a quadratic fitted to its readings and evaluated at
   those frames' times (`MapScaleEstimator._averages`). Averaging only one stream, or the two
   over their own sample times, dates the two end values differently while the drone moves
-  (8-40 ms here: a -2.6 % scale bias on the simulator's up/down manoeuvre for one seed);
+  (8-40 ms here; on the simulator's up/down manoeuvre, seeds 1-20: a mean -0.66 % scale bias,
+  -2.55 % for seed 3; paired, the mean is +0.01 % and the RMS 0.69 %, the SLAM drift's share);
 - the ultrasound is a range along the body's -z axis; with the navdata roll and pitch it is
   projected to the world vertical (height over a level surface) before use, so a tilt that
   differs between the two ends of an interval (1/cos 10 deg = +1.5 %) does not enter ``dz_m``;

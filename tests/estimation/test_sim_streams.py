@@ -49,9 +49,10 @@ def test_simulated_flight_scale_and_pose(seed):
     reported accuracy under 2%, the world source takes over, and the estimate stays within 15 cm
     (xy: navdata drift before the map is usable, then SLAM noise) and 5 cm (z) of the truth."""
     lab, est, errors = _fly_up_down(seed)
-    # 2%: the bound of issue 4. What remains after the end points are paired at the same
+    # 2%: the bound of issue 4. What remains once the end points pair both streams at the same
     # instants is the SLAM sensor's drift (a random walk, 1 cm per sqrt(m) travelled): seeds
-    # 1-20 give errors of RMS 0.7% (reported accuracies 0.5-0.9%), the largest -1.84% (seed 3).
+    # 1-20 give a mean error of +0.01%, RMS 0.69% (reported accuracies 0.50-0.94%), the largest
+    # -1.84% (seed 3, 3.1 of its reported 0.59%); unpaired they gave a mean -0.66%, seed 3 -2.55%.
     assert est.map_scale.scale == pytest.approx(lab.sim.slam.scale, rel=0.02)
     assert est.map_scale.good and est.map_scale.accuracy < 0.02
     assert est.active_source == "world" and est.accepted["world"] > 200
