@@ -1,6 +1,6 @@
 """The whole inspection mission in the simulator, flown once and checked from several sides.
 
-One flight (module fixture) of ``trees/inspect_instrument.xml`` with the default lab, seed 3 and
+One flight (module fixture) of ``trees/inspect_instrument.xml`` with the default lab, seed 7 and
 an 8 s inspection, recorded; the assertions below read its summary (ground truth), its mission
 log and its flight record. Acceptance bounds are issue 7's: landed within 10 cm of the pad
 centre, the instrument centred (5 cm, 5 deg) at least 90 % of the inspection.
@@ -28,7 +28,7 @@ STAGE_ORDER = ["INITIALISE", "DETECT", "INSPECT", "GO_HOME", "FIND_PAD", "LAND"]
 def flight(tmp_path_factory):
     record = tmp_path_factory.mktemp("record")
     t0 = time.perf_counter()
-    run = fly_mission(MAIN_TREE, seed=3, setup=MissionSetup(inspect_s=8.0), record=str(record))
+    run = fly_mission(MAIN_TREE, seed=7, setup=MissionSetup(inspect_s=8.0), record=str(record))
     return run, time.perf_counter() - t0, record
 
 
