@@ -11,7 +11,7 @@ import time
 from collections.abc import Callable
 from typing import Protocol, runtime_checkable
 
-__all__ = ["Clock", "SimClock", "WallClock"]
+__all__ = ["Clock", "SimClock", "PacedSimClock", "WallClock"]
 
 
 @runtime_checkable
@@ -61,6 +61,45 @@ class SimClock:
             raise ValueError(f"SimClock.sleep_until: time must be finite; got {t!r}")
         if t > self._t:
             self.advance_to(t)
+
+
+class PacedSimClock(SimClock):
+    """Simulated time that never runs ahead of the wall clock (times ``rate``).
+
+    For a simulated flight that real programs watch: a ground station's heartbeats, its link
+    timeout and the stream rates it expects are in real seconds, so a simulation running 5x faster
+    than real time would see 1 Hz heartbeats 5 simulated seconds apart and trip the ground-link
+    failsafe. The simulation still steps deterministically on simulated time; only the waits
+    between ticks take wall time.
+
+    Parameters
+    ----------
+    start : float
+        Initial simulated time (s).
+    rate : float
+        Simulated seconds per wall second (1.0 = real time).
+    source, sleep : callable
+        Monotonic seconds and a blocking sleep (tests hand in fakes).
+    """
+
+    def __init__(self, start: float = 0.0, *, rate: float = 1.0,
+                 source: Callable[[], float] = time.monotonic,
+                 sleep: Callable[[float], None] = time.sleep) -> None:
+        if not (math.isfinite(rate) and rate > 0.0):
+            raise ValueError(f"PacedSimClock.rate: expected a positive number of simulated s per wall s; got {rate!r}")
+        super().__init__(start)
+        self.rate = float(rate)
+        self._source = source
+        self._sleep = sleep
+        self._sim0 = float(start)
+        self._wall0 = source()
+
+    def sleep_until(self, t: float) -> None:
+        """Jump to ``t``, then sleep until the wall clock has caught up with it."""
+        super().sleep_until(t)
+        delay = (self.now() - self._sim0) / self.rate - (self._source() - self._wall0)
+        if delay > 0.0:
+            self._sleep(delay)
 
 
 class WallClock:

@@ -71,6 +71,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--inspect-s", type=_positive, metavar="S", help="inspection time (default: the lab's inspect_s)")
     parser.add_argument("--mavlink", metavar="URL", help="MAVLink telemetry endpoint, e.g. udpout:127.0.0.1:14550")
     parser.add_argument("--quiet", action="store_true", help="print only the final lines")
+    pace = parser.add_mutually_exclusive_group()
+    pace.add_argument("--realtime", dest="realtime", action="store_true", default=None,
+                      help="pace the simulator to the wall clock (the default with --mavlink: a ground "
+                           "station's heartbeats, link timeout and stream rates are in real seconds)")
+    pace.add_argument("--fast", dest="realtime", action="store_false",
+                      help="simulate as fast as possible (the default without --mavlink)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -81,7 +87,8 @@ def run(args: argparse.Namespace) -> int:
     try:
         if args.record:
             os.makedirs(args.record, exist_ok=True)
-        session = open_session(args.drone, seed=args.seed, lab_path=args.lab, mission=setup)
+        realtime = args.mavlink is not None if args.realtime is None else args.realtime
+        session = open_session(args.drone, seed=args.seed, lab_path=args.lab, mission=setup, realtime=realtime)
     except (DroneUnavailable, OSError) as exc:
         print(f"labdrone run: {exc}", file=sys.stderr)
         return 2

@@ -19,7 +19,7 @@ from typing import Any
 
 from labdrone.behaviours.navdata import NavdataCache
 
-from .clock import SimClock, WallClock
+from .clock import PacedSimClock, SimClock, WallClock
 from .registry import Services
 from .runner import Hook
 
@@ -86,7 +86,8 @@ class Session:
             self.services.drone.close()
 
 
-def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None, mission: Any = None) -> Session:
+def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None, mission: Any = None,
+                 realtime: bool = False) -> Session:
     """Clock, drone, navdata cache and lab description for ``--drone drone_name``.
 
     With a lab description the mission services are attached too (``labdrone.executive.
@@ -94,7 +95,8 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
     `MissionSetup`, default: the lab's) and their per-tick hooks.
 
     The lab description (``lab_path``, default the shipped ``trees/lab.toml``) is read when the
-    drone needs it or when a path is given.
+    drone needs it or when a path is given. ``realtime`` paces a simulated drone to the wall clock
+    (`PacedSimClock`), for runs a ground station watches; the real drone always runs on wall time.
 
     Raises
     ------
@@ -112,7 +114,10 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
             lab = load_lab(lab_path if lab_path is not None else default_lab_path())
         except LabConfigError as exc:
             raise DroneUnavailable(f"lab description: {exc}") from None
-    clock = SimClock() if choice.simulated else WallClock()
+    if not choice.simulated:
+        clock: SimClock | WallClock = WallClock()
+    else:
+        clock = PacedSimClock() if realtime else SimClock()
     drone = choice.factory(clock=clock, seed=seed, lab=lab)
     services = Services(drone=drone, clock=clock, navdata=NavdataCache(), lab=lab)
     if lab is None:
