@@ -32,7 +32,7 @@ from .navdata import NavdataModel, NavdataReading
 from .render import Renderer
 from .slam_sensor import SimSlamSensor, SlamMap
 from .truth import FrameRecord, GroundTruth, NavdataRecord, TruthEvent, TruthSample
-from .world import Plane, Scene
+from .world import EdgeSupport, Plane, Scene
 
 __all__ = [
     "SimDrone",
@@ -41,6 +41,7 @@ __all__ = [
     "Renderer",
     "Scene",
     "Plane",
+    "EdgeSupport",
     "SimConfig",
     "parse_sim_config",
     "Plant",

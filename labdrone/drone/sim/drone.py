@@ -116,7 +116,8 @@ class SimDrone:
         home = lab.home
         start = np.array([home.position_m[0], home.position_m[1], 0.0])
         self.plant = Plant(sim.dynamics, ground_height=self.scene.ground_height, obstacle=self.scene.inside_obstacle,
-                           position=start, yaw=math.radians(home.yaw_deg), t=t0)
+                           edge_support=self.scene.edge_support, position=start, yaw=math.radians(home.yaw_deg),
+                           t=t0)
         self.firmware = Firmware(sim.dynamics, lab.firmware, sim.battery, sim.command)
         self.navdata_model = NavdataModel(sim.navdata, rng_nav, ground_contrast=self.scene.ground_contrast,
                                           ground_height=self.scene.ground_height,

@@ -15,7 +15,13 @@ different, richer model, so that the estimator is tested against something it do
   acceleration is ``T`` times the thrust axis' horizontal part, not tum's ``c2 * f``;
 - aerodynamic drag is linear plus quadratic in the airspeed (ground velocity minus wind);
 - kicks change the velocity or yaw rate instantly, or displace/turn the body (a hand push);
-  walls, ceiling and benches are collisions.
+  walls, ceiling and bench sides are collisions: the horizontal motion stops at them, the
+  vertical goes on (a guard scraping down a side, a cut-motor body falling past it);
+- a rotor guard's rim that comes down on a bench top's edge while the centre is beside the bench
+  rests on it, but the centre of mass is outside that support: the body tips off, sliding away
+  from the bench with ``g h / (r + d)`` (the slope of a hull of radius ``r`` lying on the edge at
+  height ``h`` above the surface below, ``d`` from its centre; friction neglected), then lands on
+  the surface below. A centre over the top lands on the top.
 
 State is SI in the world frame (z up); angles in rad (``labdrone.estimation.frames``).
 """
@@ -120,10 +126,12 @@ def interpolate_state(before: PlantState, after: PlantState, t: float) -> PlantS
 @dataclass(frozen=True)
 class StepResult:
     """What happened during a step: ``collision`` names what was hit (None if nothing),
-    ``touchdown_speed`` is the vertical speed (m/s, > 0) if the body reached the ground."""
+    ``touchdown_speed`` is the vertical speed (m/s, > 0) if the body reached the ground;
+    ``edge`` names the bench whose top edge the rim rests on (not a collision: it tips off)."""
 
     collision: str | None = None
     touchdown_speed: float | None = None
+    edge: str | None = None
 
 
 class Plant:
@@ -137,14 +145,18 @@ class Plant:
         ``(x, y) -> height (m)`` of the surface below a point (floor 0, bench tops).
     obstacle : callable
         ``(p_world (3,), radius) -> name or None``: what a sphere at ``p_world`` touches.
+    edge_support : callable or None
+        ``(x, y, radius) -> EdgeSupport or None`` (`labdrone.drone.sim.world.Scene.edge_support`):
+        a raised top's edge under the rim while the centre is beside it. None: no raised tops.
     position, yaw : initial pose on the ground (m, rad).
     """
 
     def __init__(self, config: DynamicsConfig, *, ground_height, obstacle, position: NDArray[np.float64],
-                 yaw: float = 0.0, t: float = 0.0) -> None:
+                 yaw: float = 0.0, t: float = 0.0, edge_support=None) -> None:
         self.config = config
         self._ground_height = ground_height
         self._obstacle = obstacle
+        self._edge_support = edge_support
         p = np.asarray(position, dtype=float).copy()
         p[2] = max(p[2], ground_height(p[0], p[1]))
         self.state = PlantState(t=t, position=p, velocity=np.zeros(3), roll=0.0, pitch=0.0, yaw=yaw,
@@ -230,12 +242,29 @@ class Plant:
 
         v_new = v + acc * dt
         p_new = p + 0.5 * (v + v_new) * dt
-        collision = self._obstacle(p_new, cfg.drone_radius_m)
+        r = cfg.drone_radius_m
+        edge = None
+        support = self._edge_support(p_new[0], p_new[1], r) if self._edge_support is not None else None
+        if support is not None and p_new[2] < support.height_m <= p[2] + 0.01:
+            # the rim came down on (or rests on) the top's edge: held up there, tipping off it
+            edge = support.bench
+            p_new[2] = support.height_m
+            v_new[2] = max(v_new[2], 0.0)
+            slope = (support.height_m - ground) / (r + support.centre_distance_m)
+            v_new[0] += GRAVITY * slope * support.outward[0] * dt
+            v_new[1] += GRAVITY * slope * support.outward[1] * dt
+            p_new[:2] = p[:2] + 0.5 * (v[:2] + v_new[:2]) * dt
+        collision = self._obstacle(p_new, r)
         if collision is not None:
-            # a rotor guard touched (a bench side before its top is a side): stay put, bounce back
-            p_new = p.copy()
-            v_new = -0.2 * v_new
-            v_new[2] = min(v_new[2], 0.0)
+            # a rotor guard touched a side: the horizontal motion stops there and bounces back,
+            # the vertical goes on along the side if that is free (else the body stays put)
+            v_new[:2] = -0.2 * v_new[:2]
+            down = np.array([p[0], p[1], p_new[2]])
+            if self._obstacle(down, r) is None:
+                p_new = down
+            else:
+                p_new = p.copy()
+                v_new[2] = min(v_new[2], 0.0)
         touchdown = None
         ground_new = self._ground_height(p_new[0], p_new[1])
         if p_new[2] <= ground_new:
@@ -243,7 +272,7 @@ class Plant:
             p_new[2] = ground_new
             v_new = np.zeros(3)
             roll = pitch = yaw_rate = 0.0
-        result = StepResult(collision=collision, touchdown_speed=touchdown)
+        result = StepResult(collision=collision, touchdown_speed=touchdown, edge=edge)
         self.state = PlantState(t=s.t + dt, position=p_new, velocity=v_new, roll=roll, pitch=pitch, yaw=yaw,
                                 yaw_rate=yaw_rate, accel=(v_new - v) / dt, roll_rate=(roll - s.roll) / dt,
                                 pitch_rate=(pitch - s.pitch) / dt)

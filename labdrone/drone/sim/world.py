@@ -29,9 +29,32 @@ from numpy.typing import NDArray
 from labdrone.estimation.frames import make_transform
 from labdrone.lab import LabConfig, plane_axes_to_world
 
-__all__ = ["Plane", "Scene", "draw_trace"]
+__all__ = ["Plane", "EdgeSupport", "Scene", "draw_trace"]
 
 Image = NDArray[np.uint8]
+
+
+@dataclass(frozen=True)
+class EdgeSupport:
+    """A bench top's edge under the hull's rim while the body's centre is beside the bench.
+
+    Attributes
+    ----------
+    bench : str
+        Name of the bench.
+    height_m : float
+        Height of its top (m, world z).
+    outward : tuple of float
+        Unit horizontal vector (world x, y) from the top's nearest edge point to the body's
+        centre: the way the body tips and slides off.
+    centre_distance_m : float
+        Horizontal distance (m) from the body's centre to that edge point (0 < d < radius).
+    """
+
+    bench: str
+    height_m: float
+    outward: tuple[float, float]
+    centre_distance_m: float
 
 
 @dataclass(frozen=True, eq=False)
@@ -245,6 +268,25 @@ class Scene:
             if abs(c * dx + s * dy) <= hx and abs(-s * dx + c * dy) <= hy and top > h:
                 h = top
         return h
+
+    def edge_support(self, x: float, y: float, radius: float) -> EdgeSupport | None:
+        """The highest bench top whose edge lies under a hull of ``radius`` (m) centred at (x, y)
+        while the centre itself is beside it, above the surface below the centre; None if none.
+
+        The rim resting on such an edge holds the body up, but the centre of mass is outside the
+        support: the body tips off it (`labdrone.drone.sim.dynamics.Plant.step`)."""
+        below = self.ground_height(x, y)
+        best: EdgeSupport | None = None
+        for b, (cx, cy, c, s, hx, hy, top) in zip(self.lab.benches, self._boxes):
+            if top <= below or (best is not None and top <= best.height_m):
+                continue
+            dx, dy = x - cx, y - cy
+            lx, ly = c * dx + s * dy, -s * dx + c * dy  # centre in the bench's own axes
+            qx, qy = lx - min(max(lx, -hx), hx), ly - min(max(ly, -hy), hy)  # from the nearest top point
+            d = math.hypot(qx, qy)
+            if 0.0 < d < radius:
+                best = EdgeSupport(b.name, top, ((c * qx - s * qy) / d, (s * qx + c * qy) / d), d)
+        return best
 
     def ground_contrast(self, x: float, y: float) -> float:
         """Texture contrast (grey-level std over ~0.1 m) of what lies below (x, y): the floor,
