@@ -387,8 +387,10 @@ class MissionContext:
             if ap.target is not None and self.localisation_lost_s(t) <= self.LOST_HOVER_S:
                 est = self.estimator
                 state = est.predict(t + est.config.control_delay_s)
-                scale_error = est.map_scale.accuracy if self.switch.feeds(WORLD) else None
-                command = ap.update(state, t, scale_error=scale_error)
+                if self.switch.feeds(WORLD):  # up to scale: gains follow the scale's accuracy
+                    command = ap.update(state, t, scale_error=est.map_scale.accuracy)
+                else:  # instrument / pad homography poses are metric (physical template size)
+                    command = ap.update(state, t, metric=True)
             else:
                 command = Command.hover_command()
             self.drone.send(command)
