@@ -30,6 +30,9 @@ RECOVERED_M = 0.08  # back in the hold: the kick's 20-40 cm undone to within the
 # the height loop descends at half its climb gain (the model's doubled descent, see Autopilot):
 # back from a 16 cm push up takes ~7 s
 RECOVERY_Z_S = 9.0
+# The inspection starts ~22-24 s into these flights; it must outlast the last kick plus its recovery
+# (50 + 9 s) and the carried instrument's path (42-62 s, settled by 64.5 s).
+INSPECT_S = 45.0
 
 
 def _view_errors(run, t_from: float, t_to: float):
@@ -62,7 +65,7 @@ def kicked(lab_dir):
     kicks = "".join(f'\n[[sim.kicks]]\nt_s = {t}\naxis = "{axis}"\ndelta = {d}\n' for axis, t, d in KICKS)
     (lab_dir / "kicks").mkdir()
     lab = lab_variant(lab_dir / "kicks", kicks)
-    return fly_mission(INSPECT_THEN_LAND, seed=2, lab_path=lab, setup=MissionSetup(inspect_s=34.0))
+    return fly_mission(INSPECT_THEN_LAND, seed=2, lab_path=lab, setup=MissionSetup(inspect_s=INSPECT_S))
 
 
 def test_kicks_happen_during_the_inspection(kicked):
@@ -112,7 +115,7 @@ def carried(lab_dir):
             '[[instruments.path]]\nt_s = 62.0\ncenter_m = [5.55, 0.4, 1.05]\nfacing_deg = 180.0\n')
     # the keyframes go right after the oscilloscope's own keys (TOML: sub-tables of the last [[instruments]])
     lab = lab_variant(moving, replace={r'(screen_px = \[40, 40, 300, 230\].*\n)': r'\1' + path.replace('\\', '\\\\')})
-    return fly_mission(INSPECT_THEN_LAND, seed=4, lab_path=lab, setup=MissionSetup(inspect_s=34.0))
+    return fly_mission(INSPECT_THEN_LAND, seed=4, lab_path=lab, setup=MissionSetup(inspect_s=INSPECT_S))
 
 
 def test_carried_instrument_is_followed(carried):
