@@ -1,12 +1,20 @@
 """The estimator's z-up state expressed the way MAVLink wants it (earth-fixed FRD, body FRD, WGS84).
 
-Written once here and tested (DESIGN.md "Frames and units"); every axis flip goes through the
-helpers of ``labdrone.estimation.frames`` (``D = diag(1, -1, -1)``):
+Written once here and tested (DESIGN.md "Frames and units"); the conventions are those of
+``labdrone.estimation.frames`` (``D = diag(1, -1, -1)``, ``R = euler_to_matrix`` =
+``Rz(yaw) Ry(pitch) Rx(roll)`` body to world):
 
-- positions/velocities: ``p_frd = D p_world`` (x kept, y and z negated);
-- attitude: ``R_frd = D R_flu D``: roll kept, pitch and yaw negated; quaternion (w, x, -y, -z);
+- positions/velocities: ``p_frd = D p_world`` (x kept, y and z negated), `frames.flu_to_frd_vector`;
+- attitude: ``R_frd = D R_flu D``: roll kept, pitch and yaw negated (`frames.flu_to_frd_euler`);
+  quaternion (w, x, -y, -z) (`frames.flu_to_frd_quaternion`);
 - body rates: ``omega_frd = D omega_flu``;
 - covariances: ``C_frd = J C J^T`` with the same sign flips, exact because the maps are linear.
+
+These run at 10 Hz on the tick thread inside the 1 %-of-a-core telemetry budget (issue 6), so
+they are the closed forms of those matrix products on Python floats: a handful of small numpy
+calls costs more than the whole arithmetic, several times more with the cold caches of a tick
+that wakes from sleep (benchmarks/bench_telemetry.py). tests/telemetry/test_export.py checks
+every closed form against the ``frames`` matrix helpers.
 
 ``LOCAL_POSITION_NED`` and ``ODOMETRY`` are therefore in earth-fixed FRD aligned with the world x
 axis (MAV_FRAME_LOCAL_FRD), which is NED when the lab origin's heading is 0; the geodetic messages
@@ -16,19 +24,11 @@ axis (MAV_FRAME_LOCAL_FRD), which is NED when the lab origin's heading is 0; the
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.estimation.frames import (
-    euler_to_matrix,
-    flu_to_frd_euler,
-    flu_to_frd_quaternion,
-    flu_to_frd_vector,
-    matrix_to_quaternion,
-    wrap_angle,
-)
 from labdrone.estimation.state import StateEstimate
 from labdrone.telemetry.snapshot import LabOrigin
 
@@ -50,15 +50,15 @@ __all__ = [
 _A = 6378137.0  # m, semi-major axis
 _E2 = 6.69437999014e-3  # first eccentricity squared
 
-# Indices into StateEstimate.x (estimation.state.STATE_NAMES).
-_POS = [0, 1, 2]
-_VEL = [3, 4, 5]
-_POSE = [0, 1, 2, 6, 7, 8]  # x, y, z, roll, pitch, yaw
-_POSE_BLOCK = np.ix_(_POSE, _POSE)
-_VEL_BLOCK = np.ix_(_VEL, _VEL)
+# ODOMETRY pose covariance: (x, y, z, roll, pitch, yaw) = state indices 0, 1, 2, 6, 7, 8, with
+# the FRD signs J = diag(1, -1, -1, 1, -1, -1); row-major upper triangle of J P J^T as
+# (state row, state column, sign) triples.
+_POSE_IDX = (0, 1, 2, 6, 7, 8)
+_POSE_SIGN = (1.0, -1.0, -1.0, 1.0, -1.0, -1.0)
+_POSE_TRI = tuple(
+    (_POSE_IDX[i], _POSE_IDX[j], _POSE_SIGN[i] * _POSE_SIGN[j]) for i in range(6) for j in range(i, 6)
+)
 _TRIU = np.triu_indices(6)  # row-major upper triangle, the ODOMETRY covariance order
-_FLIP3 = np.diag([1.0, -1.0, -1.0])
-_FLIP6 = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
 
 
 def check_estimate(estimate: StateEstimate, *, where: str = "estimate", require_finite: bool = True) -> StateEstimate:
@@ -79,42 +79,83 @@ def is_finite(estimate: StateEstimate) -> bool:
     return bool(np.isfinite(estimate.x).all() and np.isfinite(estimate.P).all())
 
 
-@dataclass(frozen=True)
-class FrdPose:
-    """Position, velocity (earth-fixed FRD, m, m/s), attitude (FRD Euler rad, quaternion w,x,y,z)."""
+class FrdPose(NamedTuple):
+    """An estimate in the MAVLink frames, as Python floats (what the encoders pack).
 
-    position: NDArray[np.float64]  # (3,)
-    velocity: NDArray[np.float64]  # (3,)
+    Attributes
+    ----------
+    position, velocity : tuple of 3 float
+        Earth-fixed FRD (m, m/s): ``D p_world``, ``D v_world``.
+    roll, pitch, yaw : float
+        FRD Euler angles (rad), yaw in [-pi, pi).
+    quaternion : tuple of 4 float
+        (w, x, y, z), w >= 0, body FRD -> earth FRD.
+    velocity_body : tuple of 3 float
+        Velocity in body FRD (m/s): ``D R^T v_world``.
+    """
+
+    position: tuple[float, float, float]
+    velocity: tuple[float, float, float]
     roll: float
     pitch: float
     yaw: float
-    quaternion: NDArray[np.float64]  # (4,) body FRD -> earth FRD
+    quaternion: tuple[float, float, float, float]
+    velocity_body: tuple[float, float, float]
+
+
+def _floats(a: object) -> list:
+    """An array (or nested sequence) as nested Python floats."""
+    return a.tolist() if isinstance(a, np.ndarray) else np.asarray(a, dtype=float).tolist()
+
+
+def _wrap(angle: float) -> float:
+    """`frames.wrap_angle` on a Python float: [-pi, pi)."""
+    return (angle + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _rotation(roll: float, pitch: float, yaw: float) -> tuple[tuple[float, ...], ...]:
+    """`frames.euler_to_matrix` (body to world, ``Rz(yaw) Ry(pitch) Rx(roll)``) as nested tuples."""
+    cr, sr = math.cos(roll), math.sin(roll)
+    cp, sp = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    return (
+        (cy * cp, cy * sp * sr - sy * cr, cy * sp * cr + sy * sr),
+        (sy * cp, sy * sp * sr + cy * cr, sy * sp * cr - cy * sr),
+        (-sp, cp * sr, cp * cr),
+    )
 
 
 def frd_pose(estimate: StateEstimate) -> FrdPose:
     """The estimate's pose in the MAVLink frames (module docstring)."""
-    x = np.asarray(estimate.x, dtype=float)
-    roll, pitch, yaw = float(x[6]), float(x[7]), float(x[8])
-    q_flu = matrix_to_quaternion(euler_to_matrix(roll, pitch, yaw))
-    r, p, y = flu_to_frd_euler(roll, pitch, yaw)
+    px, py, pz, vx, vy, vz, roll, pitch, yaw = _floats(estimate.x)[:9]
+    # Body-FLU -> world quaternion of Rz(yaw) Ry(pitch) Rx(roll): the product of the three
+    # half-angle quaternions (what frames.matrix_to_quaternion returns, w >= 0).
+    cr, sr = math.cos(0.5 * roll), math.sin(0.5 * roll)
+    cp, sp = math.cos(0.5 * pitch), math.sin(0.5 * pitch)
+    cy, sy = math.cos(0.5 * yaw), math.sin(0.5 * yaw)
+    w = cr * cp * cy + sr * sp * sy
+    qx = sr * cp * cy - cr * sp * sy
+    qy = cr * sp * cy + sr * cp * sy
+    qz = cr * cp * sy - sr * sp * cy
+    if w < 0.0:
+        w, qx, qy, qz = -w, -qx, -qy, -qz
+    r = _rotation(roll, pitch, yaw)
+    # R^T v_world: the world velocity in body FLU; then D.
+    bx = r[0][0] * vx + r[1][0] * vy + r[2][0] * vz
+    by = r[0][1] * vx + r[1][1] * vy + r[2][1] * vz
+    bz = r[0][2] * vx + r[1][2] * vy + r[2][2] * vz
     return FrdPose(
-        position=flu_to_frd_vector(x[_POS]),
-        velocity=flu_to_frd_vector(x[_VEL]),
-        roll=float(r),
-        pitch=float(p),
-        yaw=float(y),
-        quaternion=flu_to_frd_quaternion(q_flu),
+        position=(px, -py, -pz),
+        velocity=(vx, -vy, -vz),
+        roll=roll,
+        pitch=-pitch,
+        yaw=_wrap(-yaw),
+        quaternion=(w, qx, -qy, -qz),
+        velocity_body=(bx, -by, -bz),
     )
 
 
-def _euler_rates_to_body(roll: float, pitch: float) -> NDArray[np.float64]:
-    """(3, 3) W with omega_body = W (roll_dot, pitch_dot, yaw_dot) for Rz(yaw) Ry(pitch) Rx(roll)."""
-    sr, cr = math.sin(roll), math.cos(roll)
-    sp, cp = math.sin(pitch), math.cos(pitch)
-    return np.array([[1.0, 0.0, -sp], [0.0, cr, sr * cp], [0.0, -sr, cr * cp]])
-
-
-def _euler_rates(prev: StateEstimate | None, cur: StateEstimate) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+def _euler_rates(prev: StateEstimate | None, cur: StateEstimate) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Euler rates (rad/s) and their variances; roll/pitch rates by finite difference.
 
     The state carries the yaw rate (thesis eq. 3.1) but not roll/pitch rates; those are the
@@ -122,37 +163,43 @@ def _euler_rates(prev: StateEstimate | None, cur: StateEstimate) -> tuple[NDArra
     two estimates as independent, which over-states it (they are correlated): a safe bound.
     Without a usable previous estimate the rates and variances are NaN ("unknown").
     """
-    x = np.asarray(cur.x, dtype=float)
-    P = np.asarray(cur.P, dtype=float)
-    rates = np.array([math.nan, math.nan, float(x[9])])
-    var = np.array([math.nan, math.nan, float(P[9, 9])])
+    x, P = cur.x, cur.P
+    yaw_rate, var_yaw_rate = float(x[9]), float(P[9, 9])
     if prev is not None:
         dt = float(cur.t) - float(prev.t)
         if dt > 1e-6:
-            xp = np.asarray(prev.x, dtype=float)
-            Pp = np.asarray(prev.P, dtype=float)
-            rates[0] = (x[6] - xp[6]) / dt
-            rates[1] = (x[7] - xp[7]) / dt
-            var[0] = (P[6, 6] + Pp[6, 6]) / dt**2
-            var[1] = (P[7, 7] + Pp[7, 7]) / dt**2
-    return rates, var
+            xp, Pp = prev.x, prev.P
+            rates = ((float(x[6]) - float(xp[6])) / dt, (float(x[7]) - float(xp[7])) / dt, yaw_rate)
+            dt2 = dt * dt
+            var = ((float(P[6, 6]) + float(Pp[6, 6])) / dt2, (float(P[7, 7]) + float(Pp[7, 7])) / dt2, var_yaw_rate)
+            return rates, var
+    return (math.nan, math.nan, yaw_rate), (math.nan, math.nan, var_yaw_rate)
 
 
-def body_rates_frd(prev: StateEstimate | None, cur: StateEstimate) -> NDArray[np.float64]:
-    """Body angular rates (rollspeed, pitchspeed, yawspeed) in body FRD (rad/s), (3,).
+def _euler_rates_to_body(roll: float, pitch: float) -> tuple[tuple[float, ...], ...]:
+    """W with ``omega_body = W (roll_dot, pitch_dot, yaw_dot)`` for ``Rz(yaw) Ry(pitch) Rx(roll)``."""
+    sr, cr = math.sin(roll), math.cos(roll)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    return ((1.0, 0.0, -sp), (0.0, cr, sr * cp), (0.0, -sr, cr * cp))
+
+
+def body_rates_frd(prev: StateEstimate | None, cur: StateEstimate) -> tuple[float, float, float]:
+    """Body angular rates (rollspeed, pitchspeed, yawspeed) in body FRD (rad/s).
 
     ``omega_flu = W(roll, pitch) (roll_dot, pitch_dot, yaw_dot)``, then ``omega_frd = D omega_flu``.
-    NaN entries mean unknown (first sample).
+    NaN entries mean unknown: a component that depends on an unknown Euler rate (first sample).
     """
-    x = np.asarray(cur.x, dtype=float)
-    rates, _ = _euler_rates(prev, cur)
-    w = _euler_rates_to_body(float(x[6]), float(x[7]))
-    known = np.where(np.isnan(rates), 0.0, rates)
-    omega_frd = flu_to_frd_vector(w @ known)  # D is diagonal: row i stays row i
-    # A body component is unknown if it depends on an unknown Euler rate.
-    unknown = (np.abs(w[:, np.isnan(rates)]) > 0.0).any(axis=1)
-    omega_frd[unknown] = math.nan
-    return omega_frd
+    (roll_dot, pitch_dot, yaw_dot), _ = _euler_rates(prev, cur)
+    (_, _, w02), (_, w11, w12), (_, w21, w22) = _euler_rates_to_body(float(cur.x[6]), float(cur.x[7]))
+    if roll_dot == roll_dot:  # known (not NaN): roll and pitch rates come together
+        wx = roll_dot + w02 * yaw_dot
+        wy = w11 * pitch_dot + w12 * yaw_dot
+        wz = w21 * pitch_dot + w22 * yaw_dot
+    else:  # a component is unknown if it depends on the unknown pitch rate (body x always does)
+        wx = math.nan
+        wy = math.nan if w11 != 0.0 else w12 * yaw_dot
+        wz = math.nan if w21 != 0.0 else w22 * yaw_dot
+    return wx, -wy, -wz  # D is diagonal
 
 
 def upper_triangle(c: NDArray[np.float64]) -> list[float]:
@@ -172,32 +219,47 @@ def odometry_covariances(prev: StateEstimate | None, cur: StateEstimate) -> tupl
     Pose (x, y, z, roll, pitch, yaw) in LOCAL_FRD: ``J P[pose, pose] J^T``, J = diag(1,-1,-1,1,-1,-1).
     Velocity (vx, vy, vz, rollspeed, pitchspeed, yawspeed) in BODY_FRD (ODOMETRY's child frame):
     linear ``A P_vv A^T`` with ``A = D R^T`` (first order: attitude uncertainty not propagated),
-    angular ``D W C_e W^T D`` from the Euler-rate variances of `body_rates_frd`. When the angular part
-    is unknown (first sample) the velocity covariance is reported unknown (first value NaN, the
-    ODOMETRY convention).
+    angular ``D W C_e W^T D`` from the Euler-rate variances of `body_rates_frd`; the two blocks are
+    uncorrelated (zeros). When the angular part is unknown (first sample) the velocity covariance
+    is reported unknown (first value NaN, the ODOMETRY convention).
     """
-    x = np.asarray(cur.x, dtype=float)
-    P = np.asarray(cur.P, dtype=float)
-    pose_cov = _FLIP6 @ P[_POSE_BLOCK] @ _FLIP6.T
-    body_to_world = euler_to_matrix(float(x[6]), float(x[7]), float(x[8]))
-    a = _FLIP3 @ body_to_world.T
-    vel_cov = np.zeros((6, 6))
-    vel_cov[:3, :3] = a @ P[_VEL_BLOCK] @ a.T
-    _, var = _euler_rates(prev, cur)
-    if np.isnan(var).any():
-        velocity = [math.nan] + [0.0] * 20
-    else:
-        w = _FLIP3 @ _euler_rates_to_body(float(x[6]), float(x[7]))
-        vel_cov[3:, 3:] = w @ np.diag(var) @ w.T
-        velocity = upper_triangle(vel_cov)
-    return upper_triangle(pose_cov), velocity
+    P = _floats(cur.P)
+    pose = [s * P[i][j] for i, j, s in _POSE_TRI]
+    _, (v0, v1, v2) = _euler_rates(prev, cur)
+    if v0 != v0 or v1 != v1:  # NaN: no usable previous estimate
+        return pose, [math.nan] + [0.0] * 20
+    roll, pitch, yaw = float(cur.x[6]), float(cur.x[7]), float(cur.x[8])
+    r = _rotation(roll, pitch, yaw)
+    # Linear block D (R^T P_vv R) D: q = P_vv R, m(i, j) = column i of R . column j of q.
+    pv = (P[3][3:6], P[4][3:6], P[5][3:6])
+    q = [[pv[k][0] * r[0][j] + pv[k][1] * r[1][j] + pv[k][2] * r[2][j] for j in range(3)] for k in range(3)]
+
+    def m(i: int, j: int) -> float:
+        return r[0][i] * q[0][j] + r[1][i] * q[1][j] + r[2][i] * q[2][j]
+
+    # Angular block D W diag(v0, v1, v2) W^T D, W = ((1, 0, -sp), (0, cr, sr cp), (0, -sr, cr cp)).
+    sr, cr = math.sin(roll), math.cos(roll)
+    sp, cp = math.sin(pitch), math.cos(pitch)
+    a00 = v0 + sp * sp * v2
+    a01 = sp * sr * cp * v2
+    a02 = sp * cr * cp * v2
+    a11 = cr * cr * v1 + sr * sr * cp * cp * v2
+    a12 = -cr * sr * v1 + sr * cr * cp * cp * v2
+    a22 = sr * sr * v1 + cr * cr * cp * cp * v2
+    velocity = [
+        m(0, 0), -m(0, 1), -m(0, 2), 0.0, 0.0, 0.0,
+        m(1, 1), m(1, 2), 0.0, 0.0, 0.0,
+        m(2, 2), 0.0, 0.0, 0.0,
+        a00, a01, a02,
+        a11, a12,
+        a22,
+    ]  # fmt: skip
+    return pose, velocity
 
 
-def velocity_body_frd(estimate: StateEstimate) -> NDArray[np.float64]:
-    """World velocity expressed in body FRD (m/s), (3,): ``D R^T v_world``."""
-    x = np.asarray(estimate.x, dtype=float)
-    body_to_world = euler_to_matrix(float(x[6]), float(x[7]), float(x[8]))
-    return flu_to_frd_vector(body_to_world.T @ x[_VEL])
+def velocity_body_frd(estimate: StateEstimate) -> tuple[float, float, float]:
+    """World velocity expressed in body FRD (m/s): ``D R^T v_world``."""
+    return frd_pose(estimate).velocity_body
 
 
 def _radii(lat_rad: float) -> tuple[float, float]:
@@ -232,10 +294,10 @@ def world_to_geodetic(p_world: NDArray[np.float64], origin: LabOrigin) -> tuple[
     return lat, lon, origin.alt_m + float(p_world[2])
 
 
-def ned_velocity(v_world: NDArray[np.float64], origin: LabOrigin) -> NDArray[np.float64]:
-    """World velocity (m/s, z-up) as true north/east/down (m/s), (3,)."""
+def ned_velocity(v_world: NDArray[np.float64], origin: LabOrigin) -> tuple[float, float, float]:
+    """World velocity (m/s, z-up) as true (north, east, down) (m/s)."""
     east, north = _east_north(v_world, origin.heading)
-    return np.array([north, east, -float(v_world[2])])
+    return north, east, -float(v_world[2])
 
 
 def compass_heading(yaw: float, origin: LabOrigin) -> float:
@@ -243,4 +305,4 @@ def compass_heading(yaw: float, origin: LabOrigin) -> float:
 
     World yaw is counter-clockwise from the world x axis, which points ``origin.heading``.
     """
-    return float(wrap_angle(origin.heading - yaw)) % (2.0 * math.pi)
+    return _wrap(origin.heading - float(yaw)) % (2.0 * math.pi)

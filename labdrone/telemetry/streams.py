@@ -22,7 +22,6 @@ from labdrone.telemetry.export import (
     frd_pose,
     ned_velocity,
     odometry_covariances,
-    velocity_body_frd,
     world_to_geodetic,
 )
 from labdrone.telemetry.snapshot import STANDARD_MODES, LabOrigin, LandedState, VehicleSnapshot
@@ -188,7 +187,7 @@ class StreamEncoder:
             self._memo_e, self._memo_pose, self._memo_prev, self._memo_rates = e, frd_pose(e), None, None
         if self._memo_rates is None or prev is not self._memo_prev:
             self._memo_prev = prev
-            self._memo_rates = tuple(float(v) for v in body_rates_frd(prev, e))
+            self._memo_rates = body_rates_frd(prev, e)
         return self._memo_pose, self._memo_rates
 
     # -- messages ---------------------------------------------------------------------------
@@ -213,12 +212,12 @@ class StreamEncoder:
     def attitude_quaternion(self, s: VehicleSnapshot, prev: StateEstimate | None) -> mavlink2.MAVLink_message:
         """ATTITUDE_QUATERNION: (w, x, y, z) body FRD -> earth FRD."""
         pose, w = self._export(s.estimate, prev)
-        return self.mav.attitude_quaternion_encode(self._ms(s.t), *map(float, pose.quaternion), *w, [0.0, 0.0, 0.0, 0.0])
+        return self.mav.attitude_quaternion_encode(self._ms(s.t), *pose.quaternion, *w, [0.0, 0.0, 0.0, 0.0])
 
     def local_position_ned(self, s: VehicleSnapshot, prev: StateEstimate | None) -> mavlink2.MAVLink_message:
         """LOCAL_POSITION_NED: earth-fixed FRD position (m) and velocity (m/s)."""
         pose, _ = self._export(s.estimate, prev)
-        return self.mav.local_position_ned_encode(self._ms(s.t), *map(float, pose.position), *map(float, pose.velocity))
+        return self.mav.local_position_ned_encode(self._ms(s.t), *pose.position, *pose.velocity)
 
     def odometry(self, s: VehicleSnapshot, prev: StateEstimate | None) -> mavlink2.MAVLink_message:
         """ODOMETRY: LOCAL_FRD pose, BODY_FRD velocity, EKF covariances, VIO estimator."""
@@ -235,9 +234,9 @@ class StreamEncoder:
             self._us(s.t),
             M.MAV_FRAME_LOCAL_FRD,
             M.MAV_FRAME_BODY_FRD,
-            *map(float, pose.position),
-            [float(v) for v in pose.quaternion],
-            *map(float, velocity_body_frd(e)),
+            *pose.position,
+            list(pose.quaternion),
+            *pose.velocity_body,
             *w,
             pose_cov,
             vel_cov,
@@ -258,7 +257,7 @@ class StreamEncoder:
             int(round(lon * 1e7)),
             int(round(alt * 1000.0)),
             int(round((float(e.position[2]) - s.home_world[2]) * 1000.0)),
-            *[min(32767, max(-32768, int(round(float(v) * 100.0)))) for v in v_ned],
+            *[min(32767, max(-32768, int(round(v * 100.0)))) for v in v_ned],
             hdg,
         )
 
@@ -268,10 +267,11 @@ class StreamEncoder:
         Throttle is 0: the navdata the estimator uses carries no motor command.
         """
         e = s.estimate
-        ground = float(np.hypot(e.velocity[0], e.velocity[1]))
+        vx, vy, vz = e.x[3:6].tolist()
+        ground = math.hypot(vx, vy)
         heading = int(round(math.degrees(compass_heading(e.yaw, self.origin)))) % 360
         alt = self.origin.alt_m + float(e.position[2])
-        return self.mav.vfr_hud_encode(ground, ground, heading, 0, alt, float(e.velocity[2]))
+        return self.mav.vfr_hud_encode(ground, ground, heading, 0, alt, vz)
 
     def sys_status(self, s: VehicleSnapshot) -> mavlink2.MAVLink_message:
         """SYS_STATUS: navdata / vision / tracker / battery health; battery % (voltage unknown)."""

@@ -7,7 +7,14 @@ import math
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import euler_to_matrix, quaternion_to_matrix
+from labdrone.estimation.frames import (
+    euler_to_matrix,
+    flu_to_frd_euler,
+    flu_to_frd_quaternion,
+    flu_to_frd_vector,
+    matrix_to_quaternion,
+    quaternion_to_matrix,
+)
 from labdrone.estimation.state import StateEstimate
 from labdrone.telemetry.export import (
     body_rates_frd,
@@ -140,3 +147,55 @@ def test_lab_heading_rotates_positions_velocities_and_compass():
     assert compass_heading(0.0, origin) == pytest.approx(math.pi / 2)
     assert compass_heading(math.pi / 2, origin) == pytest.approx(0.0, abs=1e-12)
     assert compass_heading(-math.pi / 2, origin) == pytest.approx(math.pi)
+
+
+def _matrix_oracle(prev, cur):
+    """The export as matrix products of the frames helpers (the closed forms' specification)."""
+    x, P = cur.x, cur.P
+    r = euler_to_matrix(*x[6:9])
+    q = flu_to_frd_quaternion(matrix_to_quaternion(r))
+    euler = flu_to_frd_euler(*x[6:9])
+    v_body = flu_to_frd_vector(r.T @ x[3:6])
+    w = np.array([[1.0, 0.0, -math.sin(x[7])], [0.0, math.cos(x[6]), math.sin(x[6]) * math.cos(x[7])],
+                  [0.0, -math.sin(x[6]), math.cos(x[6]) * math.cos(x[7])]])
+    j = np.diag([1.0, -1.0, -1.0, 1.0, -1.0, -1.0])
+    idx = [0, 1, 2, 6, 7, 8]
+    pose_cov = upper_triangle(j @ P[np.ix_(idx, idx)] @ j)
+    if prev is None:
+        return q, euler, v_body, None, pose_cov, None
+    dt = cur.t - prev.t
+    euler_rates = np.array([(x[6] - prev.x[6]) / dt, (x[7] - prev.x[7]) / dt, x[9]])
+    var = np.array([(P[6, 6] + prev.P[6, 6]) / dt**2, (P[7, 7] + prev.P[7, 7]) / dt**2, P[9, 9]])
+    a = D @ r.T
+    vel = np.zeros((6, 6))
+    vel[:3, :3] = a @ P[3:6, 3:6] @ a.T
+    vel[3:, 3:] = D @ w @ np.diag(var) @ w.T @ D
+    return q, euler, v_body, D @ w @ euler_rates, pose_cov, upper_triangle(vel)
+
+
+def test_closed_forms_equal_the_frames_matrix_products():
+    """frd_pose / body_rates_frd / odometry_covariances equal the frames-helper matrix products (1e-12)."""
+    rng = np.random.default_rng(7)
+    for k in range(300):
+        x0 = np.concatenate([rng.normal(0, 2, 6), rng.uniform(-1.2, 1.2, 2), rng.uniform(-4, 4, 1), rng.normal(0, 1, 1)])
+        x1 = x0 + rng.normal(0, 0.05, 10)
+        prev = _estimate(0.0, x0, _random_spd(rng))
+        cur = _estimate(0.1, x1, _random_spd(rng))
+        for p in (prev, None):
+            q, euler, v_body, rates, pose_cov, vel_cov = _matrix_oracle(p, cur)
+            pose = frd_pose(cur)
+            # Both quaternion signs are the same rotation; each side picks w >= 0.
+            np.testing.assert_allclose(pose.quaternion, q, atol=1e-12)
+            np.testing.assert_allclose((pose.roll, pose.pitch, pose.yaw), euler, atol=1e-12)
+            np.testing.assert_allclose(pose.position, D @ x1[:3], atol=1e-12)
+            np.testing.assert_allclose(pose.velocity, D @ x1[3:6], atol=1e-12)
+            np.testing.assert_allclose(velocity_body_frd(cur), v_body, atol=1e-12)
+            pose_tri, vel_tri = odometry_covariances(p, cur)
+            np.testing.assert_allclose(pose_tri, pose_cov, atol=1e-12)
+            if p is None:
+                assert math.isnan(vel_tri[0]) and vel_tri[1:] == [0.0] * 20
+                assert math.isnan(body_rates_frd(p, cur)[0])
+            else:
+                # Rates of 0.05 rad / 0.1 s and variances / dt^2 = 100 P: scale the tolerance.
+                np.testing.assert_allclose(body_rates_frd(p, cur), rates, atol=1e-11)
+                np.testing.assert_allclose(vel_tri, vel_cov, atol=1e-10)
