@@ -56,6 +56,18 @@ def _halt_running(children: typing.Iterable[Behaviour]) -> None:
             child.stop(Status.INVALID)
 
 
+def _tick_and_follow(node: py_trees.composites.Composite, child: Behaviour) -> typing.Iterator[Behaviour]:
+    """Tick ``child`` as ``node``'s current child, then give ``node`` the child's status: RUNNING
+    stays RUNNING, SUCCESS or FAILURE stops ``node`` with it. Yields what the child's tick yields;
+    the caller yields ``node`` itself."""
+    node.current_child = child
+    yield from child.tick()
+    if child.status == Status.RUNNING:
+        node.status = Status.RUNNING
+    else:
+        node.stop(child.status)
+
+
 class SequenceWithMemory(py_trees.composites.Composite):
     """Ticks children in order; RUNNING resumes at the running child, and so does FAILURE.
 
@@ -93,13 +105,61 @@ class SequenceWithMemory(py_trees.composites.Composite):
 
 
 class _Counted(py_trees.composites.Composite):
-    """Common part of the two parallels: children that finished are remembered, not re-ticked."""
+    """Common part of the two parallels: children that finished are remembered, not re-ticked.
+
+    ``tick`` reads the thresholds when the node starts (`_read_thresholds`; a threshold that can
+    never be met fails the node at once), ticks every unfinished child in order, asks
+    `_verdict_after_child` after each child and `_verdict_after_pass` after all of them; a
+    verdict (SUCCESS or FAILURE) finishes the node, halting the running children, None leaves
+    it RUNNING.
+    """
 
     def __init__(self, name: str, children: typing.Sequence[Behaviour] | None, ports: PortValues):
         super().__init__(name, children)
         self.ports = ports
         self.finished: dict[int, Status] = {}
         self.failure_threshold = 1
+
+    def _read_thresholds(self, n: int) -> None:  # pragma: no cover - overridden
+        """Read the count ports for ``n`` children (a `PortError` propagates: `fail_on_port_error`);
+        ValueError if a threshold can never be met (`resolve_threshold`)."""
+        raise NotImplementedError
+
+    def _verdict_after_child(self, n: int) -> Status | None:
+        """SUCCESS/FAILURE if the counts decide the node after a child's tick, else None."""
+        return None
+
+    def _verdict_after_pass(self, n: int) -> Status | None:
+        """SUCCESS/FAILURE if the counts decide the node once every child was ticked, else None."""
+        return None
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        n = len(self.children)
+        if self.status != Status.RUNNING:
+            self._start()
+            try:
+                self._read_thresholds(n)
+            except PortError:
+                raise  # a subclass of ValueError: `fail_on_port_error` reports it as such
+            except ValueError as exc:
+                self.feedback_message = str(exc)
+                self._finish(Status.FAILURE)
+                yield self
+                return
+        for i in range(n):
+            if i not in self.finished:
+                yield from self._tick_child(i)
+            verdict = self._verdict_after_child(n)
+            if verdict is not None:
+                self._finish(verdict)
+                yield self
+                return
+        verdict = self._verdict_after_pass(n)
+        if verdict is None:
+            self.status = Status.RUNNING
+        else:
+            self._finish(verdict)
+        yield self
 
     def _start(self) -> None:
         for child in self.children:
@@ -144,38 +204,26 @@ class ParallelCounts(_Counted):
         super().__init__(name, children, ports)
         self.success_threshold = len(self.children)
 
-    def tick(self) -> typing.Iterator[Behaviour]:
-        n = len(self.children)
-        if self.status != Status.RUNNING:
-            self._start()
-            success_count = self.ports.get("success_count")  # a PortError: fail_on_port_error
-            failure_count = self.ports.get("failure_count")
-            try:
-                self.success_threshold = resolve_threshold(success_count, n, what="success_count")
-                self.failure_threshold = resolve_threshold(failure_count, n, what="failure_count")
-            except ValueError as exc:
-                self.feedback_message = str(exc)
-                self._finish(Status.FAILURE)
-                yield self
-                return
-        for i in range(n):
-            if i not in self.finished:
-                yield from self._tick_child(i)
-            successes, failures = self._counts()
-            if successes >= self.success_threshold:
-                self.feedback_message = f"{successes} of {n} succeeded"
-                self._finish(Status.SUCCESS)
-                yield self
-                return
-            if failures >= self.failure_threshold or n - failures < self.success_threshold:
-                self.feedback_message = f"{failures} of {n} failed"
-                self._finish(Status.FAILURE)
-                yield self
-                return
+    def _read_thresholds(self, n: int) -> None:
+        success_count = self.ports.get("success_count")
+        failure_count = self.ports.get("failure_count")
+        self.success_threshold = resolve_threshold(success_count, n, what="success_count")
+        self.failure_threshold = resolve_threshold(failure_count, n, what="failure_count")
+
+    def _verdict_after_child(self, n: int) -> Status | None:
+        successes, failures = self._counts()
+        if successes >= self.success_threshold:
+            self.feedback_message = f"{successes} of {n} succeeded"
+            return Status.SUCCESS
+        if failures >= self.failure_threshold or n - failures < self.success_threshold:
+            self.feedback_message = f"{failures} of {n} failed"
+            return Status.FAILURE
+        return None
+
+    def _verdict_after_pass(self, n: int) -> Status | None:
         successes, failures = self._counts()
         self.feedback_message = f"{successes} succeeded, {failures} failed, {n - len(self.finished)} running"
-        self.status = Status.RUNNING
-        yield self
+        return None
 
 
 @fail_on_port_error
@@ -183,29 +231,15 @@ class ParallelAll(_Counted):
     """BT.CPP ``ParallelAll``: every child runs to completion; FAILURE if at least
     ``max_failures`` of them failed (default 1; negative counts from the end), else SUCCESS."""
 
-    def tick(self) -> typing.Iterator[Behaviour]:
-        n = len(self.children)
-        if self.status != Status.RUNNING:
-            self._start()
-            max_failures = self.ports.get("max_failures")  # a PortError: fail_on_port_error
-            try:
-                self.failure_threshold = resolve_threshold(max_failures, n, what="max_failures")
-            except ValueError as exc:
-                self.feedback_message = str(exc)
-                self._finish(Status.FAILURE)
-                yield self
-                return
-        for i in range(n):
-            if i not in self.finished:
-                yield from self._tick_child(i)
+    def _read_thresholds(self, n: int) -> None:
+        self.failure_threshold = resolve_threshold(self.ports.get("max_failures"), n, what="max_failures")
+
+    def _verdict_after_pass(self, n: int) -> Status | None:
         if len(self.finished) < n:
-            self.status = Status.RUNNING
-            yield self
-            return
+            return None
         _, failures = self._counts()
         self.feedback_message = f"{failures} of {n} failed (max_failures {self.failure_threshold})"
-        self._finish(Status.FAILURE if failures >= self.failure_threshold else Status.SUCCESS)
-        yield self
+        return Status.FAILURE if failures >= self.failure_threshold else Status.SUCCESS
 
 
 class IfThenElse(py_trees.composites.Composite):
@@ -237,13 +271,7 @@ class IfThenElse(py_trees.composites.Composite):
                 self.stop(Status.FAILURE)
                 yield self
                 return
-        child = self.children[self.branch]
-        self.current_child = child
-        yield from child.tick()
-        if child.status == Status.RUNNING:
-            self.status = Status.RUNNING
-        else:
-            self.stop(child.status)
+        yield from _tick_and_follow(self, self.children[self.branch])
         yield self
 
 
@@ -272,13 +300,7 @@ class WhileDoElse(py_trees.composites.Composite):
             self.stop(Status.FAILURE)
             yield self
             return
-        child = self.children[active]
-        self.current_child = child
-        yield from child.tick()
-        if child.status == Status.RUNNING:
-            self.status = Status.RUNNING
-        else:
-            self.stop(child.status)
+        yield from _tick_and_follow(self, self.children[active])
         yield self
 
 
@@ -328,14 +350,8 @@ class Switch(py_trees.composites.Composite):
         if self.running is not None and self.running != match:
             self.children[self.running].stop(Status.INVALID)
         child = self.children[match]
-        self.current_child = child
-        yield from child.tick()
-        if child.status == Status.RUNNING:
-            self.running = match
-            self.status = Status.RUNNING
-        else:
-            self.running = None
-            self.stop(child.status)
+        yield from _tick_and_follow(self, child)
+        self.running = match if child.status == Status.RUNNING else None
         yield self
 
     def stop(self, new_status: Status = Status.INVALID) -> None:

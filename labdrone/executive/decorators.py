@@ -7,8 +7,9 @@ classes here read their ports when they start and take the executive's clock ins
 cannot use):
 
 - `Repeat` (``num_cycles``, -1 = forever) and `Retry` (``num_attempts``, -1 = forever), both
-  a `_Counting` decorator (one counts successes, the other failures): one child run per tick (BT.CPP loops within one tick when the child finishes at once; a
-  non-blocking tick loop should not, so this is an intended difference);
+  a `_Counting` decorator (one counts successes, the other failures): one child run per tick
+  (BT.CPP loops within one tick when the child finishes at once; a non-blocking tick loop
+  should not, so this is an intended difference);
 - `Timeout` (``msec``): FAILURE, halting the child, once the time has passed;
 - `Delay` (``delay_msec``): RUNNING for that long, then the child's own status;
 - `RunOnce` (``then_skip``): runs the child to completion once; afterwards returns the
@@ -45,12 +46,19 @@ class _Counting(py_trees.decorators.Decorator):
     The node finishes with ``COUNTED`` once ``LIMIT_PORT`` runs have ended so (-1: never), and
     with the other status as soon as a run ends in it; a limit of 0 finishes at once with
     ``ZERO_STATUS`` without ticking the child (as BT.CPP). `Repeat` counts successes, `Retry`
-    failures; the subclasses give the port, the statuses and the wording.
+    failures; the subclasses give the port, the statuses and the wording of the feedback: the
+    ``*_MESSAGE`` templates are formatted with ``count`` (runs counted so far), ``next``
+    (``count + 1``) and ``total`` (the limit, or ``UNLIMITED`` for -1).
     """
 
     LIMIT_PORT: typing.ClassVar[str] = ""
     COUNTED: typing.ClassVar[Status] = Status.SUCCESS
     ZERO_STATUS: typing.ClassVar[Status] = Status.SUCCESS
+    ZERO_MESSAGE: typing.ClassVar[str] = ""  # the limit is 0: the child is not ticked
+    OTHER_MESSAGE: typing.ClassVar[str] = ""  # a run ended in the status not counted
+    DONE_MESSAGE: typing.ClassVar[str] = ""  # the limit is reached
+    PROGRESS_MESSAGE: typing.ClassVar[str] = ""  # RUNNING: a run is going on or about to
+    UNLIMITED: typing.ClassVar[str] = ""
 
     def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
         super().__init__(name=name, child=child)
@@ -64,7 +72,7 @@ class _Counting(py_trees.decorators.Decorator):
 
     def tick(self) -> typing.Iterator[Behaviour]:
         if self.status != Status.RUNNING and self.ports.get(self.LIMIT_PORT) == 0:
-            self.feedback_message = self._zero_message()  # BT.CPP does not tick the child
+            self.feedback_message = self.ZERO_MESSAGE  # BT.CPP does not tick the child
             self.stop(self.ZERO_STATUS)
             yield self
             return
@@ -73,27 +81,19 @@ class _Counting(py_trees.decorators.Decorator):
     def update(self) -> Status:
         status = self.decorated.status
         if status in (Status.SUCCESS, Status.FAILURE) and status != self.COUNTED:
-            self.feedback_message = self._other_message()
+            self.feedback_message = self._message(self.OTHER_MESSAGE)
             return status
         if status == self.COUNTED:
             self.count += 1
             if 0 <= self.limit <= self.count:
-                self.feedback_message = self._done_message()
+                self.feedback_message = self._message(self.DONE_MESSAGE)
                 return self.COUNTED
-        self.feedback_message = self._progress_message()
+        self.feedback_message = self._message(self.PROGRESS_MESSAGE)
         return Status.RUNNING
 
-    def _zero_message(self) -> str:  # pragma: no cover - overridden
-        raise NotImplementedError
-
-    def _other_message(self) -> str:  # pragma: no cover - overridden
-        raise NotImplementedError
-
-    def _done_message(self) -> str:  # pragma: no cover - overridden
-        raise NotImplementedError
-
-    def _progress_message(self) -> str:  # pragma: no cover - overridden
-        raise NotImplementedError
+    def _message(self, template: str) -> str:
+        total = self.UNLIMITED if self.limit < 0 else str(self.limit)
+        return template.format(count=self.count, next=self.count + 1, total=total)
 
 
 @fail_on_port_error
@@ -104,6 +104,11 @@ class Repeat(_Counting):
     LIMIT_PORT = "num_cycles"
     COUNTED = Status.SUCCESS
     ZERO_STATUS = Status.SUCCESS
+    ZERO_MESSAGE = "num_cycles=0: nothing to repeat"
+    OTHER_MESSAGE = "child failed after {count} successful cycles"
+    DONE_MESSAGE = "{count} cycles done"
+    PROGRESS_MESSAGE = "cycle {next} of {total}"
+    UNLIMITED = "forever"
 
     @property
     def num_cycles(self) -> int:
@@ -112,19 +117,6 @@ class Repeat(_Counting):
     @property
     def successes(self) -> int:
         return self.count
-
-    def _zero_message(self) -> str:
-        return "num_cycles=0: nothing to repeat"
-
-    def _other_message(self) -> str:
-        return f"child failed after {self.count} successful cycles"
-
-    def _done_message(self) -> str:
-        return f"{self.count} cycles done"
-
-    def _progress_message(self) -> str:
-        total = "forever" if self.limit < 0 else str(self.limit)
-        return f"cycle {self.count + 1} of {total}"
 
 
 @fail_on_port_error
@@ -135,6 +127,11 @@ class Retry(_Counting):
     LIMIT_PORT = "num_attempts"
     COUNTED = Status.FAILURE
     ZERO_STATUS = Status.FAILURE
+    ZERO_MESSAGE = "num_attempts=0: no attempt allowed"
+    OTHER_MESSAGE = "succeeded after {count} failed attempts"
+    DONE_MESSAGE = "all {count} attempts failed"
+    PROGRESS_MESSAGE = "attempt {next} of {total}"
+    UNLIMITED = "unlimited"
 
     @property
     def num_attempts(self) -> int:
@@ -143,19 +140,6 @@ class Retry(_Counting):
     @property
     def failures(self) -> int:
         return self.count
-
-    def _zero_message(self) -> str:
-        return "num_attempts=0: no attempt allowed"
-
-    def _other_message(self) -> str:
-        return f"succeeded after {self.count} failed attempts"
-
-    def _done_message(self) -> str:
-        return f"all {self.count} attempts failed"
-
-    def _progress_message(self) -> str:
-        total = "unlimited" if self.limit < 0 else str(self.limit)
-        return f"attempt {self.count + 1} of {total}"
 
 
 @fail_on_port_error

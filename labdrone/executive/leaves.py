@@ -18,7 +18,7 @@ from labdrone.behaviours.base import Leaf, SupportsNow
 from labdrone.behaviours.blackboard import Blackboard
 from labdrone.behaviours.ports import Binding, PortSpec, PortValues, Ref
 
-from .script import ScriptError, compile_script
+from .script import Script, ScriptError, compile_script
 
 __all__ = ["AlwaysSuccess", "AlwaysFailure", "Sleep", "SetBlackboard", "UnsetBlackboard", "ScriptAction",
            "ScriptCondition", "PlaceholderLeaf", "PlaceholderDecorator", "PlaceholderControl", "BUILTIN_LEAVES"]
@@ -123,12 +123,9 @@ class UnsetBlackboard(Leaf):
         return Status.SUCCESS
 
 
-class ScriptAction(Leaf):
-    """Run ``code``; SUCCESS, or FAILURE (with the script error as feedback) if it fails."""
-
-    NODE_ID = "Script"
-    PORTS = (PortSpec("code", "str", description="statements, e.g. \"count += 1; done := count >= 3\""),)
-    DESCRIPTION = "Runs a script over the blackboard; SUCCESS (FAILURE if the script fails)"
+class _ScriptLeaf(Leaf):
+    """A leaf over the script of its ``code`` port (compiled when the tree is built): `_run`
+    gives the status; a script that fails at run time makes it FAILURE, the error as feedback."""
 
     def __init__(self, name: str, *, ports: PortValues):
         super().__init__(name, ports=ports)
@@ -136,14 +133,28 @@ class ScriptAction(Leaf):
 
     def update(self) -> Status:
         try:
-            self.script.run(self.ports.blackboard)
+            return self._run(self.script)
         except ScriptError as exc:
             self.feedback_message = str(exc)
             return Status.FAILURE
+
+    def _run(self, script: Script) -> Status:  # pragma: no cover - overridden
+        raise NotImplementedError(f"{type(self).__name__}._run")
+
+
+class ScriptAction(_ScriptLeaf):
+    """Run ``code``; SUCCESS, or FAILURE (with the script error as feedback) if it fails."""
+
+    NODE_ID = "Script"
+    PORTS = (PortSpec("code", "str", description="statements, e.g. \"count += 1; done := count >= 3\""),)
+    DESCRIPTION = "Runs a script over the blackboard; SUCCESS (FAILURE if the script fails)"
+
+    def _run(self, script: Script) -> Status:
+        script.run(self.ports.blackboard)
         return Status.SUCCESS
 
 
-class ScriptCondition(Leaf):
+class ScriptCondition(_ScriptLeaf):
     """SUCCESS if ``code`` evaluates true, else FAILURE."""
 
     NODE_ID = "ScriptCondition"
@@ -151,17 +162,8 @@ class ScriptCondition(Leaf):
     PORTS = (PortSpec("code", "str", description="boolean expression, e.g. \"battery > 0.3\""),)
     DESCRIPTION = "SUCCESS if the script's value is true"
 
-    def __init__(self, name: str, *, ports: PortValues):
-        super().__init__(name, ports=ports)
-        self.script = compile_script(ports.get("code"))
-
-    def update(self) -> Status:
-        try:
-            result = self.script.test(self.ports.blackboard)
-        except ScriptError as exc:
-            self.feedback_message = str(exc)
-            return Status.FAILURE
-        return Status.SUCCESS if result else Status.FAILURE
+    def _run(self, script: Script) -> Status:
+        return Status.SUCCESS if script.test(self.ports.blackboard) else Status.FAILURE
 
 
 class _Placeholder:
