@@ -40,9 +40,10 @@ import numpy as np
 cv2.setNumThreads(1)
 
 from labdrone.drone.sim import SimDrone  # noqa: E402
+from labdrone.drone.sim.capture import hold_in_front, stream_frames  # noqa: E402
 from labdrone.drone.sim.render import Renderer  # noqa: E402
 from labdrone.drone.types import CameraId, Command  # noqa: E402
-from labdrone.estimation.frames import invert_transform, make_transform, pose_to_transform, rot_x, rot_y  # noqa: E402
+from labdrone.estimation.frames import make_transform, pose_to_transform, rot_x, rot_y  # noqa: E402
 from labdrone.lab import HomeConfig, default_lab_path, load_lab  # noqa: E402
 from labdrone.perception import (  # noqa: E402
     CameraModel,
@@ -93,55 +94,11 @@ def box_hit(det, h_true, tpl):
     return det.detected and float(np.abs(c_est - c_true).max()) < 0.25 * float(np.ptp(c_true[:, 0]))
 
 
-TICK_S = 1.0 / 30.0
-
-
-def pilot(state, target, yaw_target):
-    """PD position/yaw control on the true state (stands in for the autopilot)."""
-    c, s = math.cos(state.yaw), math.sin(state.yaw)
-    e = target - state.position
-    ex, ey = c * e[0] + s * e[1], -s * e[0] + c * e[1]
-    vx, vy = c * state.velocity[0] + s * state.velocity[1], -s * state.velocity[0] + c * state.velocity[1]
-
-    def clip(v):
-        return float(max(-0.5, min(0.5, v)))
-
-    return Command(roll=clip(-(1.2 * ey - 1.5 * vy)), pitch=clip(1.2 * ex - 1.5 * vx), gaz=clip(1.5 * e[2]),
-                   yaw=clip(1.5 * math.remainder(yaw_target - state.yaw, 2 * math.pi)))
-
-
-def camera_rate(drone, c2b, t, dt=0.0025):
-    """True camera angular velocity (3,) rad/s, camera frame, by central difference of the attitude."""
-    def c2w(tt):
-        s = drone.truth.at(tt)
-        return pose_to_transform(s.position, s.roll, s.pitch, s.yaw) @ c2b
-
-    a, b = c2w(t - dt), c2w(t + dt)
-    return cv2.Rodrigues(a[:3, :3].T @ b[:3, :3])[0].ravel() / (2 * dt)
-
-
 def sim_flight(lab, seed, distance, yaw_amplitude_deg, n_frames):
-    """(frames, truth camera_to_object, camera rate) of a SimDrone holding ``distance`` m in front
-    of the oscilloscope, yawing +-``yaw_amplitude_deg`` with a 3 s period (25 deg/s at 12 deg)."""
-    o2w = lab.instrument("oscilloscope").plane_to_world(0.0)
-    home = (o2w[0, 3] - distance, o2w[1, 3])
-    lab = dataclasses.replace(lab, home=HomeConfig(home, 0.0))
-    drone = SimDrone(lab, seed=seed)
-    target = np.array([home[0], home[1], o2w[2, 3] + 0.05])
-    drone.takeoff()
-    t, kept = 0.0, []
-    while len(kept) < n_frames:
-        t += TICK_S
-        drone.step_to(t)
-        yaw = math.radians(yaw_amplitude_deg) * math.sin(2 * math.pi * max(0.0, t - 6.0) / 3.0)
-        drone.send(pilot(drone.truth.at(t), target, yaw) if t > 3.0 else Command.hover_command())
-        f = drone.latest_frame()
-        if t > 6.0 and f is not None and f.camera is CameraId.FRONT:
-            kept.append(f)
-    rec = {(r.camera, r.seq): r for r in drone.truth.frames}
-    c2b = lab.front_camera.camera_to_body
-    return [(f, invert_transform(o2w) @ rec[(f.camera, f.seq)].camera_to_world, camera_rate(drone, c2b, f.t_capture))
-            for f in kept]
+    """`CapturedFrame`s (frame, truth camera_to_object, camera rate) of a SimDrone holding ``distance``
+    m in front of the oscilloscope, yawing +-``yaw_amplitude_deg`` with a 3 s period (25 deg/s at 12 deg)."""
+    return hold_in_front(lab, "oscilloscope", seed=seed, distance=distance, n_frames=n_frames,
+                         yaw_amplitude_deg=yaw_amplitude_deg).frames
 
 
 def sim_run(lab, frames, *, use_rate, corner_sigma_px=None):
@@ -151,8 +108,9 @@ def sim_run(lab, frames, *, use_rate, corner_sigma_px=None):
     tracker = PlanarTracker(template_from_config(lab.instrument("oscilloscope")), camera,
                             params=TrackerParams.for_camera(lab.front_camera, video=lab.sim.video, **extra))
     pos, ang, nees = [], [], []
-    for f, c2o, rate in frames:
-        r = tracker.process(f.image, camera_rate_rad_s=rate if use_rate else None)
+    for captured in frames:
+        c2o = captured.camera_to_object
+        r = tracker.process(captured.frame.image, camera_rate_rad_s=captured.camera_rate if use_rate else None)
         if not r.found:
             continue
         dt, da = pose_difference(r.camera_to_object, c2o)
@@ -160,6 +118,11 @@ def sim_run(lab, frames, *, use_rate, corner_sigma_px=None):
         e = np.concatenate([c2o[:3, 3] - est[:3, 3], cv2.Rodrigues(c2o[:3, :3] @ est[:3, :3].T)[0].ravel()])
         pos.append(dt), ang.append(math.degrees(da)), nees.append(float(e @ np.linalg.solve(r.covariance, e)))
     return np.array(pos), np.array(ang), np.array(nees), len(pos)
+
+
+def _spin(t):
+    """Take off and hover 3 s, then turn at ~25 deg/s, climbing slowly until 8 s."""
+    return Command(yaw=0.25, gaz=0.15 if t < 8.0 else 0.0) if t > 3.0 else Command.hover_command()
 
 
 def sim_false_detections(lab, n_frames, seeds_and_homes):
@@ -174,17 +137,11 @@ def sim_false_detections(lab, n_frames, seeds_and_homes):
     for seed, home in seeds_and_homes:
         drone = SimDrone(dataclasses.replace(lab, home=HomeConfig(home[:2], home[2])), seed=seed)
         drone.takeoff()
-        t, k, records = 0.0, 0, {}
-        while k < per_home:
-            t += TICK_S
-            drone.step_to(t)
-            drone.send(Command(yaw=0.25, gaz=0.15 if t < 8.0 else 0.0) if t > 3.0 else Command.hover_command())
-            f = drone.latest_frame()
-            if t < 4.0 or f is None or f.camera is not CameraId.FRONT:
+        k = 0
+        for t, f, record in stream_frames(drone, _spin, camera=CameraId.FRONT):
+            if t < 4.0:
                 continue
-            if (f.camera, f.seq) not in records:
-                records = {(r.camera, r.seq): r for r in drone.truth.frames}
-            if drone.renderer.visible_fraction("oscilloscope", "front", records[(f.camera, f.seq)].camera_to_world) > 0:
+            if drone.renderer.visible_fraction("oscilloscope", "front", record.camera_to_world) > 0:
                 continue
             tracker.reset()
             r, _, c = timed(tracker.process, f.image)
@@ -192,6 +149,8 @@ def sim_false_detections(lab, n_frames, seeds_and_homes):
             cpu.append(c)
             k += 1
             m += 1
+            if k == per_home:
+                break
     return false, m, 1e3 * float(np.median(cpu))
 
 

@@ -7,6 +7,7 @@ The truth is the simulator's own record of each frame (``drone.truth.frames``: t
 exposure). A test pilot flies the drone from the true state (it stands in for the autopilot; the
 perception under test never sees the truth). The camera's angular rate, when a test passes it to
 the tracker, is the true one (finite differences of the true attitude), as a gyro would give it.
+Flights and truth come from `labdrone.drone.sim.capture` (shared with bench_perception.py).
 
 Figures are printed (``pytest -s``); measured values are in the comments beside the bounds.
 """
@@ -22,8 +23,8 @@ import pytest
 from scipy.stats import chi2
 
 from labdrone.drone.sim import SimDrone
-from labdrone.drone.types import CameraId, Command
-from labdrone.estimation.frames import invert_transform, pose_to_transform
+from labdrone.drone.sim.capture import hold_in_front, stream_frames
+from labdrone.drone.types import Command
 from labdrone.lab import HomeConfig, default_lab_path, load_lab
 from labdrone.perception import (
     CameraModel,
@@ -34,67 +35,13 @@ from labdrone.perception import (
     template_from_config,
 )
 
-TICK_S = 1.0 / 30.0  # the executive's tick
-SETTLE_S = 6.0  # take-off and climb to the inspection height before frames are kept
 
-
-def _pilot(state, target, yaw_target):
-    """A PD position/yaw controller on the true state (stands in for the autopilot)."""
-    c, s = math.cos(state.yaw), math.sin(state.yaw)
-    e = target - state.position
-    ex, ey = c * e[0] + s * e[1], -s * e[0] + c * e[1]  # body axes (FLU)
-    vx, vy = c * state.velocity[0] + s * state.velocity[1], -s * state.velocity[0] + c * state.velocity[1]
-
-    def clip(v):
-        return float(max(-0.5, min(0.5, v)))
-
-    # positive pitch accelerates +x, positive roll accelerates -y, positive yaw turns left
-    return Command(roll=clip(-(1.2 * ey - 1.5 * vy)), pitch=clip(1.2 * ex - 1.5 * vx), gaz=clip(1.5 * e[2]),
-                   yaw=clip(1.5 * math.remainder(yaw_target - state.yaw, 2 * math.pi)))
-
-
-def camera_rate(drone, camera_to_body, t, dt=0.0025):
-    """(3,) true angular velocity of the camera (rad/s, camera frame) at ``t``: central difference."""
-    def c2w(tt):
-        s = drone.truth.at(tt)
-        return pose_to_transform(s.position, s.roll, s.pitch, s.yaw) @ camera_to_body
-
-    a, b = c2w(t - dt), c2w(t + dt)
-    return cv2.Rodrigues(a[:3, :3].T @ b[:3, :3])[0].ravel() / (2 * dt)
-
-
-@dataclasses.dataclass
-class Flight:
-    lab: object
-    drone: SimDrone
-    frames: list  # (Frame, camera_to_object truth (4, 4), camera rate (3,))
-
-
-def fly_in_front(seed, distance, *, yaw_amplitude_deg=0.0, yaw_period_s=3.0, n_frames=90):
+def fly_in_front(seed, distance, *, yaw_amplitude_deg=0.0, n_frames=90):
     """The drone holding ``distance`` m in front of the oscilloscope, 5 cm above its centre, yawing
-    sinusoidally by ``yaw_amplitude_deg`` (12 deg at 3 s: up to 25 deg/s); the front frames it fetched."""
-    lab = load_lab(default_lab_path())
-    o2w = lab.instrument("oscilloscope").plane_to_world(0.0)
-    home = (o2w[0, 3] - distance, o2w[1, 3])  # the panel faces -x: the drone looks along +x
-    lab = dataclasses.replace(lab, home=HomeConfig(home, 0.0))
-    drone = SimDrone(lab, seed=seed)
-    target = np.array([home[0], home[1], o2w[2, 3] + 0.05])
-    c2b = lab.front_camera.camera_to_body
-    drone.takeoff()
-    t, kept = 0.0, []
-    while len(kept) < n_frames:
-        t += TICK_S
-        drone.step_to(t)
-        yaw = math.radians(yaw_amplitude_deg) * math.sin(2 * math.pi * max(0.0, t - SETTLE_S) / yaw_period_s)
-        drone.send(_pilot(drone.truth.at(t), target, yaw) if t > 3.0 else Command.hover_command())
-        frame = drone.latest_frame()
-        if t > SETTLE_S and frame is not None and frame.camera is CameraId.FRONT:
-            kept.append(frame)
-    records = {(r.camera, r.seq): r for r in drone.truth.frames}
-    w2o = invert_transform(o2w)
-    frames = [(f, w2o @ records[(f.camera, f.seq)].camera_to_world, camera_rate(drone, c2b, f.t_capture))
-              for f in kept]
-    return Flight(lab, drone, frames)
+    sinusoidally by ``yaw_amplitude_deg`` with a 3 s period (12 deg: up to 25 deg/s); the front
+    frames it fetched after 6 s (take-off and climb), with their truth."""
+    return hold_in_front(load_lab(default_lab_path()), "oscilloscope", seed=seed, distance=distance,
+                         n_frames=n_frames, yaw_amplitude_deg=yaw_amplitude_deg)
 
 
 def make_tracker(lab):
@@ -109,8 +56,9 @@ def run(flight, *, use_rate):
     """(results, position errors m, angle errors deg, NEES) over the flight's frames."""
     tracker = make_tracker(flight.lab)
     results, pos, ang, nees = [], [], [], []
-    for frame, c2o, rate in flight.frames:
-        r = tracker.process(frame.image, camera_rate_rad_s=rate if use_rate else None)
+    for captured in flight.frames:
+        c2o = captured.camera_to_object
+        r = tracker.process(captured.frame.image, camera_rate_rad_s=captured.camera_rate if use_rate else None)
         results.append(r)
         if not r.found:
             pos.append(math.nan), ang.append(math.nan), nees.append(math.nan)
@@ -198,25 +146,58 @@ def test_no_false_detection_through_the_camera_pipeline():
     drone = SimDrone(dataclasses.replace(lab, home=HomeConfig((1.0, -0.8), 180.0)), seed=24)
     tracker = make_tracker(lab)
     renderer = drone.renderer
-    records = {}
     drone.takeoff()
-    t, m, false = 0.0, 0, 0
-    while m < 60:
-        t += TICK_S
-        drone.step_to(t)
-        drone.send(Command(yaw=0.25, gaz=0.2) if t > 3.0 else Command.hover_command())  # ~25 deg/s
-        frame = drone.latest_frame()
-        if t < 4.0 or frame is None:
+    m, false = 0, 0
+
+    def spin(t):
+        return Command(yaw=0.25, gaz=0.2) if t > 3.0 else Command.hover_command()  # ~25 deg/s
+
+    for t, frame, record in stream_frames(drone, spin):
+        if t < 4.0:
             continue
-        if not records or (frame.camera, frame.seq) not in records:
-            records = {(r.camera, r.seq): r for r in drone.truth.frames}
-        c2w = records[(frame.camera, frame.seq)].camera_to_world
-        if renderer.visible_fraction("oscilloscope", "front", c2w) > 0.0:
+        if renderer.visible_fraction("oscilloscope", "front", record.camera_to_world) > 0.0:
             tracker.reset()  # it came into view: frames with it are not this test's
             continue
         m += 1
         r = tracker.process(frame.image)
         false += r.found
         tracker.reset()
+        if m == 60:
+            break
     print(f"\nfalse detections {false}/{m} (simulated camera pipeline, spinning at 25 deg/s)")
     assert false == 0
+
+
+def test_hold_in_front_truth_places_the_camera_and_gives_the_gyro_rate():
+    """`hold_in_front` of a panel facing +y (not the oscilloscope's -x): the truth puts the body
+    centre on the panel's normal at the stand-off, 5 cm above the centre, the camera axis within
+    the 12 deg swing of the panel normal; the true camera rate is the commanded 25 deg/s swing,
+    about the camera's y axis (down), negative while turning left."""
+    lab = load_lab(default_lab_path())
+    flight = hold_in_front(lab, "signal_generator", seed=5, distance=1.2, n_frames=60, yaw_amplitude_deg=12.0)
+    assert len(flight.frames) == 60
+    body_to_camera = np.linalg.inv(lab.front_camera.camera_to_body)
+    body_in_object = np.array([(c.camera_to_object @ body_to_camera)[:3, 3] for c in flight.frames])
+    # object frame: x right, y down, z into the panel; the PD pilot holds within 3 cm (measured 2.3 cm
+    # worst over 4 seeds and panels, the 0.2 m camera lever arm swinging with the yaw)
+    np.testing.assert_allclose(body_in_object, np.broadcast_to([0.0, -0.05, -1.2], body_in_object.shape), atol=0.03)
+    axis_angle = np.degrees(np.arccos(np.clip([c.camera_to_object[2, 2] for c in flight.frames], -1.0, 1.0)))
+    assert axis_angle.max() <= 14.0  # 12 deg swing + 2 deg of tilt and lag (measured 11.9)
+    rate = np.degrees(np.array([c.camera_rate for c in flight.frames]))
+    peak = 12.0 * 2 * math.pi / 3.0  # deg/s: amplitude * 2 pi / period
+    assert abs(np.abs(rate[:, 1]).max() - peak) <= 0.1 * peak  # measured 25.5 of 25.1 (the lag overshoots)
+    assert np.abs(rate[:, [0, 2]]).max() < 2.0  # a pure yaw: no roll/pitch rate to speak of (measured 0.5)
+    t = np.array([c.frame.t_capture for c in flight.frames])
+    first_left_turn = (t > 6.2) & (t < 6.6)  # the swing starts at 6 s turning left (positive yaw)
+    assert first_left_turn.any() and rate[first_left_turn, 1].mean() < -5.0  # yaw left = about camera -y
+
+
+def test_capture_helpers_reject_bad_arguments():
+    """`hold_in_front` and `stream_frames` refuse a non-positive stand-off, frame count or tick."""
+    lab = load_lab(default_lab_path())
+    with pytest.raises(ValueError, match="distance must be > 0"):
+        hold_in_front(lab, "oscilloscope", seed=1, distance=0.0, n_frames=10)
+    with pytest.raises(ValueError, match="n_frames must be >= 1"):
+        hold_in_front(lab, "oscilloscope", seed=1, distance=1.0, n_frames=0)
+    with pytest.raises(ValueError, match="tick_s must be a positive"):
+        next(stream_frames(SimDrone(lab, seed=1), lambda t: Command.hover_command(), tick_s=0.0))
