@@ -169,7 +169,8 @@ def test_control_states_in_navdata_follow_the_firmware(hover_record):
 
 def test_ultrasound_jumps_over_the_floor_step_and_flow_drops_over_the_plain_patch(make_drone, flight):
     """Crossing the cable cover the ultrasound reads 6 cm less; over the plain floor patch the VISION
-    bit clears and the velocity error random-walks instead of staying at the flow noise."""
+    bit clears and the velocity error wanders slowly (the accelerometer/drag-model observer, a
+    low-passed error) instead of staying at the flow's white noise."""
     drone = make_drone(seed=22, navdata={"loss": 0.0}, wind={"gust_std_m_s": 0.0})
     f = flight(drone)
     f.takeoff(4.0)
@@ -205,7 +206,7 @@ def test_ultrasound_jumps_over_the_floor_step_and_flow_drops_over_the_plain_patc
         return np.array(e)
 
     e_patch = velocity_error(patch)
-    # dead reckoning: the error is correlated in time (a random walk), flow noise is white
+    # no flow: the observer's error is correlated over its 0.5 s blend time, flow noise is white
     lag1 = np.corrcoef(e_patch[:-1, 0], e_patch[1:, 0])[0, 1]
     e_early = velocity_error(early)
     lag1_early = np.corrcoef(e_early[:-1, 0], e_early[1:, 0])[0, 1]

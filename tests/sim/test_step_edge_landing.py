@@ -63,8 +63,8 @@ def test_landing_straddling_the_step_edge_slides_off_and_lands(make_drone, fligh
 def test_landing_with_the_centre_over_the_step_settles_on_its_top(make_drone, flight, lab):
     """Centre over the step's 0.5 m wide top, rim overhanging the floor both sides: it lands on the 6 cm top."""
     bench = next(b for b in lab.benches if b.name == "cable_cover")
-    # the flow hold drifts over the plain laminate (seed 3: ~+0.6 m in y while descending): start
-    # 0.4 m from the -y end so the centre stays over the 1.6 m long top
+    # no flow over the plain laminate: the hold keeps the drone still in the air, it moves with the
+    # gusts (seed 3: 0.13 m while descending); start 0.4 m from the -y end, well inside the 1.6 m top
     goal = (bench.center_m[0], bench.center_m[1] - bench.size_m[1] / 2 + 0.4)
     drone, f, landed_after = _land_at(make_drone, flight, goal, seed=3)
     assert landed_after is not None and landed_after < 4.0, landed_after

@@ -12,7 +12,9 @@ Modelled (each configurable in ``[sim]``): on-board tilt/yaw-rate/climb loops wi
 tilt saturation, altitude ceiling, climb/descent asymmetry, wind with gusts, scheduled x/y/z/yaw
 kicks (velocity impulses or hand displacements), collisions with
 walls, ceiling and benches (emergency), crash on hard floor contact; the firmware's state machine,
-flow-based hover hold (it drifts with the flow bias), com watchdog and com-lost landing, battery;
+flow-based hover hold (it drifts with the flow bias; without flow, over plain surfaces, it holds
+on the accelerometers and the rotor-drag model and moves with the air), com watchdog and com-lost
+landing, battery;
 navdata at 200 / n Hz with noise/bias/yaw drift/flow dropouts over plain surfaces/ultrasound along
 the tilted body axis onto floor and bench tops/delays/jitter/loss; frames on the cameras' own clocks;
 camera exposure drift, noise, rolling shutter, motion blur, dropped and corrupted frames, optional

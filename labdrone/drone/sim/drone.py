@@ -121,7 +121,8 @@ class SimDrone:
         self.firmware = Firmware(sim.dynamics, lab.firmware, sim.battery, sim.command)
         self.navdata_model = NavdataModel(sim.navdata, rng_nav, ground_contrast=self.scene.ground_contrast,
                                           ground_height=self.scene.ground_height,
-                                          surface_heights=tuple(b.height_m for b in lab.benches))
+                                          surface_heights=tuple(b.height_m for b in lab.benches),
+                                          drag_per_s=sim.dynamics.drag_linear_per_s)
         self._nav_link: DelayLine[NavdataSample] = DelayLine(
             delay_s=sim.navdata.delay_s, jitter_s=sim.navdata.jitter_s, loss=sim.navdata.loss, rng=rng_navlink,
             ordered=True)  # one Wi-Fi hop: jitter bunches packets up, it hardly reorders them
