@@ -119,13 +119,6 @@ class _Counters:
         self.values[name] += n
 
 
-class _Sink:
-    """The ``file`` pymavlink's sender writes packed frames into."""
-
-    def __init__(self, write: Callable[[bytes], None]) -> None:
-        self.write = write
-
-
 class Link:
     """Sockets + reader thread + parser. `send` from the tick thread; `receive` drains the queue.
 
@@ -177,10 +170,16 @@ class Link:
         self._listen: socket.socket | None = None
         self._udp: socket.socket | None = None
         self._open_sockets()
+        # The reader blocks in select() with no timeout (an idle link costs no wake-ups); a byte
+        # on this pair wakes it when its socket set changes from the tick thread, or to stop.
+        self._wake_rx, self._wake_tx = socket.socketpair()
+        self._wake_rx.setblocking(False)
+        self._wake_tx.setblocking(False)
 
         self._out = bytearray()  # frames packed this tick, written by flush()
         self._max_out = 1400  # bytes per datagram: below the Ethernet MTU, so never IP-fragmented
-        self.mav = mavlink2.MAVLink(_Sink(self._append), srcSystem=source_system, srcComponent=source_component)
+        # Used to encode and pack (sign) only: `send` writes the packed bytes itself.
+        self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
         if signing_key is not None:
             self.mav.signing.secret_key = signing_key
@@ -254,23 +253,26 @@ class Link:
                 except OSError:
                     self._counters.add("tx_errors")
                     self._drop_client(client)
-
-    def _append(self, buf: bytes) -> None:
-        if self._out and len(self._out) + len(buf) > self._max_out:
-            self.flush()
-        self._out += buf
-        self._counters.add("tx_packets")
+                    self._wake()  # the reader must stop selecting on the closed socket
 
     def send(self, msg: mavlink2.MAVLink_message) -> None:
         """Pack (sign if configured) and record in the tlog; goes out at the next `flush`.
 
         Frames of one tick share datagrams (up to 1400 bytes): MAVLink parsers read any number of
         frames per datagram, and one ``sendto`` per tick instead of one per message is most of
-        the telemetry's CPU cost (benchmarks/bench_telemetry.py).
+        the telemetry's CPU cost (benchmarks/bench_telemetry.py). The frame is ``msg.pack``'s
+        (pymavlink frames, checksums and signs it); the sequence number advances here, as
+        ``MAVLink.send`` would, without its file/callback indirections.
         """
-        self.mav.send(msg)
+        mav = self.mav
+        buf = msg.pack(mav)
+        mav.seq = (mav.seq + 1) & 0xFF
+        if self._out and len(self._out) + len(buf) > self._max_out:
+            self.flush()
+        self._out += buf
+        self._counters.values["tx_packets"] += 1
         if self._tlog is not None:
-            self._tlog.write(msg.get_msgbuf())
+            self._tlog.write(buf)
 
     def flush(self) -> None:
         """Write the frames packed since the last flush to every peer. Never blocks."""
@@ -329,18 +331,34 @@ class Link:
         parser.buf_index = 0
         parser.expected_length = mavlink2.HEADER_LEN_V1 + 2
 
+    def _wake(self) -> None:
+        """Make the reader's select() return (its socket set changed, or it should stop)."""
+        try:
+            self._wake_tx.send(b"\0")
+        except OSError:  # buffer full: a wake-up is pending anyway; closed: nothing to wake
+            pass
+
     def _run(self) -> None:
+        wake = self._wake_rx
         while not self._stop.is_set():
             with self._peers_lock:
                 readers = [s for s in (self._udp, self._listen) if s is not None] + list(self._tcp_clients)
+            readers.append(wake)
             try:
-                # A blocked select costs nothing; the timeout only bounds how long close() waits.
-                ready, _, _ = select.select(readers, [], [], 0.2)
+                # Blocks until a datagram, a client or a wake-up: no periodic wake-ups when idle.
+                ready, _, _ = select.select(readers, [], [])
             except (OSError, ValueError):
                 if self._stop.is_set():
                     return
                 continue
             for sock in ready:
+                if sock is wake:
+                    try:
+                        while wake.recv(4096):
+                            pass
+                    except OSError:  # drained (EAGAIN)
+                        pass
+                    continue
                 try:
                     self._service(sock)
                 except OSError:
@@ -405,6 +423,7 @@ class Link:
     def close(self) -> None:
         """Stop the reader thread and close the sockets (idempotent)."""
         self._stop.set()
+        self._wake()
         if self._thread.is_alive() and threading.current_thread() is not self._thread:
             self._thread.join(timeout=2.0)
         with self._peers_lock:
@@ -414,3 +433,6 @@ class Link:
                 if s is not None:
                     s.close()
             self._udp = self._listen = None
+        if not self._thread.is_alive():  # else it still selects on the pair: leave it open
+            self._wake_rx.close()
+            self._wake_tx.close()

@@ -102,9 +102,25 @@ def check_rates(rates: Mapping[str, float], *, max_rate_hz: float) -> dict[str, 
 
 
 class StreamSchedule:
-    """Next due time of each stream on the executive clock; due streams keep their average rate."""
+    """Next due time of each stream on the executive clock; due streams keep their average rate.
 
-    def __init__(self, rates_hz: Mapping[str, float]) -> None:
+    Streams due at nearly the same time go out on the same tick: when a tick sends anything, a
+    stream due within ``min(early_fraction * period, max_early_s)`` goes out with it, early. The
+    next due time still advances from the nominal one, so the average rate is exact; single
+    intervals vary by up to that much. At the default rates on 30 Hz ticks this puts the 4 Hz
+    VFR_HUD on the 10 Hz ticks instead of ten extra ticks a second that wake the whole send path
+    (each costs more than its message: benchmarks/bench_telemetry.py).
+    """
+
+    def __init__(
+        self, rates_hz: Mapping[str, float], *, early_fraction: float = 0.25, max_early_s: float = 0.1
+    ) -> None:
+        if not 0.0 <= early_fraction < 0.5:
+            raise ValueError(f"StreamSchedule.early_fraction: expected a fraction in [0, 0.5); got {early_fraction!r}")
+        if not (math.isfinite(max_early_s) and max_early_s >= 0.0):
+            raise ValueError(f"StreamSchedule.max_early_s: expected a time >= 0 (s); got {max_early_s!r}")
+        self._early = float(early_fraction)
+        self._max_early = float(max_early_s)
         self._rate = dict(rates_hz)
         self._next: dict[str, float | None] = {name: None for name in rates_hz}
         self._earliest = -math.inf  # no stream is due before this time
@@ -123,18 +139,22 @@ class StreamSchedule:
         if now < self._earliest:
             return []  # most ticks: nothing due (checked once, not per stream)
         out = []
+        earliest = math.inf
         for name, rate in self._rate.items():
             if rate <= 0.0:
                 continue
+            period = 1.0 / rate
             nxt = self._next.get(name)
-            if nxt is None or now >= nxt:
+            # Something is due now (now >= earliest): take the nearly due ones along.
+            if nxt is None or now >= nxt - min(self._early * period, self._max_early):
                 out.append(name)
-                period = 1.0 / rate
                 nxt = now + period if nxt is None else nxt + period
                 # Fell more than a period behind (a stalled tick): restart from now, no burst.
-                self._next[name] = nxt if nxt > now else now + period
-        pending = [t for n, t in self._next.items() if t is not None and self._rate[n] > 0.0]
-        self._earliest = min(pending) if pending else math.inf
+                if nxt <= now:
+                    nxt = now + period
+                self._next[name] = nxt
+            earliest = min(earliest, nxt)
+        self._earliest = earliest
         return out
 
 

@@ -32,18 +32,21 @@ def test_vehicle_is_found_with_identity_and_stage(harness):
 
 
 def test_every_stream_arrives_at_its_rate_within_20_percent(harness):
-    """20 simulated seconds at 30 Hz ticks: each stream's count / 20 s is its default rate ±20%."""
+    """20 simulated seconds at 30 Hz ticks: each stream's sends per second is its default rate ±20%."""
     h = harness()
     h.extra = {"named_values": {"map_scale": 1.02, "trk_score": 0.9}}
     duration = 20.0
     h.tick(int(round(duration * 30)))
-    per_name = {"NAMED_VALUE_FLOAT": 3}  # loc_src + the two named values
     for name, rate in DEFAULT_RATES_HZ.items():
-        n = len(h.of_type(name)) / per_name.get(name, 1)
-        # CURRENT_MODE also goes out once on the first stage announcement.
-        if name == "CURRENT_MODE":
-            n -= 1
-        assert n == pytest.approx(rate * duration, rel=0.2), f"{name}: {n} in {duration} s, expected {rate} Hz"
+        # One send = the messages of one tick (NAMED_VALUE_FLOAT: loc_src + the two named values;
+        # CURRENT_MODE: the first stage announcement goes with the first scheduled one).
+        sends = sorted({t for t, m in h.received if m.get_type() == name})
+        # Rate over the first-to-last interval: a count over the window would depend on where
+        # the window cuts (a stream may go out up to 0.1 s early, with a batch: StreamSchedule).
+        measured = (len(sends) - 1) / (sends[-1] - sends[0])
+        assert measured == pytest.approx(rate, rel=0.2), f"{name}: {len(sends)} sends, {measured:.3f} Hz, expected {rate} Hz"
+        assert len(sends) >= rate * duration - 1  # and none missing at the start
+    assert len(h.of_type("NAMED_VALUE_FLOAT")) == 3 * len({t for t, m in h.received if m.get_type() == "NAMED_VALUE_FLOAT"})
     # The stamps are the executive clock's: ATTITUDE every 100 ms (the 30 Hz tick quantises to 33 ms).
     stamps = np.array([m.time_boot_ms for m in h.of_type("ATTITUDE")])
     assert np.all(np.abs(np.diff(stamps) - 100) <= 34) and np.mean(np.diff(stamps)) == pytest.approx(100, abs=1)

@@ -143,3 +143,24 @@ def test_tcp_client_parse_failure_resets_that_clients_parser_only():
     finally:
         bridge.close()
         gcs.close()
+
+
+def test_idle_reader_blocks_without_wake_ups_and_close_wakes_it(monkeypatch):
+    """An idle link's reader sits in one select() call (no polling timeout); close() ends it at once."""
+    import select as select_module
+
+    calls = []
+    real_select = select_module.select
+
+    def counting_select(*args):
+        calls.append(args[3:])  # the timeout, if any
+        return real_select(*args)
+
+    monkeypatch.setattr(select_module, "select", counting_select)
+    bridge = MavlinkBridge(_Clock(), options=BridgeOptions(url="udpin:127.0.0.1:0"))
+    try:
+        time.sleep(0.5)  # the old 0.2 s polling timeout would have looped twice by now
+        assert calls == [()], calls  # one blocking call, no timeout argument
+    finally:
+        bridge.close()
+    assert not bridge.link._thread.is_alive()  # woken by close(), not by a timeout (join waits <= 2 s)

@@ -20,6 +20,33 @@ def test_schedule_keeps_the_average_rate_on_a_30_hz_tick():
     assert s.due(100.0) == ["A"] and s.due(100.0 + 1 / 30) == []  # after a 70 s stall: one, not 280
 
 
+def test_nearly_due_streams_share_the_ticks_of_the_10_hz_ones():
+    """Default rates, 30 Hz ticks, 60 s: only the 10 Hz ticks send; counts exact ±1; intervals
+    within the early bound (min(25 % of the period, 0.1 s)) plus one tick of quantisation."""
+    from labdrone.telemetry import DEFAULT_RATES_HZ
+
+    s = StreamSchedule(DEFAULT_RATES_HZ)
+    tick = 1 / 30.0
+    sends: dict[str, list[float]] = {name: [] for name in DEFAULT_RATES_HZ}
+    busy = 0
+    for k in range(1800):
+        due = s.due(k * tick)
+        busy += bool(due)
+        for name in due:
+            sends[name].append(k * tick)
+    assert busy == len(sends["ATTITUDE"]) == 600  # no tick sends without the 10 Hz streams
+    for name, rate in DEFAULT_RATES_HZ.items():
+        times = sends[name]
+        assert abs(len(times) - rate * 60.0) <= 1, (name, len(times))
+        period = 1.0 / rate
+        early = min(0.25 * period, 0.1)
+        gaps = [b - a for a, b in zip(times, times[1:])]
+        assert min(gaps) >= period - early - tick - 1e-9 and max(gaps) <= period + early + tick + 1e-9, name
+    # Without the merge the 4 Hz stream needs ticks of its own (the cost the merge removes).
+    plain = StreamSchedule(DEFAULT_RATES_HZ, early_fraction=0.0)
+    assert sum(bool(plain.due(k * tick)) for k in range(1800)) > 600
+
+
 def test_long_statustext_is_chunked_and_custom_mode_map():
     """A 120-char text goes out as 3 chunks sharing an id; the MAVProxy mode map lists every stage."""
     enc = StreamEncoder(mavlink2.MAVLink(None, 1, 1), origin=LabOrigin(), boot_time=0.0)
