@@ -24,7 +24,8 @@ Vissiere, Petit, *The Navigation and Control technology inside the AR.Drone micr
 ``f_xy = -k v_air,xy`` - a measurement of the *airspeed*. `AeroVelocityObserver` is that
 complementary observer: the measured acceleration integrated, pulled towards ``-f_xy / k`` with
 time constant ``AERO_BLEND_TIME_S``. Its error is bounded: the attitude bias leaks gravity
-(``g * bias * AERO_BLEND_TIME_S``, ~2.5 cm/s for the default 0.3 deg), the drag coefficient is
+(``g * bias * AERO_BLEND_TIME_S``, 2.6 cm/s of belief for the default 0.3 deg, 1.9 cm/s of true
+drift once the hold brakes it against drag), the drag coefficient is
 the linear one only (the true drag also grows with speed: a scale error of a few %), the
 accelerometer noise divided by ``k``, low-passed, and it measures the air, not the ground: the
 hover hold keeps the drone still *in the air*, so without flow it moves with the room's gusts
@@ -64,8 +65,10 @@ class AeroVelocityObserver:
 
     with ``f`` (3,) the measured specific force in the body frame (m/s^2, FLU), roll/pitch the
     *measured* attitude (its bias leaks gravity into ``a_h``), ``k`` the firmware's linear drag
-    coefficient (1/s), ``tau`` the blend time (s). The state is the velocity belief itself, so
-    the observer starts from the last flow estimate when the flow drops out.
+    coefficient (1/s), ``tau`` the blend time (s). The body-z airspeed, which the accelerometers
+    cannot see, is taken as 0 (a 0.45 m/s descent at 1 deg of tilt: < 1 cm/s). The state is the
+    velocity belief itself, so the observer starts from the last flow estimate when the flow
+    drops out.
 
     Parameters
     ----------
