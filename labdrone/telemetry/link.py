@@ -27,6 +27,7 @@ from typing import Callable
 
 from pymavlink.dialects.v20 import development as mavlink2
 
+from labdrone.telemetry.framing import Framer
 from labdrone.telemetry.tlog import TlogWriter
 
 __all__ = ["Endpoint", "LinkStats", "Link", "parse_endpoint", "load_signing_key", "SIGNING_EPOCH"]
@@ -178,7 +179,7 @@ class Link:
 
         self._out = bytearray()  # frames packed this tick, written by flush()
         self._max_out = 1400  # bytes per datagram: below the Ethernet MTU, so never IP-fragmented
-        # Used to encode and pack (sign) only: `send` writes the packed bytes itself.
+        # Encodes messages and holds the sender state (seq, signing) `Framer` advances.
         self.mav = mavlink2.MAVLink(None, srcSystem=source_system, srcComponent=source_component)
         self.mav.robust_parsing = True
         if signing_key is not None:
@@ -186,6 +187,7 @@ class Link:
             self.mav.signing.sign_outgoing = True
             self.mav.signing.link_id = 0
             self.mav.signing.timestamp = self._signing_now()
+        self._framer = Framer(self.mav)
         self._udp_parser = self._new_parser(signing_key)
         self._key = signing_key
         self._thread = threading.Thread(target=self._run, name=f"mavlink-reader {endpoint.url}", daemon=True)
@@ -260,13 +262,10 @@ class Link:
 
         Frames of one tick share datagrams (up to 1400 bytes): MAVLink parsers read any number of
         frames per datagram, and one ``sendto`` per tick instead of one per message is most of
-        the telemetry's CPU cost (benchmarks/bench_telemetry.py). The frame is ``msg.pack``'s
-        (pymavlink frames, checksums and signs it); the sequence number advances here, as
-        ``MAVLink.send`` would, without its file/callback indirections.
+        the telemetry's CPU cost (benchmarks/bench_telemetry.py). `Framer` packs, checksums
+        and signs the frame and advances the sequence number as ``MAVLink.send`` would.
         """
-        mav = self.mav
-        buf = msg.pack(mav)
-        mav.seq = (mav.seq + 1) & 0xFF
+        buf = self._framer.frame(msg)
         if self._out and len(self._out) + len(buf) > self._max_out:
             self.flush()
         self._out += buf
