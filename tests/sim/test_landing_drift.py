@@ -96,7 +96,7 @@ def test_landing_without_flow_drifts_at_the_wind_speed_plus_the_attitude_bias_le
 
 
 def test_aero_observer_error_decays_with_its_blend_time_on_a_drag_decelerated_body():
-    """Level body coasting on drag, v = v0 exp(-k t), f = (-k v, g): the belief's error shrinks by (1 - dt/tau)^n exactly."""
+    """Level body coasting on drag (f = (-k v, g)): the belief's error shrinks by exactly (1 - dt/tau) a sample."""
     k, dt = 0.42, 0.005
     obs = AeroVelocityObserver(drag_per_s=k)
     v_true = np.array([0.3, -0.1])
@@ -113,7 +113,7 @@ def test_aero_observer_error_decays_with_its_blend_time_on_a_drag_decelerated_bo
 
 
 def test_aero_observer_turns_with_the_heading_frame():
-    """Hovering still in the air, yawing at 1 rad/s for 0.5 s: a belief held (tau huge) turns by -0.5 rad in the heading frame."""
+    """Yawing at 1 rad/s for 0.5 s, a held belief (tau huge) turns by -0.5 rad in the heading frame."""
     obs = AeroVelocityObserver(drag_per_s=0.42, blend_time_s=1e9)
     belief = np.array([0.2, 0.0])
     for _ in range(100):
