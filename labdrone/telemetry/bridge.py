@@ -365,7 +365,7 @@ class MavlinkBridge:
             self.status_text(Severity.CRITICAL, f"Failsafe: {new.failsafe}")
         if new.battery_low and (old is None or not old.battery_low):
             self.status_text(Severity.WARNING, f"Battery low ({new.battery * 100:.0f}%)")
-        if old is not None:
+        if old is not None and old.health != new.health:
             for part in ("navdata", "vision"):
                 if getattr(old.health, part) and not getattr(new.health, part):
                     self.status_text(Severity.WARNING, f"{part} lost")

@@ -76,7 +76,8 @@ def check_estimate(estimate: StateEstimate, *, where: str = "estimate", require_
 
 def is_finite(estimate: StateEstimate) -> bool:
     """True when every entry of ``x`` and ``P`` is finite."""
-    return bool(np.isfinite(estimate.x).all() and np.isfinite(estimate.P).all())
+    # On Python floats: cheaper than four small numpy calls (ufunc + reduction per array).
+    return all(map(math.isfinite, _floats(estimate.x))) and all(map(math.isfinite, np.ravel(estimate.P).tolist()))
 
 
 class FrdPose(NamedTuple):

@@ -199,3 +199,16 @@ def test_closed_forms_equal_the_frames_matrix_products():
                 # Rates of 0.05 rad / 0.1 s and variances / dt^2 = 100 P: scale the tolerance.
                 np.testing.assert_allclose(body_rates_frd(p, cur), rates, atol=1e-11)
                 np.testing.assert_allclose(vel_tri, vel_cov, atol=1e-10)
+
+
+def test_is_finite_sees_a_single_non_finite_entry_anywhere():
+    """One NaN or inf in x or in any P entry (also off-diagonal) makes the estimate non-finite."""
+    from labdrone.telemetry.export import is_finite
+
+    base = _estimate(0.0, np.zeros(10))
+    assert is_finite(base)
+    for where in [("x", 9), ("P", (3, 7)), ("P", (9, 0))]:
+        for bad in (math.nan, math.inf, -math.inf):
+            x, P = base.x.copy(), base.P.copy()
+            (x if where[0] == "x" else P)[where[1]] = bad
+            assert not is_finite(StateEstimate(0.0, x, P, "world")), (where, bad)
