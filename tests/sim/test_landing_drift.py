@@ -67,7 +67,7 @@ def test_landing_without_flow_moves_with_the_gusts_not_away(lab, shared_renderer
     # Without flow the hold keeps the drone still in the air: it moves with the gusts (std 0.05 m/s
     # per axis, 2 s correlation: the air itself moves 0.1 m std per axis in the 2.6 s descent);
     # 0.3 m is 3 sigma of that, 0.2 m/s 4 sigma of the gust speed. The open-loop dead reckoning this
-    # replaced reached 0.4-1.2 m and 0.2-2 m/s on these seeds.
+    # replaced reached 0.40-0.52 m and 0.21-0.30 m/s on these seeds.
     for seed in range(4):
         t, x = _land_from_1m(lab, shared_renderer, seed=seed, home=_PLAIN_PATCH_XY)
         assert x[0, 2] == pytest.approx(1.0, abs=0.06)
