@@ -122,8 +122,9 @@ def bench_simulated(seconds: float = 60.0) -> tuple[float, float, int]:
     return cpu / seconds, cpu / n * 1e6, sent
 
 
-def bench_realtime(seconds: float = 5.0) -> float:
-    """Fraction of one core over ``seconds`` of real 30 Hz ticks (sleep included)."""
+def bench_realtime(seconds: float = 5.0) -> tuple[float, float]:
+    """(fraction of one core of tick + reader threads, of the reader thread alone) over
+    ``seconds`` of real 30 Hz ticks (sleep included)."""
     sink = Sink()
     clock = WallClock()
     rng = np.random.default_rng(1)
@@ -140,34 +141,42 @@ def bench_realtime(seconds: float = 5.0) -> float:
         tick_cpu += time.thread_time() - c0
         k += 1
         time.sleep(max(0.0, t0 + k / TICK_HZ - time.monotonic()))
-    cpu = tick_cpu + _thread_cpu(reader) - reader0
+    reader_cpu = _thread_cpu(reader) - reader0
     elapsed = time.monotonic() - t0
     bridge.close()
     sink.close()
-    return cpu / elapsed
+    return (tick_cpu + reader_cpu) / elapsed, reader_cpu / elapsed
 
 
 def main() -> None:
     cv2.setNumThreads(1)
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--json", action="store_true", help="print one JSON object figure -> value")
-    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--repeats", type=int, default=3, help="simulated runs (60 simulated s each)")
+    parser.add_argument("--realtime-runs", type=int, default=5, help="real-time runs (5 s each)")
     args = parser.parse_args()
     sim = [bench_simulated() for _ in range(args.repeats)]
-    real = [bench_realtime() for _ in range(args.repeats)]
+    real = [bench_realtime() for _ in range(args.realtime_runs)]
+    totals = [r[0] for r in real]
     figures = {
         "simulated_core_fraction": statistics.median(s[0] for s in sim),
         "simulated_us_per_tick": statistics.median(s[1] for s in sim),
         "frames_per_simulated_s": statistics.median(s[2] for s in sim) / 60.0,
-        "realtime_core_fraction": statistics.median(real),
+        "realtime_core_fraction": statistics.median(totals),
+        "realtime_core_fraction_min": min(totals),
+        "realtime_core_fraction_max": max(totals),
+        "realtime_reader_core_fraction": statistics.median(r[1] for r in real),
     }
     if args.json:
         print(json.dumps(figures))
         return
-    print("MAVLink telemetry at the default rates, 30 Hz ticks (medians of %d runs)" % args.repeats)
+    print(f"MAVLink telemetry at the default rates, 30 Hz ticks (medians: {args.repeats} simulated runs, "
+          f"{args.realtime_runs} real-time runs)")
     print(f"  simulated: {figures['simulated_core_fraction'] * 100:.3f} % of one core "
           f"({figures['simulated_us_per_tick']:.0f} µs per tick, {figures['frames_per_simulated_s']:.0f} frames/s)")
-    print(f"  real time: {figures['realtime_core_fraction'] * 100:.3f} % of one core (tick + reader threads)")
+    print(f"  real time: {figures['realtime_core_fraction'] * 100:.3f} % of one core (tick + reader threads; "
+          f"runs {min(totals) * 100:.3f} .. {max(totals) * 100:.3f} %; reader alone "
+          f"{figures['realtime_reader_core_fraction'] * 100:.4f} %)")
     print("  budget:    1.000 % of one core")
 
 

@@ -121,18 +121,26 @@ class StreamSchedule:
             raise ValueError(f"StreamSchedule.max_early_s: expected a time >= 0 (s); got {max_early_s!r}")
         self._early = float(early_fraction)
         self._max_early = float(max_early_s)
-        self._rate = dict(rates_hz)
-        self._next: dict[str, float | None] = {name: None for name in rates_hz}
-        self._earliest = -math.inf  # no stream is due before this time
+        self._rate: dict[str, float] = {}
+        self._timing: dict[str, tuple[float, float]] = {}  # streams on: (period, early window) (s)
+        self._next: dict[str, float | None] = {}
+        for name, rate in rates_hz.items():
+            self.set_rate(name, rate)
 
     def rate(self, name: str) -> float:
         return self._rate.get(name, 0.0)
 
     def set_rate(self, name: str, rate_hz: float) -> None:
         """Change a stream's rate (0 = off); the next one goes out at the next `due` call."""
-        self._rate[name] = float(rate_hz)
+        rate = float(rate_hz)
+        self._rate[name] = rate
         self._next[name] = None
-        self._earliest = -math.inf
+        if rate > 0.0:
+            period = 1.0 / rate
+            self._timing[name] = (period, min(self._early * period, self._max_early))
+        else:
+            self._timing.pop(name, None)
+        self._earliest = -math.inf  # no stream is due before this time
 
     def due(self, now: float) -> list[str]:
         """Streams to send at ``now`` (s); advances their next due times by one period."""
@@ -140,20 +148,19 @@ class StreamSchedule:
             return []  # most ticks: nothing due (checked once, not per stream)
         out = []
         earliest = math.inf
-        for name, rate in self._rate.items():
-            if rate <= 0.0:
-                continue
-            period = 1.0 / rate
-            nxt = self._next.get(name)
+        next_due = self._next
+        for name, (period, window) in self._timing.items():
+            nxt = next_due[name]
             # Something is due now (now >= earliest): take the nearly due ones along.
-            if nxt is None or now >= nxt - min(self._early * period, self._max_early):
+            if nxt is None or now >= nxt - window:
                 out.append(name)
                 nxt = now + period if nxt is None else nxt + period
                 # Fell more than a period behind (a stalled tick): restart from now, no burst.
                 if nxt <= now:
                     nxt = now + period
-                self._next[name] = nxt
-            earliest = min(earliest, nxt)
+                next_due[name] = nxt
+            if nxt < earliest:
+                earliest = nxt
         self._earliest = earliest
         return out
 
