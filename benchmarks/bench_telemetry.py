@@ -11,7 +11,32 @@ bridge's reader thread, so the benchmark's own ground-station sink is not counte
 
 Packets go to a loopback UDP socket that reads them (as a ground station would).
 
-Usage: ``python benchmarks/bench_telemetry.py [--json]``
+Usage: ``python benchmarks/bench_telemetry.py [--json] [--repeats N] [--realtime-runs N]``
+
+Figures (2 shared cores, load average 2-3.5 from other work; three invocations each, old and new
+interleaved; real time = median of five 5 s runs):
+
+=====================  =======================  =======================
+                       before (6f674c6)         after
+=====================  =======================  =======================
+real time, % of core   0.774, 0.732, 0.902      0.474, 0.486, 0.562
+simulated, % of core   0.244, 0.202, 0.228      0.097, 0.107, 0.115
+simulated, µs / tick   81, 67, 76               32, 36, 38
+reader thread, %       0.028, 0.026, 0.034      0.000, 0.000, 0.000
+=====================  =======================  =======================
+
+(The brief's earlier 1.08 / 0.90 / 0.97 % were single 5 s runs of the old code.) What the
+profile showed and what changed: the real-time figure is ~4x the simulated one because each tick
+wakes from a 33 ms sleep with cold caches, so the cost is the code a tick touches, not its
+arithmetic. (1) The FRD export ran ~25 small numpy calls per 10 Hz tick (frame helpers, 3x3
+products, triu indexing): now closed forms on floats (`telemetry.export`), ~45 % of a due tick
+cold. (2) pymavlink's ``msg.pack`` + ``MAVLink.send`` (header object, bytearrays, CRC object,
+version checks) per frame: `telemetry.framing.Framer` frames the same bytes in ~half the time.
+(3) The reader thread polled select() with a 0.2 s timeout: it now blocks until data or a
+wake-up (socketpair), 0 wake-ups when idle. (4) The 4 Hz VFR_HUD woke the send path on ten extra
+ticks a second: nearly due streams now share the 10 Hz ticks (`StreamSchedule`, early by at most
+25 % of a period / 0.1 s, average rates exact). Messages were already batched into one datagram
+per tick and streams already ran on a next-due schedule.
 """
 
 from __future__ import annotations
