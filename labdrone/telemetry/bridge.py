@@ -273,10 +273,14 @@ class MavlinkBridge:
         return snapshot
 
     def _publish(self, snapshot: VehicleSnapshot, now: float) -> None:
-        self._service(now)
+        # Most ticks: no input, no change, no pending command, nothing due. Each step looks first
+        # whether it has anything to do (the cost of a tick is the code it touches).
+        if self.link.has_input:
+            self._service(now)
         self._announce(self._snapshot, snapshot, now)
         self._snapshot = snapshot
-        self._resolve_pending(snapshot, now)
+        if self._pending:
+            self._resolve_pending(snapshot, now)
         due = self._schedule.due(now)
         if due:
             # Checked when something is due (>= 10 Hz by default), not every tick: it costs.
@@ -291,12 +295,15 @@ class MavlinkBridge:
 
     def poll_commands(self) -> list[GroundCommand]:
         """Commands queued since the last call, oldest first (handles pending input first)."""
-        self._in_tick = True
-        try:
-            self._service(self._clock.now())
-        finally:
-            self._in_tick = False
-            self.link.flush()
+        if self.link.has_input:
+            self._in_tick = True
+            try:
+                self._service(self._clock.now())
+            finally:
+                self._in_tick = False
+                self.link.flush()
+        if not self._queue:
+            return []
         out, self._queue = self._queue, []
         return out
 
@@ -304,12 +311,15 @@ class MavlinkBridge:
         """Emergency stops / flight terminations queued since the last call, oldest first (handles
         pending input first). Independent of `poll_commands`: each kill command is returned by
         both, once each."""
-        self._in_tick = True
-        try:
-            self._service(self._clock.now())
-        finally:
-            self._in_tick = False
-            self.link.flush()
+        if self.link.has_input:
+            self._in_tick = True
+            try:
+                self._service(self._clock.now())
+            finally:
+                self._in_tick = False
+                self.link.flush()
+        if not self._kills:
+            return []
         out, self._kills = self._kills, []
         return out
 
@@ -356,6 +366,25 @@ class MavlinkBridge:
 
     # -- announcements ----------------------------------------------------------------------
     def _announce(self, old: VehicleSnapshot | None, new: VehicleSnapshot, now: float) -> None:
+        # One comparison of what is announced (identical objects compare in C, no __eq__ call);
+        # the field by field look only when something differs.
+        if old is None or (old.stage, old.home_world, old.failsafe, old.battery_low, old.health) != (
+            new.stage, new.home_world, new.failsafe, new.battery_low, new.health
+        ):
+            self._announce_changes(old, new)
+        if self._watch.seen or self._announced_lost:  # never lost before a ground station was seen
+            lost = self.ground_link_lost(now)
+            if lost and not self._announced_lost:
+                self.status_text(Severity.CRITICAL, "Ground link lost")
+            elif self._announced_lost and not lost:
+                self.status_text(Severity.INFO, "Ground link back")
+            self._announced_lost = lost
+        refused = self.link.unsigned_refused
+        if refused > self._refused_reported and now - self._refused_report_t >= 5.0:
+            self.status_text(Severity.WARNING, f"Signing on: refused {refused} unsigned messages")
+            self._refused_reported, self._refused_report_t = refused, now
+
+    def _announce_changes(self, old: VehicleSnapshot | None, new: VehicleSnapshot) -> None:
         if old is None or old.stage != new.stage:
             self.status_text(Severity.INFO, f"Stage {new.stage.name} ({new.stage.id})")
             self._send(self._encoder.current_mode(new, self._intended_stage()))
@@ -371,16 +400,6 @@ class MavlinkBridge:
                     self.status_text(Severity.WARNING, f"{part} lost")
                 elif not getattr(old.health, part) and getattr(new.health, part):
                     self.status_text(Severity.INFO, f"{part} back")
-        lost = self.ground_link_lost(now)
-        if lost and not self._announced_lost:
-            self.status_text(Severity.CRITICAL, "Ground link lost")
-        elif self._announced_lost and not lost:
-            self.status_text(Severity.INFO, "Ground link back")
-        self._announced_lost = lost
-        refused = self.link.unsigned_refused
-        if refused > self._refused_reported and now - self._refused_report_t >= 5.0:
-            self.status_text(Severity.WARNING, f"Signing on: refused {refused} unsigned messages")
-            self._refused_reported, self._refused_report_t = refused, now
 
     def _intended_stage(self) -> int | None:
         for p in self._pending.values():

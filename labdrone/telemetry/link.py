@@ -399,6 +399,11 @@ class Link:
                 self._hand_over(parser.parse_buffer(data) or [], None)
 
     # -- tick-thread API --------------------------------------------------------------------
+    @property
+    def has_input(self) -> bool:
+        """Messages are waiting for `receive` (a cheap look, every tick)."""
+        return bool(self._inbox)
+
     def receive(self, *, limit: int = 500) -> list[mavlink2.MAVLink_message]:
         """Up to ``limit`` messages received since the last call (never blocks)."""
         out = []
