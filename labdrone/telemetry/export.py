@@ -165,14 +165,14 @@ def _euler_rates(prev: StateEstimate | None, cur: StateEstimate) -> tuple[tuple[
     Without a usable previous estimate the rates and variances are NaN ("unknown").
     """
     x, P = cur.x, cur.P
-    yaw_rate, var_yaw_rate = float(x[9]), float(P[9, 9])
+    yaw_rate, var_yaw_rate = x.item(9), P.item(9, 9)
     if prev is not None:
         dt = float(cur.t) - float(prev.t)
         if dt > 1e-6:
             xp, Pp = prev.x, prev.P
-            rates = ((float(x[6]) - float(xp[6])) / dt, (float(x[7]) - float(xp[7])) / dt, yaw_rate)
+            rates = ((x.item(6) - xp.item(6)) / dt, (x.item(7) - xp.item(7)) / dt, yaw_rate)
             dt2 = dt * dt
-            var = ((float(P[6, 6]) + float(Pp[6, 6])) / dt2, (float(P[7, 7]) + float(Pp[7, 7])) / dt2, var_yaw_rate)
+            var = ((P.item(6, 6) + Pp.item(6, 6)) / dt2, (P.item(7, 7) + Pp.item(7, 7)) / dt2, var_yaw_rate)
             return rates, var
     return (math.nan, math.nan, yaw_rate), (math.nan, math.nan, var_yaw_rate)
 
@@ -191,7 +191,7 @@ def body_rates_frd(prev: StateEstimate | None, cur: StateEstimate) -> tuple[floa
     NaN entries mean unknown: a component that depends on an unknown Euler rate (first sample).
     """
     (roll_dot, pitch_dot, yaw_dot), _ = _euler_rates(prev, cur)
-    (_, _, w02), (_, w11, w12), (_, w21, w22) = _euler_rates_to_body(float(cur.x[6]), float(cur.x[7]))
+    (_, _, w02), (_, w11, w12), (_, w21, w22) = _euler_rates_to_body(cur.x.item(6), cur.x.item(7))
     if roll_dot == roll_dot:  # known (not NaN): roll and pitch rates come together
         wx = roll_dot + w02 * yaw_dot
         wy = w11 * pitch_dot + w12 * yaw_dot
@@ -229,7 +229,7 @@ def odometry_covariances(prev: StateEstimate | None, cur: StateEstimate) -> tupl
     _, (v0, v1, v2) = _euler_rates(prev, cur)
     if v0 != v0 or v1 != v1:  # NaN: no usable previous estimate
         return pose, [math.nan] + [0.0] * 20
-    roll, pitch, yaw = float(cur.x[6]), float(cur.x[7]), float(cur.x[8])
+    roll, pitch, yaw = cur.x.item(6), cur.x.item(7), cur.x.item(8)
     r = _rotation(roll, pitch, yaw)
     # Linear block D (R^T P_vv R) D: q = P_vv R, m(i, j) = column i of R . column j of q.
     pv = (P[3][3:6], P[4][3:6], P[5][3:6])
