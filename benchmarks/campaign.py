@@ -5,7 +5,7 @@ instrument was held centred (within 5 cm and 5 deg of the stand-off view, from g
 at least 90 % of the inspection time. Prints the per-seed figures and the success count;
 ``--json`` prints one JSON object (figure -> value). Seeds fly in parallel processes (``--jobs``).
 
-    python benchmarks/campaign.py [--seeds 20] [--first 0] [--inspect-s 20] [--jobs 2] [--json]
+    python benchmarks/campaign.py [--seeds 20] [--first 0] [--only 5,17] [--inspect-s 20] [--jobs 2] [--json]
 """
 
 from __future__ import annotations
@@ -45,11 +45,16 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first", type=int, default=0)
+    ap.add_argument("--only", default="", help="comma-separated seeds to fly instead of --first/--seeds")
     ap.add_argument("--inspect-s", type=float, default=20.0)
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
-    seeds = list(range(args.first, args.first + args.seeds))
+    try:
+        seeds = ([int(v) for v in args.only.split(",")] if args.only
+                 else list(range(args.first, args.first + args.seeds)))
+    except ValueError:
+        ap.error(f"--only: expected comma-separated integer seeds, got {args.only!r}")
     with ProcessPoolExecutor(max_workers=args.jobs) as pool:
         rows = list(pool.map(fly, seeds, [args.inspect_s] * len(seeds)))
     n_ok = sum(r["success"] for r in rows)

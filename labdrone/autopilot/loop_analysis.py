@@ -105,20 +105,15 @@ def axis_plant(axis: str, params: PredictionParams = PredictionParams()) -> Axis
 def firmware_scaled_params(
     params: PredictionParams = PredictionParams(), limits: FirmwareLimits = FirmwareLimits()
 ) -> PredictionParams:
-    """The model with its command gains taken from the firmware's PCMD scaling instead of the fit.
+    """The model with its command gains taken from the firmware's PCMD scaling instead of the fit
+    (`PredictionParams.for_firmware`: c4, c6, c8 from ``limits``, the lags kept).
 
     tum's fitted c4 = 24 deg of tilt per unit command is twice ``control:euler_angle_max`` = 0.21
     rad (12 deg) that ardrone_autonomy sets; c6 = 90 deg/s and c8 = 0.6 m/s are close to
     ``control_yaw`` = 1.75 rad/s and ``control_vz_max`` = 0.7 m/s. Which one a given drone follows
-    depends on its configuration, so the gains are checked against both (the lags c1, c3, c5, c7
-    are kept).
+    depends on its configuration, so the gains are checked against both.
     """
-    return replace(
-        params,
-        c4=math.degrees(limits.euler_angle_max),
-        c6=math.degrees(limits.control_yaw),
-        c8=limits.control_vz_max,
-    )
+    return PredictionParams.for_firmware(limits, base=params)
 
 
 def _pade(delay_s: float, order: int) -> tuple[NDArray[np.float64], NDArray[np.float64]]:

@@ -37,18 +37,27 @@ class GroundLinkAlive(MissionLeaf):
 
 
 class CommandRequested(MissionLeaf):
-    """SUCCESS if the ground asked for ``kind`` during this run."""
+    """SUCCESS if the ground asked for ``kind``. The abort requests (land, return home, emergency
+    stop, termination) stay requested for the rest of the run: the guard that halts the mission
+    and the failsafe that then picks the branch read the same request. With ``consume`` the
+    request is taken off the blackboard when this node reports it, so each one counts once
+    (e.g. a MISSION_START that starts one inspection, after which the next needs a new request).
+    """
 
     NODE_ID = "CommandRequested"
     KIND = "Condition"
-    PORTS = (PortSpec("kind", "enum", choices=_KINDS, description="ground command kind"),)
+    PORTS = (PortSpec("kind", "enum", choices=_KINDS, description="ground command kind"),
+             PortSpec("consume", "bool", default="false", description="take the request off when reported"))
     DESCRIPTION = "SUCCESS if a ground command of this kind was received (blackboard ground_<kind>)"
 
     def update(self) -> Status:
         kind = self.ports.get("kind")
         root = self.ports.blackboard.root
-        if root.contains(f"ground_{kind}"):
-            self.feedback_message = f"{kind} requested at {root.get(f'ground_{kind}'):.2f} s"
+        key = f"ground_{kind}"
+        if root.contains(key):
+            self.feedback_message = f"{kind} requested at {root.get(key):.2f} s"
+            if self.ports.get("consume"):
+                root.unset(key)
             return Status.SUCCESS
         self.feedback_message = f"no {kind} request"
         return Status.FAILURE

@@ -17,6 +17,7 @@ from py_trees.common import Status
 
 from labdrone.autopilot import Setpoint, fronto_parallel_camera_to_object, landmark_setpoint
 from labdrone.drone.types import CameraId
+from labdrone.estimation.frames import rotation_angle
 from labdrone.perception import object_to_world_from_drone
 
 from .mission_leaf import FlightLeaf, MissionLeaf, new_results
@@ -124,8 +125,9 @@ class SearchInstrument(FlightLeaf):
 
 
 class LocaliseInstrument(FlightLeaf):
-    """Hold position while ``samples`` frames place the instrument in the world (drone pose estimate
-    and homography), then store the mean as the instrument's landmark."""
+    """Hold position while ``samples`` frames place the instrument in the world (the drone pose
+    estimated at each image's capture time and the homography), then store the mean as the
+    instrument's landmark."""
 
     NODE_ID = "LocaliseInstrument"
     PORTS = (
@@ -153,7 +155,7 @@ class LocaliseInstrument(FlightLeaf):
         view = new_results(self, self.instrument)
         if view is not None and view.result.found and m.estimator.active_source != "none":
             self.placements.append(object_to_world_from_drone(
-                view.result.object_to_camera, m.camera_to_body[CameraId.FRONT], m.body_to_world()))
+                view.result.object_to_camera, m.camera_to_body[CameraId.FRONT], m.body_to_world_at(view.t_capture)))
         if len(self.placements) >= self.n:
             centres = np.array([t[:3, 3] for t in self.placements])
             spread = float(np.sqrt(np.mean(np.sum((centres - centres.mean(axis=0)) ** 2, axis=1))))
@@ -226,37 +228,62 @@ class ApproachInstrument(FlightLeaf):
 
 
 class InspectInstrument(FlightLeaf):
-    """Hold the stand-off view of the instrument, centred, for ``duration`` seconds (the video
-    streams meanwhile). FAILURE if it is out of the tracker's sight for ``lost_timeout`` s."""
+    """Hold the stand-off view of the instrument until it has been *seen centred* for ``duration``
+    seconds in all (the video streams meanwhile): only the ticks whose newest image shows the
+    instrument within ``tolerance`` m of the optical axis and ``max_angle`` of square on count,
+    judged from the tracker's own pose (what the student sees), not from the filter. FAILURE if
+    it is out of the tracker's sight for ``lost_timeout`` s, or not done after ``timeout`` s.
+    """
 
     NODE_ID = "InspectInstrument"
     PORTS = (
         _INSTRUMENT,
         PortSpec("standoff", "float", default="1.5", minimum=0.5, maximum=4.0, description="camera distance (m)"),
-        PortSpec("duration", "duration", default="20", description="inspection time (s)"),
+        PortSpec("duration", "duration", default="20", description="time to be seen centred (s)"),
+        PortSpec("tolerance", "float", default="0.05", minimum=0.005, maximum=0.5,
+                 description="largest offset of the instrument centre from the optical axis (m)"),
+        PortSpec("max_angle", "float", default="5", minimum=0.5, maximum=45.0,
+                 description="largest angle of the view from square on (deg)"),
         PortSpec("lost_timeout", "duration", default="8", description="FAILURE when untracked this long (s)"),
+        PortSpec("timeout", "duration", default="0",
+                 description="FAILURE when not done after this long (s); 0: 2 x duration + 30 s"),
     )
-    DESCRIPTION = "Hold the instrument centred at the stand-off for duration; SUCCESS at the end"
+    DESCRIPTION = "Hold the instrument centred at the stand-off until seen centred for duration; SUCCESS then"
+    FRESH_S = 0.2
+    """Oldest image (s) whose pose may count a tick as centred (a few frames at 30 fps)."""
 
     def initialise(self) -> None:
         m = self.mission
-        self.instrument = self.ports.get("instrument")
-        self.duration = self.ports.get("duration")
-        self.lost_timeout = self.ports.get("lost_timeout")
+        p = self.ports
+        self.instrument = p.get("instrument")
+        self.duration = p.get("duration")
+        self.tolerance = p.get("tolerance")
+        self.max_angle = math.radians(p.get("max_angle"))
+        self.lost_timeout = p.get("lost_timeout")
+        self.timeout = p.get("timeout") or 2.0 * self.duration + 30.0
         self.t0 = m.now()
-        self.t_seen = self.t0
+        self.t_seen = self.t_last = self.t0
+        self.centred_s = 0.0
+        self.view = fronto_parallel_camera_to_object(p.get("standoff"))
         landmark = m.landmarks.get(self.instrument)
-        self.setpoint = None if landmark is None else _standoff_setpoint(m, landmark, self.ports.get("standoff"))
+        self.setpoint = None if landmark is None else _standoff_setpoint(m, landmark, p.get("standoff"))
         m.request_perception(self.instrument, CameraId.FRONT)
         if self.setpoint is not None:
             m.set_target(self.setpoint, precise=True)
-            m.note("inspect_start", instrument=self.instrument, standoff=self.ports.get("standoff"))
+            m.note("inspect_start", instrument=self.instrument, standoff=p.get("standoff"))
 
     def terminate(self, new_status: Status) -> None:
         if getattr(self, "setpoint", None) is not None:
-            self.mission.note("inspect_end", instrument=self.instrument, status=new_status.name)
+            self.mission.note("inspect_end", instrument=self.instrument, status=new_status.name,
+                              centred_s=self.centred_s)
             self.setpoint = None  # py_trees may stop a finished node again when its parent halts
         super().terminate(new_status)
+
+    def centring(self, camera_to_object: np.ndarray) -> tuple[float, float]:
+        """(offset of the camera from the instrument's axis (m), angle from square on (rad)) of a
+        tracked pose, against the stand-off view."""
+        offset = camera_to_object[:3, 3] - self.view[:3, 3]
+        return math.hypot(offset[0], offset[1]), rotation_angle(self.view[:3, :3].T @ camera_to_object[:3, :3])
 
     def update(self) -> Status:
         m = self.mission
@@ -264,15 +291,25 @@ class InspectInstrument(FlightLeaf):
             self.feedback_message = f"{self.instrument} has no landmark"
             return Status.FAILURE
         now = m.now()
+        dt, self.t_last = now - self.t_last, now
         if m.fresh_track(self.instrument, 0.5) is not None:
             self.t_seen = now
         elif now - self.t_seen > self.lost_timeout:
             self.feedback_message = f"{self.instrument} untracked for {now - self.t_seen:.1f} s"
             return Status.FAILURE
-        if now - self.t0 >= self.duration:
-            self.feedback_message = f"inspected {self.duration:.0f} s"
+        seen = m.fresh_track(self.instrument, self.FRESH_S)
+        if seen is not None:
+            offset, angle = self.centring(seen.camera_to_object)
+            if offset <= self.tolerance and angle <= self.max_angle:
+                self.centred_s += dt
+        if self.centred_s >= self.duration:
+            self.feedback_message = f"seen centred {self.centred_s:.1f} s in {now - self.t0:.1f} s"
             return Status.SUCCESS
-        self.feedback_message = f"inspecting {now - self.t0:.0f}/{self.duration:.0f} s"
+        if now - self.t0 > self.timeout:
+            self.feedback_message = (f"seen centred only {self.centred_s:.1f} of {self.duration:.0f} s "
+                                     f"in {self.timeout:.0f} s")
+            return Status.FAILURE
+        self.feedback_message = f"inspecting: seen centred {self.centred_s:.1f}/{self.duration:.0f} s"
         return Status.RUNNING
 
 

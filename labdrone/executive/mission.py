@@ -31,6 +31,8 @@ from numpy.typing import NDArray
 from labdrone.autopilot import Autopilot, AutopilotGains, AxisGains, Setpoint
 from labdrone.drone.types import CameraId, Command, ControlState
 from labdrone.estimation import Estimator, StateEstimate
+from labdrone.estimation.history import PoseHistory
+from labdrone.estimation.params import PredictionParams
 from labdrone.estimation.frames import matrix_to_euler, pose_to_transform
 from labdrone.perception import CameraModel, PlanarTracker, TrackResult, TrackStatus, template_from_config
 
@@ -48,16 +50,26 @@ STAGES: tuple[str, ...] = tuple(_STAGE_IDS)
 def precision_gains(travel: AutopilotGains) -> AutopilotGains:
     """The horizontal loops stiffened for holding a view of a landmark (the inspection, the pad).
 
-    The travel gains (kp 0.35, ki 0.03, kd 0.35: PM 54 deg at 100 ms, 45 deg at 200 ms) leave the
-    drone wandering 5-9 cm in the simulator's gusts (0.05 m/s, tau 2 s), over the 5 cm of a
-    centred inspection. kp 0.6, ki 0.04, kd 0.55 (integral zone 0.2 m and limits kept):
-    ``loop_analysis.analyse_axis`` gives PM 44 deg, GM 11.4 dB at the 100 ms command delay
-    (31 deg, 6.3 dB at 200 ms), 6 % overshoot; used only for holds of a few centimetres around a
-    target localised by the homography. (ki 0.15 removed a standing 2 cm offset on single seeds
-    but wound up and oscillated over a 20-seed campaign: 5/20 approaches never settled.)
+    Holding within centimetres is a disturbance-rejection problem: a gust of 0.05 m/s (the lab's
+    default, 2 s time constant) pushes with drag * 0.05 = 0.02 m/s^2, which the loop can only
+    answer with a tilt, i.e. a standing error of (0.02 / g) / (euler_angle_max * kp). With the
+    travel gains (kp 0.35) that is 3 cm per standard deviation of the gust, so 2-sigma gusts push
+    the drone past the 5 cm of a centred inspection (campaign at 579b1f2: 15/20 seeds, misses at
+    72-90 % centred, slow 6 cm circles around the stand-off point).
+
+    kp 1.0, ki 0.05, kd 0.9 (integral zone and limits kept). Analysed on the plant the drone flies
+    -- the tilt per unit command set by the lab's ``control:euler_angle_max`` (0.21 rad, 12 deg;
+    ``loop_analysis.firmware_scaled_params``), not tum's fitted 24 deg, which is twice it --
+    ``loop_analysis.analyse_axis`` gives PM 47 deg, GM 13.0 dB at the 100 ms command delay
+    (36 deg, 7.9 dB at 200 ms), 5 % overshoot, crossover 2.0 rad/s. On tum's 24 deg plant (a drone
+    configured with twice the tilt) the same gains keep PM 31 deg, GM 7 dB: stable, ringing.
+    Used only for holds of a few centimetres around a target localised by the homography.
+    Campaign with them: 20/20 seeds, centred >= 95 % on every seed.
+    (ki 0.15 removed a standing 2 cm offset on single seeds but wound up and oscillated over a
+    20-seed campaign: 5/20 approaches never settled.)
     """
     def stiff(axis: AxisGains) -> AxisGains:
-        return dataclasses.replace(axis, kp=0.6, ki=0.04, kd=0.55)
+        return dataclasses.replace(axis, kp=1.0, ki=0.05, kd=0.9)
 
     return dataclasses.replace(travel, x=stiff(travel.x), y=stiff(travel.y))
 
@@ -72,9 +84,10 @@ class MissionOptions:
         Name of the lab instrument to inspect.
     inspect_s : float
         How long to hold it centred (s).
-    pinhole_images : bool
-        The camera images are already undistorted (the simulator with ``render_distortion``
-        false): the trackers then use the intrinsics without distortion.
+    simulated : bool
+        The images come from the simulator: each camera's ``render_distortion`` then says
+        whether its images are distorted. Otherwise (a real camera) they carry the calibrated
+        distortion.
     progress : TextIO or None
         Where the progress line goes (None: silent).
     progress_period_s : float
@@ -83,7 +96,7 @@ class MissionOptions:
 
     instrument: str
     inspect_s: float
-    pinhole_images: bool = False
+    simulated: bool = False
     progress: TextIO | None = None
     progress_period_s: float = 2.0
 
@@ -160,6 +173,7 @@ class MissionContext:
         self.camera_to_body = {CameraId.FRONT: lab.front_camera.camera_to_body,
                                CameraId.BOTTOM: lab.bottom_camera.camera_to_body}
         self.estimator = estimator if estimator is not None else Estimator(
+            params=PredictionParams.for_firmware(lab.firmware),
             front_camera_to_body=self.camera_to_body[CameraId.FRONT],
             bottom_camera_to_body=self.camera_to_body[CameraId.BOTTOM])
         self.autopilot = autopilot if autopilot is not None else Autopilot()
@@ -185,6 +199,8 @@ class MissionContext:
         self._lost_since = math.inf
         self._has_world_source = callable(getattr(drone, "poll_visual_poses", None))
         self._models: dict[CameraId, CameraModel] = {}
+        self.history = PoseHistory(span_s=2.0)
+        self._found_pose: dict[str, NDArray[np.float64]] = {}  # target -> body_to_world at its tracker's last fix
 
     # ------------------------------------------------------------------ what behaviours call
     def now(self) -> float:
@@ -233,6 +249,12 @@ class MissionContext:
                 cfg, cam = self.lab.pad, CameraId.BOTTOM
             else:
                 cfg, cam = self.lab.instrument(target), CameraId.FRONT
+            # Default TrackerParams (corner noise 0.5 px), not `TrackerParams.for_camera(cfg,
+            # video=lab.sim.video)`'s calibrated 0.05 px: with pose covariances that tight the
+            # pad's z (4 cm below the ultrasound's at 1.9 m on seed 4) and the ultrasound
+            # increments fight in the filter, its vz settles at -0.5 m/s while the drone hovers,
+            # and the height loop's D term cancels the descent to the pad (5/20 seeds never
+            # aligned). The conservative covariance lets the ultrasound keep z.
             tracker = PlanarTracker(template_from_config(cfg), self.camera_model(cam))
             self.trackers[target] = tracker
         return tracker
@@ -241,9 +263,7 @@ class MissionContext:
         model = self._models.get(camera)
         if model is None:
             cfg = self.lab.front_camera if camera == CameraId.FRONT else self.lab.bottom_camera
-            model = CameraModel.from_config(cfg)
-            if self.options.pinhole_images:
-                model = model.without_distortion()
+            model = CameraModel.from_config(cfg, images_are_pinhole=None if self.options.simulated else False)
             self._models[camera] = model
         return model
 
@@ -264,6 +284,12 @@ class MissionContext:
         """(4, 4) body pose of the newest estimate."""
         x = self.estimator.state().x
         return pose_to_transform(x[0:3], x[6], x[7], x[8])
+
+    def body_to_world_at(self, t: float) -> NDArray[np.float64]:
+        """(4, 4) body pose estimated at ``t`` (s; e.g. an image's capture time, ~100 ms ago) from
+        the pose history; the newest estimate when ``t`` is outside the history."""
+        pose = self.history.body_to_world(t)
+        return pose if pose is not None else self.body_to_world()
 
     def set_target(self, setpoint: Setpoint, *, force_new: bool = False, precise: bool = False) -> bool:
         """Fly to ``setpoint`` (the control hook sends the autopilot's commands). ``precise``: hold
@@ -294,6 +320,8 @@ class MissionContext:
         est = self.estimator
         for sample in self.navdata.this_tick:
             est.add_navdata(sample)
+        newest = est.state()
+        self.history.add(newest.t, newest.x)
         self._perceive(t)
         if self._has_world_source:
             world = self.switch.feeds(WORLD)
@@ -321,8 +349,23 @@ class MissionContext:
             return
         tracker = self.tracker_for(req.target)
         was_tracking = tracker.tracking
-        result = tracker.process(frame.image, predicted_distance=self._predicted_distance(req))
+        c2b = self.camera_to_body[req.camera]
+        at_capture = self.history.body_to_world(frame.t_capture)
+        predicted = None
+        before = self._found_pose.get(req.target)
+        if was_tracking and at_capture is not None and before is not None:
+            # the camera's motion since the tracker's last fix, from the estimate (thesis Fig. 3.9:
+            # ECC starts from the motion-predicted homography; the jump test compares against it)
+            predicted = tracker.predict_homography(np.linalg.inv(at_capture @ c2b) @ before @ c2b)
+        rate = self.history.body_rate(frame.t_capture)
+        result = tracker.process(frame.image, predicted_homography=predicted,
+                                 predicted_distance=self._predicted_distance(req),
+                                 camera_rate_rad_s=None if rate is None else c2b[:3, :3].T @ rate)
         self.track = TrackView(frame.t_capture, req.target, req.camera, result)
+        if result.found and at_capture is not None:
+            self._found_pose[req.target] = at_capture
+        else:
+            self._found_pose.pop(req.target, None)
         if was_tracking and result.status == TrackStatus.LOST:
             self.track_losses += 1
             self.note("track_lost", target=req.target, reason=result.reason)

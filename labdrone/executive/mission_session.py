@@ -49,7 +49,7 @@ def attach_mission(services: Services, *, lab: Any, simulated: bool,
     instrument = setup.instrument or lab.instruments[0].name
     inspect_s = lab.mission.inspect_s if setup.inspect_s is None else float(setup.inspect_s)
     options = MissionOptions(instrument=instrument, inspect_s=inspect_s,
-                             pinhole_images=simulated and not lab.front_camera.render_distortion,
+                             simulated=simulated,
                              progress=progress_stream(setup.quiet))
     bridge = None
     if setup.mavlink_url is not None or setup.tlog_path is not None:

@@ -259,10 +259,18 @@ class PlanarTracker:
 
     def _jump(self, pose: ObjectPose, ref_pose: ObjectPose | None) -> str:
         """The jump test of Fig. 3.9: "" when ``pose`` is within D and beta of ``ref_pose`` (or
-        there is no reference), else ``"jump 0.42 m / 3°"``."""
+        there is no reference), else ``"jump 0.42 m / 3°"``.
+
+        D is measured on the object's position in the camera frame (``object_to_camera``), which
+        the homography fixes well at any range (its direction to a fraction of a pixel, its depth
+        from the apparent size), not on the camera's position in the object frame: that one is
+        the object position turned by the plane's orientation, so a tilt error of a few degrees
+        at 5 m moves it by half a metre (-R^T t), and detections far out were lost frame after
+        frame by "jumps" of 0.3-0.8 m that were only the poorly determined tilt (seed 0: 17
+        losses between 4.9 and 3.4 m). beta, the rotation angle, is the same in both frames."""
         if ref_pose is None:
             return ""
-        dt, da = pose_difference(pose.camera_to_object, ref_pose.camera_to_object)
+        dt, da = pose_difference(pose.object_to_camera, ref_pose.object_to_camera)
         if dt > self.params.jump_distance_m or da > math.radians(self.params.jump_angle_deg):
             return f"jump {dt:.2f} m / {math.degrees(da):.0f}°"
         return ""

@@ -42,9 +42,14 @@ def test_mission_completes_and_lands_on_the_pad(flight):
 
 
 def test_instrument_held_centred(flight):
-    """The instrument is centred (5 cm, 5 deg, truth) for at least 90 % of the 8 s inspection."""
-    s = flight[0].summary
-    assert s.inspection_s == pytest.approx(8.0, abs=0.1)
+    """The inspection ends once the tracker has seen the instrument centred for the asked 8 s;
+    by ground truth it is centred (5 cm, 5 deg) for at least 90 % of the inspection, which
+    therefore lasts at most 8 / 0.9 s (+ one 30 Hz tick of slack each side)."""
+    run = flight[0]
+    s = run.summary
+    end = next(e for e in run.mission.log.events if e[1] == "inspect_end")
+    assert end[2]["status"] == "SUCCESS" and end[2]["centred_s"] >= 8.0
+    assert 8.0 - 0.04 <= s.inspection_s <= 8.0 / 0.9 + 0.04
     assert s.centred_fraction >= 0.90
     assert s.median_centre_error_deg < 5.0
 

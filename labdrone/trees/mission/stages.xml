@@ -28,7 +28,7 @@
       <SetStage stage="FIND_PAD"/>
       <FindPad confirm="3" timeout="15"/>
       <AlignOverPad name="align_high" altitude="{@pad_search_altitude_m}" tolerance="0.10" hold="0.5"/>
-      <AlignOverPad name="align_low" altitude="0.7" tolerance="0.045" hold="0.2" max_speed="0.05" timeout="25"/>
+      <AlignOverPad name="align_low" altitude="0.55" tolerance="0.03" hold="0.3" max_speed="0.06" timeout="25"/>
       <SetStage stage="LAND"/>
       <Land timeout="10"/>
     </Sequence>
