@@ -13,30 +13,38 @@ Packets go to a loopback UDP socket that reads them (as a ground station would).
 
 Usage: ``python benchmarks/bench_telemetry.py [--json] [--repeats N] [--realtime-runs N]``
 
-Figures (2 shared cores, load average 2-3.5 from other work; three invocations each, old and new
-interleaved; real time = median of five 5 s runs):
+Figures (2 shared vCPUs of a VM, other work running: load average 1.5-2; three invocations each,
+old and new interleaved; real time = median of five 5 s runs, range in brackets):
 
-=====================  =======================  =======================
-                       before (6f674c6)         after
-=====================  =======================  =======================
-real time, % of core   0.774, 0.732, 0.902      0.474, 0.486, 0.562
-simulated, % of core   0.244, 0.202, 0.228      0.097, 0.107, 0.115
-simulated, µs / tick   81, 67, 76               32, 36, 38
-reader thread, %       0.028, 0.026, 0.034      0.000, 0.000, 0.000
-=====================  =======================  =======================
+=====================  ==================================  ==================================
+                       before (6f674c6)                    after (a19c6b1)
+=====================  ==================================  ==================================
+real time, % of core   0.711 (0.69-0.90), 0.700, 0.767     0.431 (0.42-0.44), 0.410, 0.462
+simulated, % of core   0.245, 0.205, 0.213                 0.112, 0.091, 0.136
+simulated, µs / tick   82, 68, 71                          37, 30, 45
+reader thread, %       0.025, 0.027, 0.030                 0.000, 0.000, 0.000
+=====================  ==================================  ==================================
+
+The real-time figure depends on what else the host runs, by up to 2x for the same code: in a
+quieter spell (17:56 UTC) the same pair measured 1.42 / 1.25 % before and 0.86 / 0.77 % after
+(an idle vCPU is descheduled between ticks and every tick starts on cold caches). Compare runs
+taken together, not across sessions.
 
 (The brief's earlier 1.08 / 0.90 / 0.97 % were single 5 s runs of the old code.) What the
 profile showed and what changed: the real-time figure is ~4x the simulated one because each tick
 wakes from a 33 ms sleep with cold caches, so the cost is the code a tick touches, not its
 arithmetic. (1) The FRD export ran ~25 small numpy calls per 10 Hz tick (frame helpers, 3x3
-products, triu indexing): now closed forms on floats (`telemetry.export`), ~45 % of a due tick
-cold. (2) pymavlink's ``msg.pack`` + ``MAVLink.send`` (header object, bytearrays, CRC object,
+products, triu indexing), ~40 % of a due tick's cold cost: now closed forms on floats
+(`telemetry.export`). (2) pymavlink's ``msg.pack`` + ``MAVLink.send`` (header object, bytearrays, CRC object,
 version checks) per frame: `telemetry.framing.Framer` frames the same bytes in ~half the time.
 (3) The reader thread polled select() with a 0.2 s timeout: it now blocks until data or a
 wake-up (socketpair), 0 wake-ups when idle. (4) The 4 Hz VFR_HUD woke the send path on ten extra
 ticks a second: nearly due streams now share the 10 Hz ticks (`StreamSchedule`, early by at most
-25 % of a period / 0.1 s, average rates exact). Messages were already batched into one datagram
-per tick and streams already ran on a next-due schedule.
+25 % of a period / 0.1 s, average rates exact). (5) Idle ticks (two in three) look before they
+work: input waiting, announced fields changed, commands pending. Messages were already batched
+into one datagram per tick and streams already ran on a next-due schedule. Tried and dropped:
+building the stream frames from field tuples without pymavlink message objects (-5 %, not worth
+a second encoder path).
 """
 
 from __future__ import annotations
