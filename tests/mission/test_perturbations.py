@@ -26,7 +26,7 @@ pytestmark = pytest.mark.slow
 
 KICKS = (("x", 32.0, 0.8), ("y", 38.0, 0.8), ("yaw", 44.0, 120.0), ("z", 50.0, 0.6))  # axis, t (s), delta
 RECOVERY_S = 5.0
-RECOVERED_M = 0.08  # back in the hold: the kick's 20-40 cm undone to within the hold's own wander
+RECOVERED_M = 0.05  # back in the hold: the centring criterion itself (5 cm), as for the inspection
 # the height loop descends at half its climb gain (the model's doubled descent, see Autopilot):
 # back from a 16 cm push up takes ~7 s
 RECOVERY_Z_S = 9.0
@@ -79,8 +79,8 @@ def test_kicks_happen_during_the_inspection(kicked):
 @pytest.mark.parametrize("axis,t_kick,delta", KICKS)
 def test_recovers_from_each_kick(kicked, axis, t_kick, delta):
     """Each kick pushes the camera off the stand-off view (> 10 cm or > 5 deg, so it really was a
-    kick); within 5 s (z: 9 s) the drone is back in its hold (lateral < 8 cm — the hold's own
-    gust wander reaches 5 cm — and angle < 5 deg) for 1 s."""
+    kick); within 5 s (z: 9 s) the drone is back in the centred view (lateral < 5 cm and angle
+    < 5 deg, the inspection's own criterion) for 1 s."""
     window = RECOVERY_Z_S if axis == "z" else RECOVERY_S
     err = _view_errors(kicked, t_kick, t_kick + window + 1.0)
     assert np.max(err[:, 3]) > 0.10 or np.max(err[:, 2]) > 5.0
@@ -121,7 +121,7 @@ def carried(lab_dir):
 def test_carried_instrument_is_followed(carried):
     """While the oscilloscope is carried 0.5 m along the bench (2.5 cm/s), the drone follows it:
     lateral error under 5 cm for at least 90 % of the time it moves, and the camera ends 0.5 m
-    (+-10 cm) further along y, back in the hold band (8 cm) on the instrument's new place."""
+    (+-10 cm) further along y, centred again (5 cm) on the instrument's new place."""
     assert carried.result.ok, carried.summary.reason
     start, end = _inspection(carried)
     assert start < 42.0 and end > 64.5, (start, end)
@@ -136,7 +136,7 @@ def test_carried_instrument_is_followed(carried):
 
     # each end is within the 5 cm centring band: the displacement within twice that
     # the integral taken up while following overshoots 5-6 cm after the stop, then settles: judged
-    # over the last second of the inspection (>= 2.5 s after the stop), in the hold band
+    # over the last second of the inspection (>= 2.5 s after the stop), within the 5 cm
     settled = _view_errors(carried, max(64.5, end - 1.5), end - 0.5)
     assert len(settled) > 10 and np.all(settled[:, 1] < RECOVERED_M)
     assert camera_y(end - 1.0) - camera_y(41.0) == pytest.approx(-0.5, abs=0.10)
