@@ -293,8 +293,8 @@ class MavlinkBridge:
             if snapshot.estimate is not None:
                 self._history.append(snapshot.estimate)  # finite ones only, for the rate differences
 
-    def poll_commands(self) -> list[GroundCommand]:
-        """Commands queued since the last call, oldest first (handles pending input first)."""
+    def _service_pending_input(self) -> None:
+        """Handle what has arrived on the link (commands, heartbeats) before a queue is read."""
         if self.link.has_input:
             self._in_tick = True
             try:
@@ -302,6 +302,10 @@ class MavlinkBridge:
             finally:
                 self._in_tick = False
                 self.link.flush()
+
+    def poll_commands(self) -> list[GroundCommand]:
+        """Commands queued since the last call, oldest first (handles pending input first)."""
+        self._service_pending_input()
         if not self._queue:
             return []
         out, self._queue = self._queue, []
@@ -311,13 +315,7 @@ class MavlinkBridge:
         """Emergency stops / flight terminations queued since the last call, oldest first (handles
         pending input first). Independent of `poll_commands`: each kill command is returned by
         both, once each."""
-        if self.link.has_input:
-            self._in_tick = True
-            try:
-                self._service(self._clock.now())
-            finally:
-                self._in_tick = False
-                self.link.flush()
+        self._service_pending_input()
         if not self._kills:
             return []
         out, self._kills = self._kills, []
