@@ -289,6 +289,10 @@ class MissionConfig:
     teacher_call_s: float
     scale_init_s: float
     pad_hover_s: float
+    max_dead_reckoning_s: float = 30.0
+    """Without a map source (the real AR.Drone 2.0: no SLAM), the longest time (s) the mission
+    flies on navdata odometry alone since the last landmark fix (pad or instrument homography);
+    then the localisation is lost and the drone lands in place. Ignored with a map source."""
 
 
 @dataclass(frozen=True)
@@ -578,6 +582,8 @@ def _parse_mission(r: TableReader) -> MissionConfig:
         teacher_call_s=r.float("teacher_call_s", lo=0.0, hi=3600.0, lo_open=True),
         scale_init_s=r.float("scale_init_s", lo=0.0, hi=120.0, lo_open=True),
         pad_hover_s=r.float("pad_hover_s", lo=0.0, hi=120.0),
+        max_dead_reckoning_s=r.float("max_dead_reckoning_s", MissionConfig.max_dead_reckoning_s, lo=0.0, hi=600.0,
+                                     lo_open=True),
     )
     r.finish()
     return m

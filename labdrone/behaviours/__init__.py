@@ -2,7 +2,7 @@
 
 The kit (`ports`, `blackboard`, `base`) is what the executive's registry builds nodes from; the
 leaves are grouped by mission concern (`flight`, `conditions`; the inspection mission's
-`localisation`, `navigation`, `inspection`, `landing`, `failsafe`, which act through the
+`localisation`, `mapless` (no world source: the real drone), `navigation`, `inspection`, `landing`, `failsafe`, which act through the
 ``mission`` service, `labdrone.executive.mission.MissionContext`). `LEAVES` lists every leaf class the
 executive registers by default.
 """
@@ -15,6 +15,7 @@ from .flight import Hover, Land, TakeOff
 from .inspection import ApproachInstrument, InspectInstrument, LocaliseInstrument, SearchInstrument, TrackingGood
 from .landing import AlignOverPad, FindPad
 from .localisation import InitialiseLocalisation, LocalisationAlive, MapScaleGood, SetStage
+from .mapless import DeadReckoningBounded, HasMapSource, LeaveInstrument, PadFix, PlaceInstrument
 from .mission_leaf import FlightLeaf, MissionLeaf
 from .navigation import FlyTo, GoHome
 from .navdata import NavdataCache
@@ -46,6 +47,11 @@ __all__ = [
     "InitialiseLocalisation",
     "MapScaleGood",
     "LocalisationAlive",
+    "HasMapSource",
+    "DeadReckoningBounded",
+    "PadFix",
+    "PlaceInstrument",
+    "LeaveInstrument",
     "FlyTo",
     "GoHome",
     "SearchInstrument",
@@ -66,4 +72,5 @@ LEAVES: tuple[type[Leaf], ...] = (
     SetStage, InitialiseLocalisation, MapScaleGood, LocalisationAlive, FlyTo, GoHome,
     SearchInstrument, LocaliseInstrument, ApproachInstrument, InspectInstrument, TrackingGood,
     FindPad, AlignOverPad, GroundLinkAlive, CommandRequested, SetFailsafe, MotorsOff,
+    HasMapSource, DeadReckoningBounded, PadFix, PlaceInstrument, LeaveInstrument,
 )

@@ -10,6 +10,10 @@ to the mission leaves as the ``mission`` service. It owns
 - the landmarks (``name -> object_to_world``): the pad from the lab description (the world origin
   is its centre by convention), instruments once localised by the mission;
 - the `SourceSwitch` (world far, homography near) and the stage log, ground commands, failsafe;
+- the localisation mode: with a map source (the simulator's SLAM sensor) the world source
+  carries the pose between landmarks; without one (the real AR.Drone 2.0, or ``[sim.slam]
+  enabled = false``) the EKF flies on navdata odometry alone between landmark fixes (the pad, the
+  instrument), for at most ``[mission] max_dead_reckoning_s`` (`MissionContext.dead_reckoning_s`);
 - the per-tick rows of the flight record (`MissionLog`).
 
 The runner calls `MissionContext.before_tick` (after it drained the navdata, before the tree
@@ -142,7 +146,8 @@ class MissionContext:
     ----------
     lab : LabConfig
     drone : Drone
-        The drone flown (a `SimDrone` also gives ``poll_visual_poses``: the world source).
+        The drone flown (a `SimDrone` also gives ``poll_visual_poses``: the world source, unless
+        its ``has_world_source`` says the SLAM sensor is off).
     clock : Clock
     navdata : NavdataCache
         Drained by the runner before `before_tick`.
@@ -197,7 +202,10 @@ class MissionContext:
         self._last_progress = -math.inf
         self._localised = False
         self._lost_since = math.inf
-        self._has_world_source = callable(getattr(drone, "poll_visual_poses", None))
+        self._has_world_source = (callable(getattr(drone, "poll_visual_poses", None))
+                                  and bool(getattr(drone, "has_world_source", True)))
+        self.max_dead_reckoning_s = float(lab.mission.max_dead_reckoning_s)
+        self._fix_t = math.nan  # the last landmark fix, or the last tick on the ground before the first (s)
         self._models: dict[CameraId, CameraModel] = {}
         self.history = PoseHistory(span_s=2.0)
         self._found_pose: dict[str, NDArray[np.float64]] = {}  # target -> body_to_world at its tracker's last fix
@@ -304,6 +312,24 @@ class MissionContext:
         """No target: the control hook sends the hover command while airborne."""
         self.autopilot.clear_target()
 
+    @property
+    def has_map_source(self) -> bool:
+        """Whether a world (map) source can localise the drone between landmarks: the simulator's
+        SLAM sensor model. False on the real AR.Drone 2.0 (no PTAM) and with ``[sim.slam] enabled
+        = false``: the mission then flies on navdata odometry between landmark fixes."""
+        return self._has_world_source
+
+    def dead_reckoning_s(self, t: float) -> float:
+        """How long (s) the filter has run on navdata odometry alone at ``t``: since a pose source
+        last corrected it, or, before the first fix, since the drone left the ground (it starts on
+        the pad, the world origin by the lab's convention: its start pose is known). 0 before
+        the first navdata."""
+        return 0.0 if math.isnan(self._fix_t) else max(0.0, t - self._fix_t)
+
+    def dead_reckoning_ok(self, t: float) -> bool:
+        """Whether `dead_reckoning_s` is within ``[mission] max_dead_reckoning_s``."""
+        return self.dead_reckoning_s(t) <= self.max_dead_reckoning_s
+
     def localisation_lost_s(self, t: float) -> float:
         """How long (s) no pose source has corrected the filter, counted only once one first did
         (before the first fix the drone flies on navdata by design); 0 while localised."""
@@ -330,8 +356,13 @@ class MissionContext:
                     est.add_visual_pose(pose)
         if est.active_source != "none":
             self._localised, self._lost_since = True, math.inf
-        elif self._localised:
-            self._lost_since = min(self._lost_since, t)
+            self._fix_t = t
+        else:
+            if self._localised:
+                self._lost_since = min(self._lost_since, t)
+            latest = self.navdata.latest
+            if not self._localised and latest is not None and not latest.control_state.airborne:
+                self._fix_t = t  # standing on the pad: the start pose
         if self.bridge is not None:
             for command in self.bridge.poll_commands():
                 self._ground_command(command)
@@ -380,7 +411,10 @@ class MissionContext:
                                  "heading disagrees with the estimate by more than 30 deg")
             self.track = TrackView(frame.t_capture, req.target, req.camera, result)
         if landmark is not None:
-            self.switch.update(t, label, result.distance if result.found else None, always_near=req.target == PAD)
+            # without a map source a landmark's homography localises at any distance it is tracked
+            # (odometry is the fallback, not a rival frame)
+            near = req.target == PAD or not self._has_world_source
+            self.switch.update(t, label, result.distance if result.found else None, always_near=near)
             if result.found and self.switch.feeds(label):
                 self.estimator.add_object_pose(frame.t_capture, result.camera_to_object, landmark, result.covariance,
                                                camera=req.camera.value, source=label)
@@ -422,18 +456,25 @@ class MissionContext:
     def after_tick(self, t: float) -> None:
         """1. the control command (autopilot towards its target, or hover when there is no target
         or localisation has been lost for `LOST_HOVER_S`) while the firmware flies;
-        2. telemetry; 3. the flight-record row; 4. the progress line."""
+        2. telemetry; 3. the flight-record row; 4. the progress line. Without a map source the
+        autopilot keeps flying on odometry while `dead_reckoning_ok`."""
         latest = self.navdata.latest
         command = None
         if latest is not None and latest.control_state in _FLYING and not latest.emergency:
             ap = self.autopilot
-            if ap.target is not None and self.localisation_lost_s(t) <= self.LOST_HOVER_S:
+            if self._has_world_source:
+                localised = self.localisation_lost_s(t) <= self.LOST_HOVER_S
+            else:
+                localised = self.dead_reckoning_ok(t)
+            if ap.target is not None and localised:
                 est = self.estimator
                 state = est.predict(t + est.config.control_delay_s)
-                if self.switch.feeds(WORLD):  # up to scale: gains follow the scale's accuracy
+                if self._has_world_source and self.switch.feeds(WORLD):  # up to scale: gains follow the scale's accuracy
                     command = ap.update(state, t, scale_error=est.map_scale.accuracy)
-                else:  # instrument / pad homography poses are metric (physical template size)
+                elif self._has_world_source:  # instrument / pad homography poses are metric (template size)
                     command = ap.update(state, t, metric=True)
+                else:  # homography or navdata odometry (metric), flown while dead_reckoning_ok
+                    command = ap.update(state, t, metric=True, lost=False)
             else:
                 command = Command.hover_command()
             self.drone.send(command)

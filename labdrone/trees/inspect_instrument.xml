@@ -7,10 +7,13 @@
      the mission not done. Root blackboard entries (written by `labdrone run` from the lab
      description, the CLI and ground commands): instrument, inspect_s, standoff_m,
      return_altitude_m, pad_search_altitude_m, battery_return, navdata_timeout_s,
-     localisation_lost_s. -->
+     localisation_lost_s. One tree for both drones: mission/localisation.xml chooses by
+     HasMapSource between the map's initialisation and guard and the map-less ones (pad fix,
+     bounded dead reckoning on navdata odometry). -->
 <root BTCPP_format="4" main_tree_to_execute="InspectInstrument">
   <include path="mission/stages.xml"/>
   <include path="mission/failsafe.xml"/>
+  <include path="mission/localisation.xml"/>
 
   <BehaviorTree ID="InspectInstrument">
     <Sequence name="inspection_mission">
@@ -26,7 +29,7 @@
           <Inverter name="no_emergency_stop"><CommandRequested kind="emergency_stop"/></Inverter>
           <Inverter name="no_termination"><CommandRequested kind="flight_termination"/></Inverter>
           <NavdataAlive name="navdata_alive" max_age="{@navdata_timeout_s}"/>
-          <LocalisationAlive name="localised" max_lost="{@localisation_lost_s}"/>
+          <SubTree ID="LocalisationHolds" name="localised"/>
           <BatteryAbove name="battery_for_mission" threshold="{@battery_return}"/>
           <GroundLinkAlive name="ground_link"/>
           <Inverter name="no_return_request"><CommandRequested kind="return_home"/></Inverter>

@@ -215,9 +215,12 @@ class SlamSensorConfig:
     ``featureless_fraction`` of the front image is blocks of grey-level std below
     ``min_contrast``, or when |yaw rate| exceeds ``lost_yaw_rate_deg_s``; it recovers in the same
     map after ``relocalise_s`` of good conditions, or starts a new map (new scale, offset) if the
-    loss lasted longer than ``reinit_after_s``.
+    loss lasted longer than ``reinit_after_s``. ``enabled = false`` flies the simulator without
+    it: no world source at all, as on the real AR.Drone 2.0 (no PTAM on board), so the map-less
+    mission can be tested where there is ground truth.
     """
 
+    enabled: bool = True
     scale: float = 0.43
     offset: tuple[float, float, float] = (0.31, -0.12, 0.05)
     yaw_deg: float = 17.0
@@ -378,6 +381,7 @@ def parse_sim_config(r: TableReader) -> SimConfig:
     if rng[0] >= rng[1]:
         raise s.error("reinit_scale_range", "[min, max] with min < max", list(rng))
     slam = SlamSensorConfig(
+        enabled=s.bool("enabled", sd.enabled),
         scale=s.float("scale", sd.scale, lo=0.01, hi=100.0),
         offset=s.vec("offset", 3, list(sd.offset)),  # type: ignore[arg-type]
         yaw_deg=s.float("yaw_deg", sd.yaw_deg, lo=-180.0, hi=180.0),

@@ -217,8 +217,15 @@ class SimDrone:
             return None
         return self._pipelines[ticket.camera].develop(ticket)
 
+    @property
+    def has_world_source(self) -> bool:
+        """Whether the SLAM sensor model runs (``[sim.slam] enabled``); without it
+        `poll_visual_poses` never delivers anything, as the real drone has no world source."""
+        return self.lab.sim.slam.enabled
+
     def poll_visual_poses(self) -> list[VisualPose]:
-        """Poses of the SLAM sensor model that arrived since the last call, oldest first."""
+        """Poses of the SLAM sensor model that arrived since the last call, oldest first (none
+        when the sensor is disabled)."""
         self._drain_video()
         return [p for _, p in self._pose_link.pop_until(self._now)]
 
@@ -367,6 +374,8 @@ class SimDrone:
         if arrival is None:
             return
         self._video_link.push(arrival, ticket)
+        if not self.lab.sim.slam.enabled:
+            return
         if cam == CameraId.FRONT:
             # the view's texture is judged on every few frames (it changes slowly); the pose on all
             self._slam_frames += 1

@@ -1,7 +1,8 @@
 <?xml version="1.0" encoding="UTF-8"?>
 <!-- What the inspection does when a guard fails, most urgent first:
      emergency (ground command) -> motors off; navdata silent -> land at once; localisation lost
-     entirely -> land in place; low battery, lost ground link or a return request -> home and land
+     entirely (with a map source: no pose source for localisation_lost_s; without: odometry only
+     for longer than max_dead_reckoning_s, mission/localisation.xml) -> land in place; low battery, lost ground link or a return request -> home and land
      on the pad (in place if the pad cannot be reached); a land request -> land; a mission step that
      failed -> land where it is. -->
 <root BTCPP_format="4">
@@ -21,7 +22,7 @@
         <ForceSuccess><Land name="land_now" timeout="10"/></ForceSuccess>
       </Sequence>
       <Sequence name="localisation_lost">
-        <Inverter><LocalisationAlive max_lost="{@localisation_lost_s}"/></Inverter>
+        <Inverter><SubTree ID="LocalisationHolds"/></Inverter>
         <SetFailsafe reason="localisation_lost"/>
         <Land name="land_in_place" timeout="10"/>
       </Sequence>

@@ -4,19 +4,22 @@
 <root BTCPP_format="4">
   <BehaviorTree ID="SixStages">
     <Sequence name="six_stages">
-      <!-- 1. take off and initialise the localisation: the scale manoeuvre -->
+      <!-- 1. take off and initialise the localisation: the scale manoeuvre with a map source,
+           the pad fix without (mission/localisation.xml) -->
       <SetStage stage="INITIALISE"/>
       <TakeOff timeout="8"/>
-      <InitialiseLocalisation low="1.0" high="1.7" timeout="60"/>
+      <SubTree ID="StartLocalisation"/>
       <!-- 2. find the instrument, place it in the world -->
       <SetStage stage="DETECT"/>
       <SearchInstrument instrument="{@instrument}" distance="2.8" sweep_deg="60" step_deg="20"/>
-      <LocaliseInstrument instrument="{@instrument}" samples="15"/>
+      <SubTree ID="PlaceInstrumentLandmark"/>
       <ApproachInstrument instrument="{@instrument}" standoff="{@standoff_m}" tolerance="0.04" hold="1.0"/>
       <!-- 3. inspect: hold it centred -->
       <SetStage stage="INSPECT"/>
       <InspectInstrument instrument="{@instrument}" standoff="{@standoff_m}" duration="{@inspect_s}"/>
-      <!-- 4.-6. home, pad, land -->
+      <!-- 4.-6. home, pad, land; without a map source first back away from the instrument while
+           its homography localises (mission/localisation.xml) -->
+      <SubTree ID="DepartInstrument"/>
       <SubTree ID="ReturnAndLand"/>
     </Sequence>
   </BehaviorTree>
