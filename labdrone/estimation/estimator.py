@@ -530,7 +530,8 @@ class Estimator:
         if kind == _NAV:
             tracking = t - self._aux[0] <= self.config.tracking_timeout_s
             m = self.navdata_observer.measure(payload, ekf.x, math.sqrt(ekf.P[VZ, VZ]),
-                                              float(ekf.P[YAW, YAW]), tracking=tracking)
+                                              float(ekf.P[YAW, YAW]), tracking=tracking,
+                                              z_var=float(ekf.P[Z, Z]))
             result = ekf.correct_selected(m.z, m.index, m.R, angle_rows=m.angle_rows)
             self._count(event, "accepted" if result.accepted else "gated", "navdata")
             if not math.isnan(m.alt_z):
@@ -563,7 +564,9 @@ class Estimator:
                 if relock and event[4] is None:
                     self.relocks += 1
                 self._aux = (t, source, "", 0, ())
-                self.navdata_observer.check_pose(float(z[2]), float(R[2, 2]), float(ekf.x[Z]))
+                self.navdata_observer.check_pose(float(z[2]), float(R[2, 2]), float(ekf.x[Z]), t=t,
+                                                 vz=float(ekf.x[VZ]), z_filter_var=float(ekf.P[Z, Z]),
+                                                 confirmed=relock)
             else:
                 self._aux = (t_pose, last_source, source, streak + 1, candidates)
             if event[4] is None:

@@ -24,7 +24,24 @@ packet, and treats the anchor as exact. That observes the filter's past estimate
 exact, 200 times a second, and makes the yaw and z covariances collapse (overconfident; a
 drifting navdata yaw then wins over the visual yaw, whose poses get gated). Here the tracking
 case observes the yaw rate instead (above), and the altitude anchor moves only at a floor step
-or when a pose disagrees with the ultrasound by more than 3 sigma (`NavdataObserver.check_pose`).
+or by a pose source's z (`NavdataObserver.check_pose`, below).
+
+The ultrasound anchor is an estimate with a variance, calibrated by the pose sources that hold z.
+An anchored height is the true height plus the anchor's error, a constant between floor steps, not
+white noise; the EKF, told it is white, reads a constant disagreement with a tight pose source as
+motion: the poses (delayed ~75 ms) put z at their level, the 200 Hz ultrasound readings after the
+newest pose pull it back towards theirs, and with ``P[z, vz]`` large against ``P[z, z]`` each pull
+lands mostly in ``vz``. A 4 cm offset against the pad's 1 mm poses held ``vz`` at -0.5 m/s over
+a hovering drone (tests/estimation/test_estimator.py). So each accepted pose that holds z (its
+z variance below one ultrasound reading's) is a measurement of the anchor,
+``z_ref + (z_pose - height)`` with variance ``var(z_pose) + alt_std^2``, in a scalar Kalman filter
+whose state is ``z_ref`` (variance ``var_ref``: the filter's ``var(z)`` when the anchor is taken,
+growing by ``anchor_drift**2`` per second). The ultrasound then continues at the level of the
+source that holds z, and the two agree; a weaker source (the up-to-scale world poses, 8 cm) is
+fused against the ultrasound as before, where its disagreement cannot hold z away from it. A pose
+beyond 3 sigma of the anchor is not used (one bad pose must not move it), unless ``reanchor_after``
+of them in a row are off to the same side, or the pose re-locked the filter: then the anchor was
+wrong (a wrong floor-step decision) and moves to the corrected ``z`` at once.
 
 The observers are small state machines whose state is a tuple (`snapshot`/`restore`) so the
 estimator can re-filter from a checkpoint.
@@ -56,6 +73,10 @@ _AIRBORNE = frozenset(s for s in ControlState if s.airborne)
 # StateBit.VISION as a plain int: IntFlag's own `&` builds a new flag member in Python (~1.5 us)
 _VISION_BIT = int(StateBit.VISION)
 _TWO_PI = 2.0 * math.pi
+# Weight of a new reading in AltitudeObserver's smoothed reading: an alpha filter whose noise
+# variance is w / (2 - w) = 1/9 of one reading's, with a lag of (1 - w) / w = 4 readings (20 ms
+# at 200 Hz, the delay between two poses is 33 ms).
+_AVG_WEIGHT = 0.2
 
 
 class NavMeasurement(NamedTuple):
@@ -111,9 +132,10 @@ class AltitudeObserver:
     A jump nothing explains is held for one reading: if the next reading is back where the drone
     was predicted to be, the jump was an outlier of one reading and is ignored; if it stays, it is
     a floor step and the anchor moves under the new floor (from the second reading, so one noisy
-    reading does not become a bias). When a pose source corrects ``z`` (the visual z) and
-    disagrees with the ultrasound height by more than 3 sigma, the estimator calls `reanchor` so
-    the ultrasound continues from the corrected height: a wrong decision is undone by the poses.
+    reading does not become a bias). The anchor ``z_ref`` has a variance (``var_ref``: the
+    filter's ``var(z)`` when it was taken, growing with ``anchor_drift``); a pose source that
+    holds z calibrates it (`calibrate`, a scalar Kalman update), and one that shows it wrong moves
+    it (`reanchor`; see the module docstring): a wrong decision is undone by the poses.
 
     Parameters
     ----------
@@ -128,16 +150,28 @@ class AltitudeObserver:
         An unchanged altitude is still observed every this many packets (tum: 8).
     max_range : float
         Readings outside (0, max_range] m are ignored (0: below the ultrasound's minimum range).
+    anchor_drift : float
+        Random-walk rate (m/sqrt(s)) of the anchor's error: the floor's unevenness under a moving
+        drone, the slant range of a tilted one. It keeps the anchor's variance from collapsing
+        under a long run of tight poses, so a later source still moves it (module docstring).
+    reanchor_after : int
+        Consecutive poses off the anchor by more than 3 sigma, to the same side, that move it.
+    pose_correlation_s : float
+        Time (s) over which a pose source's z errors are taken as one (`calibrate`).
     """
 
     def __init__(self, *, step_threshold: float = 0.11, accel_leak_s: float = 0.5,
                  kick_min_speed: float = 0.3, repeat_packets: int = 8,
-                 max_range: float = 6.0) -> None:
+                 max_range: float = 6.0, anchor_drift: float = 0.003,
+                 reanchor_after: int = 3, pose_correlation_s: float = 1.0) -> None:
         self.step_threshold = step_threshold
         self.accel_leak_s = accel_leak_s
         self.kick_min_speed = kick_min_speed
         self.repeat_packets = repeat_packets
         self.max_range = max_range
+        self.anchor_drift = anchor_drift
+        self.reanchor_after = reanchor_after
+        self.pose_correlation_s = pose_correlation_s
         self.reset()
 
     def reset(self) -> None:
@@ -153,20 +187,74 @@ class AltitudeObserver:
         self.kicks = 0
         self.outliers = 0
         self.pending = math.nan  # the last consistent reading before an unexplained jump (m)
+        self.var_ref = 0.0  # variance of z_ref (m^2) at t_ref (s)
+        self.t_ref = math.nan
+        self.off_streak = 0  # consecutive poses off the anchor by > 3 sigma; signed by the side
+        self.alt_avg = math.nan  # smoothed reading at t_prev (m; see `observe`)
+        self.var_avg = 0.0  # its variance (m^2)
 
     def snapshot(self) -> tuple:
         return (self.alt_ref, self.z_ref, self.alt_prev, self.t_prev, self.seq_prev, self.v_acc,
-                self.t_acc, self.floor_steps, self.kicks, self.outliers, self.pending)
+                self.t_acc, self.floor_steps, self.kicks, self.outliers, self.pending,
+                self.var_ref, self.t_ref, self.off_streak, self.alt_avg, self.var_avg)
 
     def restore(self, state: tuple) -> None:
         (self.alt_ref, self.z_ref, self.alt_prev, self.t_prev, self.seq_prev, self.v_acc,
-         self.t_acc, self.floor_steps, self.kicks, self.outliers, self.pending) = state
+         self.t_acc, self.floor_steps, self.kicks, self.outliers, self.pending,
+         self.var_ref, self.t_ref, self.off_streak, self.alt_avg, self.var_avg) = state
 
-    def reanchor(self, z_filter: float) -> None:
-        """Continue the increments from ``z_filter`` (m): called after a pose corrected z."""
+    def _anchor(self, alt: float, z: float, z_var: float, t: float) -> None:
+        self.alt_ref, self.z_ref, self.var_ref, self.t_ref = alt, z, z_var, t
+
+    def anchor_variance(self, t: float) -> float:
+        """Variance (m^2) of the anchor at time ``t`` (s): ``var_ref`` plus the drift since."""
+        if math.isnan(self.t_ref):
+            return self.var_ref
+        return self.var_ref + self.anchor_drift**2 * max(t - self.t_ref, 0.0)
+
+    def reanchor(self, z_filter: float, z_var: float = 0.0, t: float = math.nan) -> None:
+        """Continue the increments from ``z_filter`` (m, variance ``z_var``) at time ``t`` (s):
+        called after a pose corrected z."""
         if not math.isnan(self.alt_prev):
-            self.alt_ref = self.alt_prev
-            self.z_ref = z_filter
+            self._anchor(self.alt_prev, z_filter, z_var, self.t_ref if math.isnan(t) else t)
+            self.off_streak = 0
+
+    def calibrate(self, t: float, z_pose: float, z_var: float, vz: float) -> str:
+        """Use a pose's ``z_pose`` (m, variance ``z_var``) at ``t`` (s) as a measurement of the
+        anchor (module docstring), compared with the smoothed reading ``alt_avg`` (variance
+        ``var_avg``, see `observe`) carried to ``t`` by ``vz`` (m/s).
+
+        A pose source's z error is not white: a landmark stored off, a map's scale and
+        alignment, are biases common to its poses. The poses within ``pose_correlation_s`` of
+        each other count as one measurement: each one's variance is ``z_var`` times the number of
+        poses in that time (from the interval since the previous calibration), so averaging a
+        source's poses never makes the anchor surer than one of them within a correlation time,
+        and the information per second does not depend on the pose rate. A tight source (the
+        pad's 1 mm) still owns the anchor in a few poses; a loose one (the world's 8 cm) moves it
+        over tens of seconds.
+
+        Returns "none" (no reading to compare, or a jump held as pending), "update" (the anchor
+        moved by the Kalman gain), "outlier" (beyond 3 sigma: not used) or "reanchor" (the
+        ``reanchor_after``-th outlier in a row to the same side: the caller moves the anchor).
+        """
+        if math.isnan(self.alt_avg) or not math.isnan(self.pending):
+            return "none"
+        dt = t - self.t_prev
+        implied = z_pose - (self.alt_avg + vz * dt - self.alt_ref)  # the anchor the pose implies
+        var = self.anchor_variance(t)
+        interval = t - self.t_ref if not math.isnan(self.t_ref) else math.inf
+        n_corr = max(1.0, self.pose_correlation_s / max(interval, 1e-3))
+        innovation = implied - self.z_ref
+        if innovation * innovation > 9.0 * (var + z_var + self.var_avg):
+            side = 1 if innovation > 0.0 else -1
+            self.off_streak = self.off_streak + side if self.off_streak * side > 0 else side
+            return "reanchor" if abs(self.off_streak) >= self.reanchor_after else "outlier"
+        self.off_streak = 0
+        s = var + z_var * n_corr + self.var_avg
+        k = var / s
+        self.z_ref += k * innovation
+        self.var_ref, self.t_ref = (1.0 - k) * var, t
+        return "update"
 
     def floor_height(self) -> float:
         """World height (m) of the floor under the anchor, or nan before the first reading."""
@@ -188,9 +276,34 @@ class AltitudeObserver:
         self.t_acc = t
 
     def observe(self, sample: NavdataSample, z_pred: float, vz_pred: float, vz_std: float,
-                alt_std: float) -> tuple[str, float, float]:
+                alt_std: float, z_var: float = 0.0) -> tuple[str, float, float]:
+        """Decide on the altitude of ``sample`` (`_decide`, same arguments and result) and keep
+        the smoothed reading `calibrate` compares poses with.
+
+        ``alt_avg`` is an alpha filter of the readings (weight ``_AVG_WEIGHT``), carried from one
+        reading to the next by ``vz_pred``; ``var_avg`` its variance: the readings' noise, shrunk
+        by the averaging, plus the carried ``vz``'s (``vz_std * dt``)^2. A reading that is not
+        normal (motion, kick, floor step, the first) restarts it.
+        """
+        t_before = self.t_prev
+        result = self._decide(sample, z_pred, vz_pred, vz_std, alt_std, z_var)
+        decision = result[0]
+        if decision == AltitudeDecision.NORMAL and not math.isnan(self.alt_avg):
+            dt = max(self.t_prev - t_before, 0.0)
+            w = _AVG_WEIGHT
+            pred = self.alt_avg + vz_pred * dt
+            var = self.var_avg + (vz_std * dt) ** 2
+            self.alt_avg = pred + w * (self.alt_prev - pred)
+            self.var_avg = (1.0 - w) ** 2 * var + w * w * alt_std * alt_std
+        elif decision != AltitudeDecision.NONE or (math.isnan(self.alt_avg) and not math.isnan(self.alt_prev)):
+            self.alt_avg, self.var_avg = self.alt_prev, alt_std * alt_std
+        return result
+
+    def _decide(self, sample: NavdataSample, z_pred: float, vz_pred: float, vz_std: float,
+                alt_std: float, z_var: float = 0.0) -> tuple[str, float, float]:
         """Decide on the altitude of ``sample`` given the predicted ``z`` (m) and ``vz`` (m/s),
-        the standard deviations of ``vz`` and of one reading (m).
+        the standard deviations of ``vz`` and of one reading (m); ``z_var`` (m^2) is the predicted
+        variance of z, the anchor's variance when one is taken here.
 
         Returns (decision, observed z in m or nan, dv): ``dv`` (m/s) is the vertical velocity
         change the model missed, non-zero for MOTION and KICK.
@@ -200,7 +313,7 @@ class AltitudeObserver:
         if not 0.0 < alt <= self.max_range:
             return AltitudeDecision.NONE, math.nan, 0.0
         if math.isnan(self.alt_prev):
-            self.alt_ref, self.z_ref = alt, z_pred
+            self._anchor(alt, z_pred, z_var, sample.t_capture)
             self.alt_prev, self.t_prev, self.seq_prev = alt, sample.t_capture, sample.seq
             return AltitudeDecision.NONE, math.nan, 0.0
         if alt == self.alt_prev and sample.seq - self.seq_prev < self.repeat_packets:
@@ -215,7 +328,7 @@ class AltitudeObserver:
                 self.outliers += 1
                 return AltitudeDecision.NORMAL, self.z_ref + (alt - self.alt_ref), 0.0
             self.floor_steps += 1
-            self.alt_ref, self.z_ref = alt, z_pred
+            self._anchor(alt, z_pred, z_var, sample.t_capture)
             return AltitudeDecision.FLOOR_STEP, math.nan, 0.0
         jump = alt - self.alt_prev
         residual = jump - vz_pred * dt
@@ -270,6 +383,7 @@ class NavdataObserver:
         self.t_rate_ref = math.nan
         self._yaw_nav_last = math.nan
         self.reanchors_by_pose = 0
+        self.last_anchor_decision = "none"
         self.last_altitude_decision = AltitudeDecision.NONE
         self._layouts: dict[tuple[bool, bool, bool], tuple[NDArray[np.intp], NDArray[np.float64],
                                                           tuple[int, ...]]] = {}
@@ -293,14 +407,27 @@ class NavdataObserver:
         self.yaw_nav_ref, self.yaw_filter_ref, self.yaw_var_ref, self.t_yaw_ref = (
             yaw_nav, yaw_filter, yaw_var, t)
 
-    def check_pose(self, z_pose: float, z_var: float, z_filter: float) -> None:
-        """After a pose correction: move the altitude anchor to the corrected ``z_filter`` (m) if
-        the pose's ``z_pose`` (m, variance ``z_var``) disagrees with the ultrasound height by more
-        than 3 sigma (a wrong floor-step decision)."""
-        h = self.altitude.height()
-        if not math.isnan(h) and abs(h - z_pose) > 3.0 * math.sqrt(z_var + self.noise.altitude**2):
-            self.altitude.reanchor(z_filter)
+    def check_pose(self, z_pose: float, z_var: float, z_filter: float, *, t: float = math.nan,
+                   vz: float = 0.0, z_filter_var: float = 0.0, confirmed: bool = False) -> str:
+        """After a pose correction at ``t`` (s): calibrate the altitude anchor with the pose's
+        ``z_pose`` (m, variance ``z_var``; `AltitudeObserver.calibrate`), or move it to the corrected ``z_filter`` (m, variance
+        ``z_filter_var``) when the pose shows the anchor wrong: ``reanchor_after`` poses in a row
+        off by more than 3 sigma to the same side, or one that re-locked the filter
+        (``confirmed``). ``vz`` (m/s): the filter's, to carry the newest reading to ``t``.
+
+        Returns the anchor's decision: "none", "update", "outlier" or "reanchor".
+        """
+        alt = self.altitude
+        if math.isnan(t):
+            t = alt.t_prev
+        std = self.noise.altitude
+        decision = alt.calibrate(t, z_pose, z_var, vz)
+        if decision == "reanchor" or (confirmed and decision == "outlier"):
+            alt.reanchor(z_filter, z_filter_var, t)
             self.reanchors_by_pose += 1
+            decision = "reanchor"
+        self.last_anchor_decision = decision
+        return decision
 
     def _layout(self, tracking: bool, yaw_row: int, has_z: bool, landed: bool, flow: bool = True):
         key = (tracking, yaw_row, has_z, landed, flow)
@@ -329,13 +456,14 @@ class NavdataObserver:
         return layout
 
     def measure(self, sample: NavdataSample, x: NDArray[np.float64], vz_std: float, yaw_var: float,
-                *, tracking: bool) -> NavMeasurement:
+                *, tracking: bool, z_var: float = 0.0) -> NavMeasurement:
         """The measurement of ``sample`` against the predicted state ``x`` (10,) at its capture time.
 
         ``vz_std`` is the predicted standard deviation of ``vz`` (m/s), ``yaw_var`` the predicted
         variance of yaw (rad^2); ``tracking`` is True while
         a pose source is correcting the filter (the velocity variance is then multiplied by
-        ``noise.nav_velocity_tracking_factor``, as tum does).
+        ``noise.nav_velocity_tracking_factor``, as tum does); ``z_var`` the predicted variance of
+        z (m^2), the variance of an altitude anchor taken at this packet.
         """
         yaw = float(x[YAW])
         c, s = math.cos(yaw), math.sin(yaw)
@@ -373,7 +501,7 @@ class NavdataObserver:
                 self._anchor_yaw(sample.yaw, yaw, yaw_var, t)
         self._yaw_nav_last = sample.yaw
         decision, alt_z, alt_dv = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std,
-                                                        self.noise.altitude)
+                                                        self.noise.altitude, z_var)
         self.last_altitude_decision = decision
         landed = sample.control_state not in _AIRBORNE
         has_z = False
