@@ -77,6 +77,7 @@ class DeadReckoningBounded(MissionLeaf):
 class PadFix(FlightLeaf):
     """Climb to ``altitude`` above the take-off point (the pad), bottom camera on, until the pad's
     homography has corrected the EKF in ``confirm`` consecutive frames; then the front camera.
+    FAILURE at once when the lab's home is not on the pad (the odometry starts from home).
 
     The drone's pose before the fix is navdata odometry from the start on the pad; the fix makes
     it metric in the pad's (the world's) frame.
@@ -97,13 +98,24 @@ class PadFix(FlightLeaf):
         self.t0 = m.now()
         self.streak = 0
         pad = m.landmarks[PAD]
-        home_yaw = math.radians(m.lab.home.yaw_deg)
-        self.setpoint = Setpoint(float(pad[0, 3]), float(pad[1, 3]), float(pad[2, 3]) + p.get("altitude"), home_yaw)
+        home = m.lab.home
+        # the odometry before the fix starts from the lab's home; it must be on the pad for the
+        # pad to be under the camera after take-off
+        self.off_pad = math.hypot(home.position_m[0] - pad[0, 3], home.position_m[1] - pad[1, 3])
+        self.setpoint = None
+        if self.off_pad > 0.5 * m.lab.pad.size_m:
+            return
+        self.setpoint = Setpoint(float(pad[0, 3]), float(pad[1, 3]), float(pad[2, 3]) + p.get("altitude"),
+                                 math.radians(home.yaw_deg))
         m.request_perception(PAD, CameraId.BOTTOM)
         m.set_target(self.setpoint, force_new=True)
 
     def update(self) -> Status:
         m = self.mission
+        if self.setpoint is None:
+            self.feedback_message = (f"the lab's home is {self.off_pad:.2f} m from the pad centre: without a map "
+                                     f"source the drone must start on the pad (within {0.5 * m.lab.pad.size_m:.2f} m)")
+            return Status.FAILURE
         view = new_results(self, PAD)
         if view is not None:
             fused = view.result.found and m.switch.feeds(PAD) and m.estimator.active_source == PAD
