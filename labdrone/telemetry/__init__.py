@@ -33,6 +33,14 @@ from labdrone.telemetry.snapshot import (
 )
 from labdrone.telemetry.streams import DEFAULT_RATES_HZ
 from labdrone.telemetry.tlog import TlogWriter
+from labdrone.telemetry.video import (
+    VideoCounts,
+    VideoEndpoint,
+    VideoOptions,
+    VideoOut,
+    check_recording_path,
+    parse_video_url,
+)
 
 __all__ = [
     "BRIDGE_PARAMS",
@@ -69,4 +77,10 @@ __all__ = [
     "install_custom_mode_map",
     "DEFAULT_RATES_HZ",
     "TlogWriter",
+    "VideoCounts",
+    "VideoEndpoint",
+    "VideoOptions",
+    "VideoOut",
+    "check_recording_path",
+    "parse_video_url",
 ]
