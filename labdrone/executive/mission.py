@@ -320,10 +320,11 @@ class MissionContext:
         return self._has_world_source
 
     def dead_reckoning_s(self, t: float) -> float:
-        """How long (s) the filter has run on navdata odometry alone at ``t``: since a pose source
-        last corrected it, or, before the first fix, since the drone left the ground (it starts on
-        the pad, the world origin by the lab's convention: its start pose is known). 0 before
-        the first navdata."""
+        """How long (s) the filter has run on navdata odometry alone at ``t``: since the estimator
+        last counted a pose source as tracking (its newest accepted pose younger than its
+        ``tracking_timeout_s``), or, before the first fix, since the drone left the ground (it
+        starts on the pad, the world origin by the lab's convention: its start pose is known).
+        0 before the first navdata."""
         return 0.0 if math.isnan(self._fix_t) else max(0.0, t - self._fix_t)
 
     def dead_reckoning_ok(self, t: float) -> bool:
@@ -469,7 +470,7 @@ class MissionContext:
             if ap.target is not None and localised:
                 est = self.estimator
                 state = est.predict(t + est.config.control_delay_s)
-                if self._has_world_source and self.switch.feeds(WORLD):  # up to scale: gains follow the scale's accuracy
+                if self._has_world_source and self.switch.feeds(WORLD):  # up to scale: gains follow its accuracy
                     command = ap.update(state, t, scale_error=est.map_scale.accuracy)
                 elif self._has_world_source:  # instrument / pad homography poses are metric (template size)
                     command = ap.update(state, t, metric=True)
