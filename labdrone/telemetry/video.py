@@ -447,7 +447,6 @@ class VideoOut:
         self._t_key: float | None = None
         self._fits: dict[tuple[int, int], _Fit] = {}
         self._bgr = np.zeros((h, w, 3), np.uint8)
-        self._luma = np.zeros((h, w), np.uint8)
         self._yuv = np.full((h * 3 // 2, w), 128, np.uint8)
         self._text_scale = h / 720.0
         self._text_thickness = 1 if h < 540 else 2
@@ -614,28 +613,24 @@ class VideoOut:
         fit = self._fits.get((w, h))
         if fit is None:
             fit = self._fits[(w, h)] = _fit(w, h, w_out, h_out)
-        interp = cv2.INTER_AREA if fit.nw < w else cv2.INTER_LINEAR
-        color = image.ndim == 3
-        if not (self.options.overlay or color):
-            luma = image
-            if not fit.same:
-                luma = self._luma
-                luma.fill(0)
-                luma[fit.y0:fit.y0 + fit.nh, fit.x0:fit.x0 + fit.nw] = cv2.resize(image, (fit.nw, fit.nh), interpolation=interp)
-            cv2.LUT(luma, _LIMITED_LUMA, dst=self._yuv[:h_out])
+        own = False  # image is a buffer of ours (may be drawn on), not the caller's
+        if not fit.same:
+            interp = cv2.INTER_AREA if fit.nw < w else cv2.INTER_LINEAR
+            scaled = cv2.resize(image, (fit.nw, fit.nh), interpolation=interp)
+            bottom, right = h_out - fit.nh - fit.y0, w_out - fit.nw - fit.x0
+            image = cv2.copyMakeBorder(scaled, fit.y0, bottom, fit.x0, right, cv2.BORDER_CONSTANT, value=0)
+            own = True
+        if not (self.options.overlay or image.ndim == 3):  # grey as it is: luma only
+            cv2.LUT(image, _LIMITED_LUMA, dst=self._yuv[:h_out])
             self._yuv[h_out:] = 128
             return self._yuv
-        canvas = self._bgr
-        if fit.same:
-            if color:
-                np.copyto(canvas, image)
-            else:
-                cv2.cvtColor(image, cv2.COLOR_GRAY2BGR, dst=canvas)
+        if image.ndim == 2:
+            canvas = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR, dst=self._bgr)
+        elif own:
+            canvas = image
         else:
-            canvas.fill(0)
-            scaled = cv2.resize(image, (fit.nw, fit.nh), interpolation=interp)
-            region = canvas[fit.y0:fit.y0 + fit.nh, fit.x0:fit.x0 + fit.nw]
-            region[...] = scaled if color else scaled[:, :, None]
+            canvas = self._bgr
+            np.copyto(canvas, image)
         if self.options.overlay:
             self._draw(canvas, job, fit, w, h)
         return cv2.cvtColor(canvas, cv2.COLOR_BGR2YUV_I420)

@@ -318,20 +318,24 @@ def test_camera_switch_is_letterboxed_and_corners_follow(tmp_path):
     assert colour[13:18, 78:83].max() < 6
 
 
-def test_bgr_frames_keep_colour(tmp_path):
-    """A BGR frame keeps its colour: a red and a blue half decode to their BT.601 chroma."""
-    image = np.zeros((H, W, 3), np.uint8)
-    image[:, : W // 2] = (0, 0, 255)  # red
-    image[:, W // 2:] = (255, 0, 0)  # blue
+@pytest.mark.parametrize(("width", "height", "overlay"), [(W, H, False), (320, 240, True)])
+def test_bgr_frames_keep_colour(tmp_path, width, height, overlay):
+    """A BGR frame (full size, or letterboxed with overlay) keeps its colour: red and blue halves decode to red and blue."""
+    image = np.zeros((height, width, 3), np.uint8)
+    image[:, : width // 2] = (0, 0, 255)  # red
+    image[:, width // 2:] = (255, 0, 0)  # blue
     path = tmp_path / "colour.mp4"
-    with VideoOut(inline(path=path, overlay=False), width=W, height=H) as video:
+    with VideoOut(inline(path=path, overlay=overlay), width=W, height=H) as video:
         for i in range(3):
             video.write(i / FPS, image)
     frames, _ = decode_file(path)
     bgr = frames[-1].to_ndarray(format="bgr24").astype(float)
-    # away from the edge and 4:2:0 chroma bleed; +-12 levels: quantisation and the range round trip
-    np.testing.assert_allclose(bgr[100:260, 40:280].mean(axis=(0, 1)), (0, 0, 255), atol=12)
-    np.testing.assert_allclose(bgr[100:260, 360:600].mean(axis=(0, 1)), (255, 0, 0), atol=12)
+    # inside both halves (320x240 spans x 80..560), away from the edge's 4:2:0 chroma bleed;
+    # +-12 levels: quantisation and the BT.601 range round trip
+    np.testing.assert_allclose(bgr[100:260, 120:280].mean(axis=(0, 1)), (0, 0, 255), atol=12)
+    np.testing.assert_allclose(bgr[100:260, 360:520].mean(axis=(0, 1)), (255, 0, 0), atol=12)
+    if width != W:
+        np.testing.assert_allclose(bgr[40:, :76].mean(axis=(0, 1)), (0, 0, 0), atol=4)  # the bar
 
 
 def test_timestamps_monotonic_repeats_and_bursts_skipped(tmp_path):
