@@ -7,14 +7,31 @@ Measurements (one thread: ``cv2.setNumThreads(1)``, libx264 ``threads=1``):
   the whole per-frame cost. Frames: a textured scene panning at sub-pixel steps (like the tests),
   written back to back on simulated time; median over the frames after a warm-up. Variants:
   grayscale with and without overlay, BGR, a 320x240 bottom-camera frame letterboxed, and
-  recording plus an MPEG-TS stream to a loopback socket (both outputs).
+  recording plus an MPEG-TS stream to a loopback socket (both outputs); with ``--sim``, the
+  simulator's front-camera frames (a hold in front of the oscilloscope, yaw swinging 12 deg).
 - ``threaded``: the default mode; what `write` costs the caller (the 30 Hz tick thread): a
   validation and a copy into the queue.
 - ``realtime``: the default mode paced at 30 Hz on the wall clock for a few seconds, recording
   and streaming: process CPU time / wall time is the share of one core the video takes while
   flying (cold caches between frames included).
 
-Usage: ``python benchmarks/bench_video.py [--json] [--frames N] [--realtime-s S]``
+Usage: ``python benchmarks/bench_video.py [--json] [--frames N] [--realtime-s S] [--sim]``
+
+Figures (18:33 UTC, 2 shared vCPUs, load average 3.6 from other work; ms of CPU per frame):
+
+==========================================  ==========
+grayscale + overlay                         3.15
+grayscale, no overlay                       2.93
+BGR + overlay                               3.28
+320x240 letterboxed + overlay               3.44
+recording + MPEG-TS stream                  3.36
+simulator front camera + overlay (--sim)    2.84
+threaded: write() on the caller's thread    0.046
+real time 30 Hz threaded, % of one core     12.2
+==========================================  ==========
+
+Of the ~3 ms, libx264 takes ~2.2 ms and the letterbox/overlay/BT.601 conversion ~0.5 ms (the
+gray path without overlay ~0.2 ms): the encoder is the cost, and it scales with the frame rate.
 """
 
 from __future__ import annotations
@@ -69,6 +86,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--json", action="store_true", help="print one JSON object figure -> value")
     parser.add_argument("--frames", type=int, default=150)
     parser.add_argument("--realtime-s", type=float, default=4.0)
+    parser.add_argument("--sim", action="store_true", help="also encode 90 simulator front-camera frames (~6 s to fly)")
     args = parser.parse_args(argv)
     cv2.setNumThreads(1)
     gray = moving_pattern(args.frames)
@@ -89,6 +107,13 @@ def main(argv: list[str] | None = None) -> int:
         inline("inline_bgr_overlay_ms", bgr)
         inline("inline_letterbox_320x240_ms", bottom)
         inline("inline_record_and_stream_ms", gray, url=url)
+        if args.sim:
+            from labdrone.drone.sim.capture import hold_in_front
+            from labdrone.lab import default_lab_path, load_lab
+
+            flight = hold_in_front(load_lab(default_lab_path()), "oscilloscope", seed=0, distance=1.2, n_frames=90,
+                                   yaw_amplitude_deg=12.0)
+            inline("inline_sim_front_camera_ms", [c.frame.image for c in flight.frames])
 
         options = VideoOptions(path=Path(tmp) / "threaded.mp4", url=url)
         with VideoOut(options, width=W, height=H) as video:
@@ -122,6 +147,7 @@ def main(argv: list[str] | None = None) -> int:
         "inline_bgr_overlay_ms": "write, BGR + overlay (ms/frame)",
         "inline_letterbox_320x240_ms": "write, 320x240 letterboxed + overlay (ms/frame)",
         "inline_record_and_stream_ms": "write, recording + MPEG-TS stream (ms/frame)",
+        "inline_sim_front_camera_ms": "write, simulator front-camera frames + overlay (ms/frame)",
         "inline_cpu_percent_at_30fps": "inline grayscale + overlay at 30 fps (% of a core)",
         "threaded_write_caller_ms": "threaded: write() on the caller's thread (ms)",
         "realtime_cpu_percent_of_core": f"real time, {args.realtime_s:g} s at 30 Hz, threaded (% of a core)",
@@ -130,7 +156,8 @@ def main(argv: list[str] | None = None) -> int:
         "realtime_bitrate_mbit_s": "real time: recording bit rate (Mbit/s)",
     }
     for key, label in labels.items():
-        print(f"  {label:<62} {figures[key]:>8.3f}")
+        if key in figures:
+            print(f"  {label:<62} {figures[key]:>8.3f}")
     return 0
 
 

@@ -11,8 +11,8 @@ starts within that time). The packets go to both outputs.
 Live stream (``url``), sent from a socket this module owns, non-blocking:
 
 - ``udp://HOST:PORT``: MPEG-TS over UDP, seven 188-byte TS packets per datagram.
-  ``ffplay udp://127.0.0.1:5600`` or VLC "Open Network Stream" ``udp://@:5600`` on the receiving
-  machine; QGroundControl's "MPEG-TS Video Stream" source with URL ``udp://0.0.0.0:5600``.
+  ``ffplay udp://0.0.0.0:5600`` or VLC "Open Network Stream" ``udp://@:5600`` on the receiving
+  machine; in QGroundControl, Video Source "MPEG-TS Video Stream" with UDP URL ``0.0.0.0:5600``.
 - ``rtp://HOST:PORT``: RTP H.264 (RFC 6184, packetization-mode 1: single NAL units and FU-A
   fragments, dynamic payload type 96, 90 kHz clock, no RTCP). This is what QGroundControl
   expects with Application Settings > General > Video > Source "UDP h.264 Video Stream" and
@@ -36,18 +36,22 @@ exceeds ``fps``.
 By default (``threaded``) `write` only validates and copies the image into a short queue, and a
 worker thread composes, encodes and sends (OpenCV and libx264 release the GIL); when the worker
 falls behind, the oldest queued frame is discarded (an overrun). ``threaded=False`` does all of
-it inside `write`: deterministic, for tests and benchmarks. Costs: ``benchmarks/bench_video.py``.
+it inside `write`: deterministic, for tests and benchmarks.
+
+Costs (``benchmarks/bench_video.py``, 640x360 at 1 Mbit/s, one thread, 2 shared vCPUs under
+load): 2.8-3.3 ms of CPU per frame, ~2.2 of them libx264, ~0.5 the letterbox, overlay and
+BT.601 conversion; 9-12 % of one core at 30 fps (half at ``fps=15``). Threaded, `write` costs
+the tick thread ~0.05 ms (validation and a copy).
 """
 
 from __future__ import annotations
 
-import ipaddress
 import math
 import os
 import socket
 import threading
 from collections import deque
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from fractions import Fraction
 from pathlib import Path
 from typing import Literal
@@ -76,7 +80,7 @@ TS_PACKET_BYTES = 188
 CLOCK_HZ = 90_000  # MPEG-TS PTS clock and the RTP H.264 clock (RFC 6184 §8.2.1)
 _TIME_BASE = Fraction(1, CLOCK_HZ)
 _MIN_PERIOD_FRACTION = 0.75  # of 1/fps: closer frames are skipped (duplicates, faster than fps)
-_SEND_BUFFER_BYTES = 1 << 20  # a 1 Mbit/s IDR burst is ~40 datagrams; never EAGAIN on it
+_SEND_BUFFER_BYTES = 1 << 20  # room for an IDR's burst of datagrams (the kernel caps it at wmem_max)
 _OUTLINE_BGR = (0, 255, 0)
 _TEXT_BGR = (255, 255, 255)
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
@@ -311,7 +315,6 @@ class _LiveStream:
             raise ValueError(f"video URL {endpoint.url!r}: cannot resolve host {endpoint.host!r} ({exc})") from None
         family, _, _, _, address = infos[0]
         self.endpoint = endpoint
-        self.address = address
         sock = socket.socket(family, socket.SOCK_DGRAM)
         try:
             sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SEND_BUFFER_BYTES)
@@ -389,6 +392,13 @@ class _Recording:
         except OSError as exc:
             error = error or f"recording {self.path}: closing: {type(exc).__name__}: {exc}"
         return error
+
+
+def _mux_into(output: _LiveStream | _Recording, packet: av.Packet, pts: int, dts: int) -> None:
+    """Mux one encoder packet into an output (mux rebases the packet's time in place: reset it)."""
+    packet.stream = output.stream
+    packet.pts, packet.dts, packet.time_base = pts, dts, _TIME_BASE
+    output.container.mux(packet)
 
 
 def _sdp(endpoint: VideoEndpoint, payload_type: int) -> str:
@@ -561,10 +571,9 @@ class VideoOut:
 
     def _count(self, *, error: str = "", **increments: int) -> None:
         """Add to the counts; the caller holds ``self._lock``."""
-        fields = {k: getattr(self._counts, k) + v for k, v in increments.items()}
         if error:
             self._last_error = error
-        self._counts = VideoCounts(**{**self._counts.__dict__, **fields})
+        self._counts = replace(self._counts, **{k: getattr(self._counts, k) + v for k, v in increments.items()})
 
     def _record(self, error: str = "", **increments: int) -> None:
         with self._lock:
@@ -676,21 +685,17 @@ class VideoOut:
         """Mux packets into both outputs: (the failures met, whether the live stream lost them)."""
         errors: list[str] = []
         stream_lost = False
-        for packet in packets:  # mux rebases the packet's time in place: restore it per output
+        for packet in packets:
             pts, dts = packet.pts, packet.dts
             if self._live is not None:
                 try:
-                    packet.stream = self._live.stream
-                    packet.pts, packet.dts, packet.time_base = pts, dts, _TIME_BASE
-                    self._live.container.mux(packet)
+                    _mux_into(self._live, packet, pts, dts)
                 except Exception as exc:
                     errors.append(f"stream {self._live.endpoint.url}: mux: {type(exc).__name__}: {exc}")
                     stream_lost = True
             if self._recording is not None:
                 try:
-                    packet.stream = self._recording.stream
-                    packet.pts, packet.dts, packet.time_base = pts, dts, _TIME_BASE
-                    self._recording.container.mux(packet)
+                    _mux_into(self._recording, packet, pts, dts)
                 except Exception as exc:  # disk full, I/O error: the stream goes on without it
                     errors.append(f"recording {self.path}: {type(exc).__name__}: {exc}; recording stopped")
                     self._close_recording()
