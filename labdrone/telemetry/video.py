@@ -72,6 +72,8 @@ __all__ = [
     "VideoOut",
     "parse_video_url",
     "check_recording_path",
+    "check_frame_image",
+    "check_corners",
 ]
 
 STREAM_SCHEMES = ("udp", "rtp")
@@ -157,11 +159,31 @@ def check_recording_path(path: str | os.PathLike) -> Path:
     return p
 
 
-def _check_range(name: str, value: float, lo: float, hi: float) -> float:
+def _check_range(name: str, value: float, lo: float, hi: float, *, integer: bool = False) -> None:
     v = float(value)
-    if not (math.isfinite(v) and lo <= v <= hi):
-        raise ValueError(f"VideoOptions.{name} must be in [{lo:g}, {hi:g}]; got {value!r}")
-    return v
+    if not (math.isfinite(v) and lo <= v <= hi) or (integer and v != int(v)):
+        kind = "an integer" if integer else "a number"
+        raise ValueError(f"VideoOptions.{name} must be {kind} in [{lo:g}, {hi:g}]; got {value!r}")
+
+
+def check_frame_image(image: NDArray[np.uint8], *, where: str = "VideoOut.write") -> NDArray[np.uint8]:
+    """A camera image as given by the drones: uint8 (H, W) grayscale or (H, W, 3) BGR, H, W >= 2."""
+    image = np.asarray(image)
+    if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3) \
+            or min(image.shape[:2]) < 2:
+        raise ValueError(f"{where}: image must be uint8 (H, W) or (H, W, 3) with H, W >= 2; "
+                         f"got {image.dtype} {image.shape}")
+    return image
+
+
+def check_corners(corners: NDArray[np.float64] | None, *, where: str = "VideoOut.write") -> NDArray[np.float64] | None:
+    """A (4, 2) outline in px as float64, or None when None or not finite (a lost track)."""
+    if corners is None:
+        return None
+    c = np.asarray(corners, dtype=np.float64)
+    if c.shape != (4, 2):
+        raise ValueError(f"{where}: corners must be (4, 2) px (TrackResult.corners_px); got shape {c.shape}")
+    return c if np.all(np.isfinite(c)) else None
 
 
 @dataclass(frozen=True)
@@ -216,10 +238,10 @@ class VideoOptions:
         _check_range("fps", self.fps, 1.0, 120.0)
         _check_range("bitrate", self.bitrate, 50_000, 50_000_000)
         _check_range("keyframe_interval_s", self.keyframe_interval_s, 0.1, 10.0)
-        _check_range("queue_frames", self.queue_frames, 1, 120)
-        _check_range("encoder_threads", self.encoder_threads, 1, 16)
-        _check_range("datagram_bytes", self.datagram_bytes, TS_PACKET_BYTES, 65_000)
-        _check_range("payload_type", self.payload_type, 96, 127)
+        _check_range("queue_frames", self.queue_frames, 1, 120, integer=True)
+        _check_range("encoder_threads", self.encoder_threads, 1, 16, integer=True)
+        _check_range("datagram_bytes", self.datagram_bytes, TS_PACKET_BYTES, 65_000, integer=True)
+        _check_range("payload_type", self.payload_type, 96, 127, integer=True)
 
 
 @dataclass(frozen=True)
@@ -401,21 +423,6 @@ def _mux_into(output: _LiveStream | _Recording, packet: av.Packet, pts: int, dts
     output.container.mux(packet)
 
 
-def _sdp(endpoint: VideoEndpoint, payload_type: int) -> str:
-    """Session description of the RTP stream (RFC 4566; H.264 payload format RFC 6184 §8.2)."""
-    ip = "IP6" if ":" in endpoint.host else "IP4"
-    return (
-        "v=0\r\n"
-        f"o=- 0 0 IN {ip} {endpoint.host}\r\n"
-        "s=LabDrone camera\r\n"
-        f"c=IN {ip} {endpoint.host}\r\n"
-        "t=0 0\r\n"
-        f"m=video {endpoint.port} RTP/AVP {payload_type}\r\n"
-        f"a=rtpmap:{payload_type} H264/{CLOCK_HZ}\r\n"
-        f"a=fmtp:{payload_type} packetization-mode=1\r\n"
-    )
-
-
 class VideoOut:
     """The camera video: letterbox, overlay, H.264 encode, live stream and/or recording.
 
@@ -490,10 +497,15 @@ class VideoOut:
 
     @property
     def sdp(self) -> str | None:
-        """Session description of the RTP stream (save as ``.sdp`` for ffplay/VLC); None otherwise."""
-        if self.endpoint is None or self.endpoint.scheme != "rtp":
+        """Session description of the RTP stream (RFC 4566; H.264 payload format RFC 6184 §8.2),
+        to save as ``.sdp`` for ffplay/VLC; None when the stream is not RTP."""
+        e, pt = self.endpoint, self.options.payload_type
+        if e is None or e.scheme != "rtp":
             return None
-        return _sdp(self.endpoint, self.options.payload_type)
+        ip = "IP6" if ":" in e.host else "IP4"
+        return (f"v=0\r\no=- 0 0 IN {ip} {e.host}\r\ns=LabDrone camera\r\nc=IN {ip} {e.host}\r\nt=0 0\r\n"
+                f"m=video {e.port} RTP/AVP {pt}\r\na=rtpmap:{pt} H264/{CLOCK_HZ}\r\n"
+                f"a=fmtp:{pt} packetization-mode=1\r\n")
 
     def write(self, t: float, image: NDArray[np.uint8], *, corners: NDArray[np.float64] | None = None,
               caption: str = "") -> bool:
@@ -521,18 +533,8 @@ class VideoOut:
         t = float(t)
         if not math.isfinite(t):
             raise ValueError(f"VideoOut.write: t must be a finite time in s; got {t!r}")
-        image = np.asarray(image)
-        if image.dtype != np.uint8 or not (image.ndim == 2 or (image.ndim == 3 and image.shape[2] == 3)) \
-                or min(image.shape[:2]) < 2:
-            raise ValueError(
-                f"VideoOut.write: image must be uint8 (H, W) or (H, W, 3), H, W >= 2; got {image.dtype} {image.shape}"
-            )
-        if corners is not None:
-            corners = np.asarray(corners, dtype=np.float64)
-            if corners.shape != (4, 2):
-                raise ValueError(f"VideoOut.write: corners must be (4, 2) px; got shape {corners.shape}")
-            if not np.all(np.isfinite(corners)):
-                corners = None
+        image = check_frame_image(image)
+        corners = check_corners(corners)
         with self._lock:
             if self._closed or (self._t_last is not None and t < self._t_last + self._min_dt):
                 self._count(skipped=1)

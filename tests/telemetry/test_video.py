@@ -459,10 +459,12 @@ def test_bad_recording_path_refused(tmp_path):
 
 def test_bad_arguments_refused(tmp_path):
     """Options, sizes and write arguments out of range are refused with the expected form."""
-    with pytest.raises(ValueError, match="VideoOptions.fps must be in"):
+    with pytest.raises(ValueError, match=r"VideoOptions.fps must be a number in \[1, 120\]; got 0"):
         VideoOptions(path="a.mp4", fps=0)
-    with pytest.raises(ValueError, match="VideoOptions.bitrate must be in"):
+    with pytest.raises(ValueError, match="VideoOptions.bitrate must be a number in"):
         VideoOptions(path="a.mp4", bitrate=1e9)
+    with pytest.raises(ValueError, match="VideoOptions.queue_frames must be an integer"):
+        VideoOptions(path="a.mp4", queue_frames=2.5)
     with pytest.raises(ValueError, match="expected VideoOptions.url or VideoOptions.path"):
         VideoOut(VideoOptions(), width=W, height=H)
     with pytest.raises(ValueError, match="must be even"):
