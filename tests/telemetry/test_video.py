@@ -144,14 +144,16 @@ def test_other_recording_containers(tmp_path, suffix):
 
 @pytest.mark.network
 def test_mpegts_over_udp_packets_and_decoding():
-    """udp:// sends 188-byte TS packets (0x47 sync, continuity counter +1) in <= 1316 B datagrams; they decode."""
+    """udp:// sends 188-byte TS packets (0x47 sync, continuity +1) in <= 1316 B datagrams; they decode, a late join from the next IDR."""
     rx = receiver()
     port = rx.getsockname()[1]
     datagrams: list[bytes] = []
+    sent_after: list[int] = []  # datagrams received once frame i was written
     with VideoOut(inline(url=f"udp://127.0.0.1:{port}"), width=W, height=H) as video:
         for i, image in enumerate(moving_pattern(N_FRAMES)):
             video.write(i / FPS, image, caption="inspect")
             drain(rx, datagrams)
+            sent_after.append(len(datagrams))
     drain(rx, datagrams)
     rx.close()
     assert video.counts == VideoCounts(written=N_FRAMES)
@@ -171,6 +173,12 @@ def test_mpegts_over_udp_packets_and_decoding():
     assert len(decoded) == N_FRAMES
     assert all((f.width, f.height) == (W, H) for f in decoded)
     assert np.all(np.diff([f.pts for f in decoded]) == 3000)  # 90 kHz / 30 fps
+    # a viewer joining after frame 10 sees a picture from the next IDR on: frame 30, t = 1 s
+    late = b"".join(datagrams[sent_after[10]:])
+    with av.open(io.BytesIO(late), format="mpegts") as container:
+        joined = list(container.decode(video=0))
+    assert len(joined) == N_FRAMES - 30 and joined[0].key_frame
+    assert joined[0].pts - decoded[0].pts == 30 * 3000
 
 
 def depacketize_h264(payloads: list[bytes]) -> bytes:
@@ -380,6 +388,25 @@ def test_no_listener_only_counts_drops(tmp_path):
     assert "ConnectionRefusedError" in video.last_error and f"udp://127.0.0.1:{port}" in video.last_error
     frames, _ = decode_file(path)
     assert len(frames) == 30
+
+
+@pytest.mark.network
+@pytest.mark.skipif(not os.path.exists("/dev/full"), reason="needs Linux /dev/full (every write: ENOSPC)")
+def test_full_disk_stops_the_recording_not_the_stream(tmp_path):
+    """A recording that cannot be written (disk full) stops with one error; the stream keeps every frame."""
+    path = tmp_path / "rec.mp4"
+    path.symlink_to("/dev/full")
+    rx = receiver()
+    datagrams: list[bytes] = []
+    with VideoOut(inline(url=f"udp://127.0.0.1:{rx.getsockname()[1]}", path=path), width=W, height=H) as video:
+        for i, image in enumerate(moving_pattern(40)):
+            assert video.write(i / FPS, image)
+            drain(rx, datagrams)
+    rx.close()
+    assert video.counts == VideoCounts(written=40, errors=1)
+    assert "recording" in video.last_error and "No space left" in video.last_error
+    with av.open(io.BytesIO(b"".join(datagrams)), format="mpegts") as container:
+        assert len(list(container.decode(video=0))) == 40
 
 
 def test_threaded_counts_add_up(tmp_path):
