@@ -22,6 +22,7 @@ Live stream (``url``), sent from a socket this module owns, non-blocking:
 
 A network error while streaming never raises into the flight loop: the frame's remaining
 datagrams are discarded and the frame counted as dropped (`VideoCounts`); the recording goes on.
+The viewer's picture then shows errors until the next IDR (at most ``keyframe_interval_s``).
 A receiver that is not listening makes every other send fail with ECONNREFUSED on a connected
 UDP socket: those frames are counted, not fatal, and the stream resumes when a viewer starts.
 
@@ -438,6 +439,15 @@ class VideoOut:
     ValueError
         Neither output set, an odd or out-of-range size, an unresolvable stream host, or a
         recording path that cannot be written (`check_recording_path`).
+
+    Examples
+    --------
+    In the tick loop, on each new frame (``frame.seq`` changed), with the tick time:
+
+    >>> video = VideoOut(VideoOptions(url="rtp://192.168.1.20:5600", path="record/camera.mp4"),
+    ...                  width=640, height=360)  # doctest: +SKIP
+    >>> video.write(now, frame.image, corners=track.corners_px, caption=stage)  # doctest: +SKIP
+    >>> video.close()  # at the end of the flight; video.sdp for players that need it  # doctest: +SKIP
     """
 
     def __init__(self, options: VideoOptions, *, width: int, height: int) -> None:
