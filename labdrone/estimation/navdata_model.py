@@ -26,22 +26,25 @@ drifting navdata yaw then wins over the visual yaw, whose poses get gated). Here
 case observes the yaw rate instead (above), and the altitude anchor moves only at a floor step
 or by a pose source's z (`NavdataObserver.check_pose`, below).
 
-The ultrasound anchor is an estimate with a variance, calibrated by the pose sources that hold z.
+The ultrasound anchor is an estimate with a variance, calibrated by the pose sources.
 An anchored height is the true height plus the anchor's error, a constant between floor steps, not
 white noise; the EKF, told it is white, reads a constant disagreement with a tight pose source as
 motion: the poses (delayed ~75 ms) put z at their level, the 200 Hz ultrasound readings after the
 newest pose pull it back towards theirs, and with ``P[z, vz]`` large against ``P[z, z]`` each pull
 lands mostly in ``vz``. A 4 cm offset against the pad's 1 mm poses held ``vz`` at -0.5 m/s over
-a hovering drone (tests/estimation/test_estimator.py). So each accepted pose that holds z (its
-z variance below one ultrasound reading's) is a measurement of the anchor,
-``z_ref + (z_pose - height)`` with variance ``var(z_pose) + alt_std^2``, in a scalar Kalman filter
-whose state is ``z_ref`` (variance ``var_ref``: the filter's ``var(z)`` when the anchor is taken,
-growing by ``anchor_drift**2`` per second). The ultrasound then continues at the level of the
-source that holds z, and the two agree; a weaker source (the up-to-scale world poses, 8 cm) is
-fused against the ultrasound as before, where its disagreement cannot hold z away from it. A pose
-beyond 3 sigma of the anchor is not used (one bad pose must not move it), unless ``reanchor_after``
-of them in a row are off to the same side, or the pose re-locked the filter: then the anchor was
-wrong (a wrong floor-step decision) and moves to the corrected ``z`` at once.
+a hovering drone (tests/estimation/test_height_sources.py). So each accepted pose is a
+measurement of the anchor, ``z_ref + (z_pose - height)``, in a scalar Kalman filter whose state is
+``z_ref`` (variance ``var_ref``: the filter's ``var(z)`` when the anchor is taken, growing by
+``anchor_drift**2`` per second; `AltitudeObserver.calibrate`). ``height`` is a smoothed reading
+(an alpha filter, a ninth of one reading's variance) and the poses within a correlation time
+(1 s) count as one measurement, because a source's z errors are biases of its own (a landmark
+stored off, a map's scale) that averaging its poses does not remove. The two levels are then
+weighted by their variances: a tight source (the pad's 1 mm) owns the anchor within a few poses
+and the ultrasound continues at its level, so the two agree and ``vz`` stays unbiased; a loose one
+(the up-to-scale world poses, 8 cm) moves it over tens of seconds. A pose beyond 3 sigma of the
+anchor is not used (one bad pose must not move it), unless ``reanchor_after`` of them in a row
+are off to the same side, or the pose re-locked the filter: then the anchor was wrong (a wrong
+floor-step decision, a new source's level) and moves to the corrected ``z`` at once.
 
 The observers are small state machines whose state is a tuple (`snapshot`/`restore`) so the
 estimator can re-filter from a checkpoint.
@@ -295,7 +298,8 @@ class AltitudeObserver:
             var = self.var_avg + (vz_std * dt) ** 2
             self.alt_avg = pred + w * (self.alt_prev - pred)
             self.var_avg = (1.0 - w) ** 2 * var + w * w * alt_std * alt_std
-        elif decision != AltitudeDecision.NONE or (math.isnan(self.alt_avg) and not math.isnan(self.alt_prev)):
+        elif decision != AltitudeDecision.NONE or (
+                math.isnan(self.alt_avg) and not math.isnan(self.alt_prev)):  # restart, or the first
             self.alt_avg, self.var_avg = self.alt_prev, alt_std * alt_std
         return result
 
@@ -410,17 +414,17 @@ class NavdataObserver:
     def check_pose(self, z_pose: float, z_var: float, z_filter: float, *, t: float = math.nan,
                    vz: float = 0.0, z_filter_var: float = 0.0, confirmed: bool = False) -> str:
         """After a pose correction at ``t`` (s): calibrate the altitude anchor with the pose's
-        ``z_pose`` (m, variance ``z_var``; `AltitudeObserver.calibrate`), or move it to the corrected ``z_filter`` (m, variance
-        ``z_filter_var``) when the pose shows the anchor wrong: ``reanchor_after`` poses in a row
-        off by more than 3 sigma to the same side, or one that re-locked the filter
-        (``confirmed``). ``vz`` (m/s): the filter's, to carry the newest reading to ``t``.
+        ``z_pose`` (m, variance ``z_var``; `AltitudeObserver.calibrate`), or move it to the
+        corrected ``z_filter`` (m, variance ``z_filter_var``) when the pose shows the anchor
+        wrong: ``reanchor_after`` poses in a row off by more than 3 sigma to the same side, or
+        one that re-locked the filter (``confirmed``). ``vz`` (m/s): the filter's, to carry the
+        newest reading to ``t``.
 
         Returns the anchor's decision: "none", "update", "outlier" or "reanchor".
         """
         alt = self.altitude
         if math.isnan(t):
             t = alt.t_prev
-        std = self.noise.altitude
         decision = alt.calibrate(t, z_pose, z_var, vz)
         if decision == "reanchor" or (confirmed and decision == "outlier"):
             alt.reanchor(z_filter, z_filter_var, t)

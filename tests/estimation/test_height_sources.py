@@ -23,9 +23,9 @@ def _hover_with_offset_source(bias: float, seed: int = 0):
     simulator's 6 mm noise (filter: its default 2 cm), 1 mm landmark poses at 30 Hz with their
     tight covariance; the first 4 s at the true level (the anchor converges on it), then ``bias``
     (m) off it."""
-    script = FlightScript(duration=14.0, setpoints=((0.0, (0.0, 0.0, 1.9, 0.0)),), start=(0.0, 0.0, 1.9, 0.0),
-                          landmark=(3.0, 0.0, 1.0, 0.0), object_noise=(0.001, math.radians(0.1)),
-                          altitude_rate_hz=200.0)
+    script = FlightScript(duration=14.0, setpoints=((0.0, (0.0, 0.0, 1.9, 0.0)),),
+                          start=(0.0, 0.0, 1.9, 0.0), landmark=(3.0, 0.0, 1.0, 0.0),
+                          object_noise=(0.001, math.radians(0.1)), altitude_rate_hz=200.0)
     fl = generate_flight(script, seed=seed, process_noise_truth=Q_CALM, sensor_noise=SensorNoise(altitude=0.006))
     shift = make_transform(np.eye(3), np.array([0.0, 0.0, bias]))
     objects = tuple((t_rx, t_cap, c2o, shift @ o2w if t_cap >= T_SWITCH else o2w, cov)
@@ -41,21 +41,21 @@ def _hover_with_offset_source(bias: float, seed: int = 0):
 @pytest.mark.parametrize("bias", [0.04, -0.04], ids=["pose_above", "pose_below"])
 def test_tight_pose_source_off_the_ultrasound_gives_no_vertical_velocity(bias):
     """A 1 mm pose source 4 cm off the ultrasound's anchored level: the autopilot's vz (now + 100 ms)
-    stays unbiased (|mean error| < 5 cm/s, |error| < 0.2 m/s from 0.5 s after the switch) and z
+    stays unbiased (|mean error| < 5 cm/s, |error| < 0.25 m/s from 0.5 s after the switch) and z
     goes to the tight source's level (within 5 mm on average).
 
     Before the anchor was calibrated by the poses, the ultrasound readings after each delayed pose
     pulled z back to their level and the pull went into vz: -0.5 m/s held over the hover (the
-    mission's seed 4). 0.2 m/s: the unbiased run's own largest error is 0.15 m/s (the truth's
-    hover wobble the model does not predict); 5 cm/s is a tenth of the defect, and the mean error
-    of the unbiased run is 1.4 cm/s. The first 0.5 s are the anchor's own transition (three poses
+    mission's seed 4; here -0.42 and +0.45 m/s on average). 0.25 m/s: the unbiased hover's own
+    largest error is 0.15 m/s for this seed and 0.19 m/s over seeds 0-4 (the truth's wobble the
+    model does not predict); 5 cm/s is a tenth of the defect, the unbiased run's mean is 0.8 cm/s. The first 0.5 s are the anchor's own transition (three poses
     to tell a new level from an outlier, then the re-anchoring).
     """
     est, res, truth = _hover_with_offset_source(bias)
     after = res.t >= T_SWITCH + 0.5
     e_vz = res.predicted[after, 5] - truth[after, 5]
     assert abs(float(np.mean(e_vz))) < 0.05
-    assert float(np.max(np.abs(e_vz))) < 0.2
+    assert float(np.max(np.abs(e_vz))) < 0.25
     e_z = res.predicted[after, 2] - (truth[after, 2] + bias)
     assert abs(float(np.mean(e_z))) < 0.005
     assert est.floor_steps == 0 and est.kicks == 0
@@ -67,7 +67,7 @@ def test_unbiased_tight_source_is_the_reference_for_the_bounds():
     _, res, truth = _hover_with_offset_source(0.0)
     after = res.t >= T_SWITCH + 0.5
     e_vz = res.predicted[after, 5] - truth[after, 5]
-    assert abs(float(np.mean(e_vz))) < 0.05 and float(np.max(np.abs(e_vz))) < 0.2
+    assert abs(float(np.mean(e_vz))) < 0.05 and float(np.max(np.abs(e_vz))) < 0.25
 
 
 def _nav(t, seq, altitude):
