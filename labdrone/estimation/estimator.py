@@ -398,24 +398,31 @@ class Estimator:
         its noise ``R_i`` and the filter's pose covariance ``P_i`` then. A source that really
         moved its frame (a landmark stored off, a map re-initialised, a wrong floor-step
         decision) shows the same offset in every innovation; a burst of outliers does not. The
-        test is the chi-square test of homogeneity: with ``C_i = R_i + (P_i - P_0)`` (the
-        pose noise plus the filter's own drift since the first candidate, which moves the
-        innovations too) and the weighted mean ``d = (sum C_i^-1)^-1 sum C_i^-1 d_i``,
+        test is the chi-square test of homogeneity: with ``C_i = R_i + P_i`` (the innovation's
+        own covariance: the pose noise plus the filter's error then) and the weighted mean
+        ``d = (sum C_i^-1)^-1 sum C_i^-1 d_i``,
         ``sum (d_i - d)' C_i^-1 (d_i - d)`` is chi-square with ``6 (k - 1)`` dof; the poses
         agree when it is inside the gate probability. Angle differences are wrapped.
+
+        The filter's error is not the same at every candidate: the 200 Hz navdata renews its roll
+        and pitch (1 deg noise) within tens of ms. An earlier form, ``C_i = R_i + (P_i - P_0)``,
+        counted only the growth of the filter's uncertainty since the first candidate (zero in a
+        steady state): against tight poses (0.1 deg, 1 mm: the calibrated pad) the filter's own
+        1 deg wobble made every run of consistent poses look inhomogeneous, and a landmark
+        stored 10 cm off stayed gated for good (tests/estimation/test_height_sources.py). ``P_i``
+        in full counts the error's common part twice, which only loosens the test; a burst of
+        outliers (~1 m, ~20 deg apart) is far outside it either way (tests/estimation/test_relock.py).
         """
         k = len(candidates)
         if k < 2:
             return True
-        P0 = candidates[0][2]
         infos, weighted = [], np.zeros(6)
         ref = candidates[-1][0]
         ds = []
         for d, R, P in candidates:
             d = d.copy()
             d[3:] = ref[3:] + (d[3:] - ref[3:] + math.pi) % (2.0 * math.pi) - math.pi
-            drift = np.clip(np.diag(P - P0), 0.0, None)
-            info = np.linalg.inv(R + np.diag(drift))
+            info = np.linalg.inv(R + P)
             infos.append(info)
             weighted += info @ d
             ds.append(d)

@@ -109,3 +109,22 @@ def test_tight_source_owns_the_anchor_a_loose_one_barely_moves_it():
     for k in range(30):
         assert loose.calibrate(1.0 + k / 30.0, 1.03, 0.08**2, 0.0) == "update"
     assert 0.0 < loose.z_ref - 1.0 < 0.001
+
+
+def test_tight_source_10_cm_off_relocks_and_takes_the_ultrasound_along():
+    """A 1 mm pose source 10 cm off (a landmark stored off): its poses are gated (12 sigma of the
+    ultrasound-held z), the sixth re-locks the filter (they agree with each other) and moves the
+    anchor (`check_pose`, ``confirmed``); from 1 s after the switch z is at the source's level
+    (within 5 mm on average) and vz unbiased (the bounds of the 4 cm case).
+
+    The re-lock's homogeneity test used to weigh the innovations by ``R_i + (P_i - P_0)``: with
+    0.1 deg poses the filter's own 1 deg roll wobble between them failed it every time, and all
+    ~300 poses of the 10 s were gated (z stayed 10 cm below the source).
+    """
+    est, res, truth = _hover_with_offset_source(0.10)
+    assert est.relocks == 1 and est.navdata_observer.reanchors_by_pose == 1
+    assert est.gated.get("object", 0) <= 10
+    after = res.t >= T_SWITCH + 1.0
+    e_vz = res.predicted[after, 5] - truth[after, 5]
+    assert abs(float(np.mean(e_vz))) < 0.05 and float(np.max(np.abs(e_vz))) < 0.25
+    assert abs(float(np.mean(res.predicted[after, 2] - (truth[after, 2] + 0.10)))) < 0.005
