@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import sys
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TextIO
 
@@ -33,7 +34,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.autopilot import Autopilot, AutopilotGains, AxisGains, Setpoint
-from labdrone.drone.types import CameraId, Command, ControlState
+from labdrone.drone.types import CameraId, Command, ControlState, Frame
 from labdrone.estimation import Estimator, StateEstimate
 from labdrone.estimation.history import PoseHistory
 from labdrone.estimation.params import PredictionParams
@@ -208,6 +209,10 @@ class MissionContext:
         self._fix_t = math.nan  # the last landmark fix, or the last tick on the ground before the first (s)
         self._models: dict[CameraId, CameraModel] = {}
         self.history = PoseHistory(span_s=2.0)
+        self.frame_listeners: list[Callable[[Frame, TrackView | None], None]] = []
+        """Called with every camera frame taken from the drone and the tracker's answer on it
+        (e.g. `labdrone.executive.video_feed.VideoFeed`); frames are taken only while a tracker
+        runs or a listener is registered."""
         self._found_pose: dict[str, NDArray[np.float64]] = {}  # target -> body_to_world at its tracker's last fix
 
     # ------------------------------------------------------------------ what behaviours call
@@ -349,7 +354,10 @@ class MissionContext:
             est.add_navdata(sample)
         newest = est.state()
         self.history.add(newest.t, newest.x)
-        self._perceive(t)
+        frame = self.drone.latest_frame() if self.request is not None or self.frame_listeners else None
+        self._perceive(t, frame)
+        if frame is not None and self.frame_listeners:
+            self._hand_out(frame)
         if self._has_world_source:
             world = self.switch.feeds(WORLD)
             for pose in self.drone.poll_visual_poses():
@@ -368,12 +376,23 @@ class MissionContext:
             for command in self.bridge.poll_commands():
                 self._ground_command(command)
 
-    def _perceive(self, t: float) -> None:
+    def _hand_out(self, frame: Frame) -> None:
+        """``frame`` and the tracker's answer on it (None if no tracker ran on it) to the frame
+        listeners; one that raises is reported in the record and dropped: the video is not worth
+        a flight."""
+        view = self.track if self.track is not None and self.track.t_capture == frame.t_capture else None
+        for listener in list(self.frame_listeners):
+            try:
+                listener(frame, view)
+            except Exception as exc:  # noqa: BLE001 - an output's fault must not reach the flight loop
+                self.frame_listeners.remove(listener)
+                self.note("frame_listener_failed", listener=type(listener).__name__, error=f"{type(exc).__name__}: {exc}")
+
+    def _perceive(self, t: float, frame: Frame | None) -> None:
         req = self.request
         if req is None:
             self.switch.update(t, None, None)
             return
-        frame = self.drone.latest_frame()
         if frame is None or frame.camera != req.camera:
             label = PAD if req.target == PAD else "object"
             if req.target in self.landmarks:

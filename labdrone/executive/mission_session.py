@@ -14,6 +14,7 @@ from typing import Any
 
 from .mission import MissionContext, MissionOptions, progress_stream
 from .registry import Services
+from .video_feed import VideoFeed, video_options
 
 __all__ = ["MissionSetup", "attach_mission", "mission_entries"]
 
@@ -34,6 +35,9 @@ class MissionSetup:
         Record the MAVLink traffic there (the bridge then runs, on the lab's endpoint if no URL).
     quiet : bool
         No progress line.
+    video : tuple of str
+        Camera video targets (`labdrone.executive.video_feed`): a ``udp://`` or ``rtp://`` stream
+        and/or a recording path; empty: no video.
     """
 
     instrument: str | None = None
@@ -41,6 +45,7 @@ class MissionSetup:
     mavlink_url: str | None = None
     tlog_path: str | None = None
     quiet: bool = True
+    video: tuple[str, ...] = ()
 
 
 def attach_mission(services: Services, *, lab: Any, simulated: bool,
@@ -61,6 +66,12 @@ def attach_mission(services: Services, *, lab: Any, simulated: bool,
             instrument_count=len(lab.instruments), ground_timeout_s=lab.failsafe.ground_link_timeout_s))
     context = MissionContext(lab=lab, drone=services.drone, clock=services.clock, navdata=services.navdata,
                              options=options, bridge=bridge)
+    video = video_options(list(setup.video), simulated=simulated)
+    if video is not None:
+        from labdrone.telemetry import VideoOut
+
+        cam = lab.front_camera
+        context.frame_listeners.append(VideoFeed(VideoOut(video, width=cam.width, height=cam.height), context))
     services = dataclasses.replace(services, estimator=context.estimator, autopilot=context.autopilot,
                                    telemetry=bridge, mission=context)
     return services, context

@@ -14,6 +14,7 @@ import sys
 from types import FrameType
 
 from labdrone.behaviours.blackboard import Blackboard
+from labdrone.config_reader import LabConfigError
 
 from .builder import load_tree
 from .errors import TreeError
@@ -70,6 +71,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                                                               "a MISSION_START/USER_1 ground command may change it)")
     parser.add_argument("--inspect-s", type=_positive, metavar="S", help="inspection time (default: the lab's inspect_s)")
     parser.add_argument("--mavlink", metavar="URL", help="MAVLink telemetry endpoint, e.g. udpout:127.0.0.1:14550")
+    parser.add_argument("--video", action="append", default=[], metavar="TARGET",
+                        help="camera video: udp://HOST:PORT (MPEG-TS), rtp://HOST:PORT (RTP H.264, QGroundControl "
+                             "port 5600) and/or a recording file (.mp4, .mkv, .ts); repeatable")
     parser.add_argument("--quiet", action="store_true", help="print only the final lines")
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument("--realtime", dest="realtime", action="store_true", default=None,
@@ -83,13 +87,15 @@ def run(args: argparse.Namespace) -> int:
     """Fly the tree; exit status 0 success, 1 mission failed or stopped by max-time, 2 bad input, 130 signal."""
     setup = MissionSetup(instrument=args.instrument, inspect_s=args.inspect_s, mavlink_url=args.mavlink,
                          tlog_path=os.path.join(args.record, "telemetry.tlog") if args.record else None,
-                         quiet=args.quiet)
+                         quiet=args.quiet, video=tuple(args.video))
     try:
         if args.record:
             os.makedirs(args.record, exist_ok=True)
         realtime = args.mavlink is not None if args.realtime is None else args.realtime
         session = open_session(args.drone, seed=args.seed, lab_path=args.lab, mission=setup, realtime=realtime)
-    except (DroneUnavailable, OSError) as exc:
+    except LabConfigError:
+        raise  # reported by the CLI with the file and the key
+    except (DroneUnavailable, OSError, ValueError) as exc:  # ValueError: a --video target
         print(f"labdrone run: {exc}", file=sys.stderr)
         return 2
     services = session.services

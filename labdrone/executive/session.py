@@ -79,7 +79,13 @@ class Session:
     after_tick: list[Hook] = field(default_factory=list)
 
     def close(self) -> None:
-        """Close the drone link (it does not land: the runner's shutdown does that)."""
+        """Close the outputs (camera video, telemetry) and the drone link (it does not land: the
+        runner's shutdown does that)."""
+        mission = self.services.mission
+        for listener in getattr(mission, "frame_listeners", ()):
+            close = getattr(listener, "close", None)
+            if close is not None:
+                close()
         if self.services.telemetry is not None:
             self.services.telemetry.close()
         if self.services.drone is not None:
