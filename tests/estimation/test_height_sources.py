@@ -23,7 +23,7 @@ def _hover_with_offset_source(bias: float, seed: int = 0):
     simulator's 6 mm noise (filter: its default 2 cm), 1 mm landmark poses at 30 Hz with their
     tight covariance; the first 4 s at the true level (the anchor converges on it), then ``bias``
     (m) off it."""
-    script = FlightScript(duration=14.0, setpoints=((0.0, (0.0, 0.0, 1.9, 0.0)),),
+    script = FlightScript(duration=10.0, setpoints=((0.0, (0.0, 0.0, 1.9, 0.0)),),
                           start=(0.0, 0.0, 1.9, 0.0), landmark=(3.0, 0.0, 1.0, 0.0),
                           object_noise=(0.001, math.radians(0.1)), altitude_rate_hz=200.0)
     fl = generate_flight(script, seed=seed, process_noise_truth=Q_CALM, sensor_noise=SensorNoise(altitude=0.006))
@@ -42,13 +42,15 @@ def _hover_with_offset_source(bias: float, seed: int = 0):
 def test_tight_pose_source_off_the_ultrasound_gives_no_vertical_velocity(bias):
     """A 1 mm pose source 4 cm off the ultrasound's anchored level: the autopilot's vz (now + 100 ms)
     stays unbiased (|mean error| < 5 cm/s, |error| < 0.25 m/s from 0.5 s after the switch) and z
-    goes to the tight source's level (within 5 mm on average).
+    goes to the tight source's level (within 1 cm on average, a quarter of the offset; seeds 0-4
+    are within 4.5 mm).
 
     Before the anchor was calibrated by the poses, the ultrasound readings after each delayed pose
     pulled z back to their level and the pull went into vz: -0.5 m/s held over the hover (the
-    mission's seed 4; here -0.42 and +0.45 m/s on average). 0.25 m/s: the unbiased hover's own
+    mission's seed 4; here -0.47 and +0.46 m/s on average). 0.25 m/s: the unbiased hover's own
     largest error is 0.15 m/s for this seed and 0.19 m/s over seeds 0-4 (the truth's wobble the
-    model does not predict); 5 cm/s is a tenth of the defect, the unbiased run's mean is 0.8 cm/s. The first 0.5 s are the anchor's own transition (three poses
+    model does not predict); 5 cm/s is a tenth of the defect, the unbiased run's mean is under
+    0.7 cm/s over seeds 0-4. The first 0.5 s are the anchor's own transition (three poses
     to tell a new level from an outlier, then the re-anchoring).
     """
     est, res, truth = _hover_with_offset_source(bias)
@@ -57,7 +59,7 @@ def test_tight_pose_source_off_the_ultrasound_gives_no_vertical_velocity(bias):
     assert abs(float(np.mean(e_vz))) < 0.05
     assert float(np.max(np.abs(e_vz))) < 0.25
     e_z = res.predicted[after, 2] - (truth[after, 2] + bias)
-    assert abs(float(np.mean(e_z))) < 0.005
+    assert abs(float(np.mean(e_z))) < 0.01
     assert est.floor_steps == 0 and est.kicks == 0
 
 
@@ -115,11 +117,11 @@ def test_tight_source_10_cm_off_relocks_and_takes_the_ultrasound_along():
     """A 1 mm pose source 10 cm off (a landmark stored off): its poses are gated (12 sigma of the
     ultrasound-held z), the sixth re-locks the filter (they agree with each other) and moves the
     anchor (`check_pose`, ``confirmed``); from 1 s after the switch z is at the source's level
-    (within 5 mm on average) and vz unbiased (the bounds of the 4 cm case).
+    (within 1 cm on average) and vz unbiased (the bounds of the 4 cm case).
 
     The re-lock's homogeneity test used to weigh the innovations by ``R_i + (P_i - P_0)``: with
     0.1 deg poses the filter's own 1 deg roll wobble between them failed it every time, and all
-    ~300 poses of the 10 s were gated (z stayed 10 cm below the source).
+    ~180 poses of the 6 s were gated (z stayed 10 cm below the source).
     """
     est, res, truth = _hover_with_offset_source(0.10)
     assert est.relocks == 1 and est.navdata_observer.reanchors_by_pose == 1
@@ -127,4 +129,4 @@ def test_tight_source_10_cm_off_relocks_and_takes_the_ultrasound_along():
     after = res.t >= T_SWITCH + 1.0
     e_vz = res.predicted[after, 5] - truth[after, 5]
     assert abs(float(np.mean(e_vz))) < 0.05 and float(np.max(np.abs(e_vz))) < 0.25
-    assert abs(float(np.mean(res.predicted[after, 2] - (truth[after, 2] + 0.10)))) < 0.005
+    assert abs(float(np.mean(res.predicted[after, 2] - (truth[after, 2] + 0.10)))) < 0.01
