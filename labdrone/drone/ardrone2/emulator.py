@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import argparse
 import collections
+import dataclasses
 import socket
 import threading
 import time
@@ -139,6 +140,11 @@ class ArDroneEmulator:
 
         self._requested_ports = ports if ports is not None else EmulatorPorts.from_base(5554, host="0.0.0.0")
         self.ports = self._requested_ports
+        # A real AR.Drone's images carry its lens distortion and the client undistorts them
+        # (the tracker is built for a real camera): render them distorted, whatever the lab's
+        # render_distortion (which only says what the simulator behind `--drone sim` renders).
+        lab = dataclasses.replace(lab, front_camera=dataclasses.replace(lab.front_camera, render_distortion=True),
+                                  bottom_camera=dataclasses.replace(lab.bottom_camera, render_distortion=True))
         self.sim = SimDrone(lab, seed=seed, t0=0.0)
         self._lab = lab
         self._gop = gop
