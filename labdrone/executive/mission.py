@@ -39,7 +39,8 @@ from labdrone.estimation import Estimator, StateEstimate
 from labdrone.estimation.history import PoseHistory
 from labdrone.estimation.params import PredictionParams
 from labdrone.estimation.frames import matrix_to_euler, pose_to_transform
-from labdrone.perception import CameraModel, PlanarTracker, TrackResult, TrackStatus, template_from_config
+from labdrone.perception import (CameraModel, PlanarTracker, TrackerParams, TrackResult, TrackStatus,
+                                 template_from_config)
 
 from .source_switch import WORLD, SourceSwitch
 
@@ -262,13 +263,11 @@ class MissionContext:
                 cfg, cam = self.lab.pad, CameraId.BOTTOM
             else:
                 cfg, cam = self.lab.instrument(target), CameraId.FRONT
-            # Default TrackerParams (corner noise 0.5 px), not `TrackerParams.for_camera(cfg,
-            # video=lab.sim.video)`'s calibrated 0.05 px: with pose covariances that tight the
-            # pad's z (4 cm below the ultrasound's at 1.9 m on seed 4) and the ultrasound
-            # increments fight in the filter, its vz settles at -0.5 m/s while the drone hovers,
-            # and the height loop's D term cancels the descent to the pad (5/20 seeds never
-            # aligned). The conservative covariance lets the ultrasound keep z.
-            tracker = PlanarTracker(template_from_config(cfg), self.camera_model(cam))
+            # the simulator's camera pipeline: its rolling shutter (compensated with the camera
+            # rate) and the corner noise its images were calibrated to; a real camera: the lab's
+            camera_cfg = self.lab.front_camera if cam == CameraId.FRONT else self.lab.bottom_camera
+            params = TrackerParams.for_camera(camera_cfg, video=self.lab.sim.video if self.options.simulated else None)
+            tracker = PlanarTracker(template_from_config(cfg), self.camera_model(cam), params=params)
             self.trackers[target] = tracker
         return tracker
 
