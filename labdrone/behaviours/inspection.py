@@ -150,10 +150,22 @@ class LocaliseInstrument(FlightLeaf):
         m.request_perception(self.instrument, CameraId.FRONT)
         m.set_target(Setpoint(float(x[0]), float(x[1]), float(x[2]), float(x[8])), force_new=True)
 
+    def _placeable(self) -> bool:
+        """Whether the drone's pose is localised enough to place the instrument from (a pose
+        source corrects the filter)."""
+        return self.mission.estimator.active_source != "none"
+
+    def _landmark(self, placements: list[np.ndarray], spread: float) -> tuple[np.ndarray, dict, str]:
+        """(landmark object_to_world, extra details for the "landmark" event, feedback) from the
+        placements (at least ``samples``, spread within ``max_spread``): their mean."""
+        landmark = average_transform(placements)
+        where = np.round(landmark[:3, 3], 2).tolist()
+        return landmark, {}, f"{self.instrument} at {where} (spread {spread:.3f} m)"
+
     def update(self) -> Status:
         m = self.mission
         view = new_results(self, self.instrument)
-        if view is not None and view.result.found and m.estimator.active_source != "none":
+        if view is not None and view.result.found and self._placeable():
             self.placements.append(object_to_world_from_drone(
                 view.result.object_to_camera, m.camera_to_body[CameraId.FRONT], m.body_to_world_at(view.t_capture)))
         if len(self.placements) >= self.n:
@@ -163,11 +175,9 @@ class LocaliseInstrument(FlightLeaf):
                 self.placements = self.placements[len(self.placements) // 2:]  # drop the older half, measure on
                 self.feedback_message = f"placements spread {spread:.2f} m > {self.max_spread:.2f} m"
                 return Status.RUNNING
-            landmark = average_transform(self.placements)
+            landmark, detail, self.feedback_message = self._landmark(self.placements, spread)
             m.landmarks[self.instrument] = landmark
-            m.note("landmark", name=self.instrument, position=landmark[:3, 3].tolist(), spread=spread)
-            where = np.round(landmark[:3, 3], 2).tolist()
-            self.feedback_message = f"{self.instrument} at {where} (spread {spread:.3f} m)"
+            m.note("landmark", name=self.instrument, position=landmark[:3, 3].tolist(), spread=spread, **detail)
             return Status.SUCCESS
         if m.now() - self.t0 > self.timeout:
             self.feedback_message = f"only {len(self.placements)}/{self.n} placements of {self.instrument}"

@@ -31,9 +31,8 @@ from py_trees.common import Status
 from labdrone.autopilot import Setpoint, fronto_parallel_camera_to_object, landmark_setpoint
 from labdrone.drone.types import CameraId
 from labdrone.estimation.frames import rotation_angle
-from labdrone.perception import object_to_world_from_drone
 
-from .inspection import average_transform
+from .inspection import LocaliseInstrument, average_transform
 from .mission_leaf import FlightLeaf, MissionLeaf, new_results
 from .ports import PortSpec
 
@@ -134,7 +133,7 @@ class PadFix(FlightLeaf):
         return Status.RUNNING
 
 
-class PlaceInstrument(FlightLeaf):
+class PlaceInstrument(LocaliseInstrument):
     """Hold position while ``samples`` frames place the instrument in the world from the
     dead-reckoned pose (at each image's capture time) and the homography; then store as its
     landmark the lab's prior pose if the mean placement is within ``max_offset`` m and
@@ -142,59 +141,31 @@ class PlaceInstrument(FlightLeaf):
     instrument's homography then removes), else the mean placement (the instrument was moved)."""
 
     NODE_ID = "PlaceInstrument"
-    PORTS = (
-        PortSpec("instrument", "str", description="lab instrument name"),
-        PortSpec("samples", "int", default="15", minimum=1, maximum=300, description="frames averaged"),
-        PortSpec("max_spread", "float", default="0.15", minimum=0.0, description="largest sample std (m)"),
+    PORTS = LocaliseInstrument.PORTS[:3] + (
         PortSpec("max_offset", "float", default="0.6", minimum=0.0, maximum=5.0,
                  description="largest distance of the placement from the prior kept as odometry drift (m)"),
         PortSpec("max_angle", "float", default="10", minimum=0.0, maximum=90.0,
                  description="largest angle of the placement from the prior kept as odometry drift (deg)"),
-        PortSpec("timeout", "duration", default="10", description="FAILURE after this long (s)"),
-    )
+    ) + LocaliseInstrument.PORTS[3:]
     DESCRIPTION = "Place the instrument by odometry; the lab prior is its landmark when they agree, else the placement"
 
     def initialise(self) -> None:
-        m, p = self.mission, self.ports
-        self.instrument = p.get("instrument")
-        self.n, self.max_spread, self.timeout = p.get("samples"), p.get("max_spread"), p.get("timeout")
-        self.max_offset, self.max_angle = p.get("max_offset"), math.radians(p.get("max_angle"))
-        self.prior = m.lab.instrument(self.instrument).plane_to_world(0.0)
-        self.t0 = m.now()
-        self.placements: list[np.ndarray] = []
-        x = m.state().x
-        m.request_perception(self.instrument, CameraId.FRONT)
-        m.set_target(Setpoint(float(x[0]), float(x[1]), float(x[2]), float(x[8])), force_new=True)
+        super().initialise()
+        self.max_offset, self.max_angle = self.ports.get("max_offset"), math.radians(self.ports.get("max_angle"))
+        self.prior = self.mission.lab.instrument(self.instrument).plane_to_world(0.0)
 
-    def update(self) -> Status:
-        m = self.mission
-        view = new_results(self, self.instrument)
-        if view is not None and view.result.found:
-            self.placements.append(object_to_world_from_drone(
-                view.result.object_to_camera, m.camera_to_body[CameraId.FRONT], m.body_to_world_at(view.t_capture)))
-        if len(self.placements) >= self.n:
-            centres = np.array([t[:3, 3] for t in self.placements])
-            spread = float(np.sqrt(np.mean(np.sum((centres - centres.mean(axis=0)) ** 2, axis=1))))
-            if spread > self.max_spread:
-                self.placements = self.placements[len(self.placements) // 2:]
-                self.feedback_message = f"placements spread {spread:.2f} m > {self.max_spread:.2f} m"
-                return Status.RUNNING
-            measured = average_transform(self.placements)
-            offset = float(np.linalg.norm(measured[:3, 3] - self.prior[:3, 3]))
-            angle = rotation_angle(self.prior[:3, :3].T @ measured[:3, :3])
-            drift = offset <= self.max_offset and angle <= self.max_angle
-            landmark = self.prior if drift else measured
-            m.landmarks[self.instrument] = landmark
-            m.note("landmark", name=self.instrument, position=landmark[:3, 3].tolist(), spread=spread,
-                   source="prior" if drift else "measured", offset=offset, angle_deg=math.degrees(angle))
-            kept = "the lab's prior (odometry drift)" if drift else "the placement (moved from the prior)"
-            self.feedback_message = f"{self.instrument} {offset:.2f} m, {math.degrees(angle):.1f} deg off: {kept}"
-            return Status.SUCCESS
-        if m.now() - self.t0 > self.timeout:
-            self.feedback_message = f"only {len(self.placements)}/{self.n} placements of {self.instrument}"
-            return Status.FAILURE
-        self.feedback_message = f"{len(self.placements)}/{self.n} placements"
-        return Status.RUNNING
+    def _placeable(self) -> bool:
+        return True  # dead reckoning: no pose source is expected here
+
+    def _landmark(self, placements: list[np.ndarray], spread: float) -> tuple[np.ndarray, dict, str]:
+        measured = average_transform(placements)
+        offset = float(np.linalg.norm(measured[:3, 3] - self.prior[:3, 3]))
+        angle = rotation_angle(self.prior[:3, :3].T @ measured[:3, :3])
+        drift = offset <= self.max_offset and angle <= self.max_angle
+        kept = "the lab's prior (odometry drift)" if drift else "the placement (moved from the prior)"
+        return (self.prior if drift else measured,
+                {"source": "prior" if drift else "measured", "offset": offset, "angle_deg": math.degrees(angle)},
+                f"{self.instrument} {offset:.2f} m, {math.degrees(angle):.1f} deg off: {kept}")
 
 
 class LeaveInstrument(FlightLeaf):
