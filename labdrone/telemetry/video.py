@@ -8,7 +8,7 @@ B-frames, no look-ahead, so a frame leaves as soon as it is encoded; yuv420p, Co
 Baseline, an IDR with SPS/PPS at least every ``keyframe_interval_s`` so a viewer that joins late
 starts within that time). The packets go to both outputs.
 
-Live stream (``url``), sent from a socket this module owns, non-blocking:
+Live stream (``url``), sent from a UDP socket `VideoOut` owns, non-blocking:
 
 - ``udp://HOST:PORT``: MPEG-TS over UDP, seven 188-byte TS packets per datagram.
   ``ffplay udp://0.0.0.0:5600`` or VLC "Open Network Stream" ``udp://@:5600`` on the receiving
@@ -28,6 +28,9 @@ UDP socket: those frames are counted, not fatal, and the stream resumes when a v
 
 Recording (``path``): ``.mp4`` (fragmented at every keyframe: a crash loses at most the last
 fragment, ~``keyframe_interval_s``), ``.mkv`` or ``.ts``.
+
+The stream's socket and packetisation, the recording file and the URL/path checks live in
+``labdrone.telemetry.video_outputs``; this module re-exports its public names.
 
 Presentation timestamps come from ``t`` (the executive clock, s) on the 90 kHz clock of MPEG-TS
 and RTP, relative to the first frame; a frame less than 3/4 of a frame period (1/``fps``) after
@@ -49,19 +52,30 @@ from __future__ import annotations
 
 import math
 import os
-import socket
 import threading
 from collections import deque
 from dataclasses import dataclass, replace
 from fractions import Fraction
-from pathlib import Path
-from typing import Literal
-from urllib.parse import urlsplit
 
 import av
 import cv2
 import numpy as np
 from numpy.typing import NDArray
+
+from labdrone.telemetry.video_outputs import (
+    CLOCK_HZ,
+    RECORDING_FORMATS,
+    STREAM_SCHEMES,
+    TIME_BASE,
+    TS_PACKET_BYTES,
+    LiveStream,
+    Recording,
+    VideoEndpoint,
+    check_recording_path,
+    check_recording_suffix,
+    mux_into,
+    parse_video_url,
+)
 
 __all__ = [
     "STREAM_SCHEMES",
@@ -77,87 +91,12 @@ __all__ = [
     "check_corners",
 ]
 
-STREAM_SCHEMES = ("udp", "rtp")
-RECORDING_FORMATS = {".mp4": "mp4", ".mkv": "matroska", ".ts": "mpegts"}  # suffix -> muxer
-TS_PACKET_BYTES = 188
-CLOCK_HZ = 90_000  # MPEG-TS PTS clock and the RTP H.264 clock (RFC 6184 §8.2.1)
-_TIME_BASE = Fraction(1, CLOCK_HZ)
 _MIN_PERIOD_FRACTION = 0.75  # of 1/fps: closer frames are skipped (duplicates, faster than fps)
-_SEND_BUFFER_BYTES = 1 << 20  # room for an IDR's burst of datagrams (the kernel caps it at wmem_max)
 _OUTLINE_BGR = (0, 255, 0)
 _TEXT_BGR = (255, 255, 255)
 _FONT = cv2.FONT_HERSHEY_SIMPLEX
 # full-range luma (0..255) -> BT.601 limited range (16..235), what OpenCV's BGR->I420 also makes
 _LIMITED_LUMA = np.round(16.0 + np.arange(256) * (219.0 / 255.0)).astype(np.uint8)
-
-
-@dataclass(frozen=True)
-class VideoEndpoint:
-    """Where the live stream goes: ``scheme`` ("udp" = MPEG-TS, "rtp" = RTP H.264), host, port."""
-
-    scheme: Literal["udp", "rtp"]
-    host: str
-    port: int
-
-    @property
-    def url(self) -> str:
-        host = f"[{self.host}]" if ":" in self.host else self.host
-        return f"{self.scheme}://{host}:{self.port}"
-
-
-def parse_video_url(url: str) -> VideoEndpoint:
-    """Parse ``udp://HOST:PORT`` or ``rtp://HOST:PORT`` (IPv6 hosts in brackets); no DNS look-up.
-
-    Raises
-    ------
-    ValueError
-        Another scheme, a missing host or port, a port outside 1..65535, or a path/query part.
-    """
-    expected = "expected udp://HOST:PORT (MPEG-TS) or rtp://HOST:PORT (RTP H.264)"
-    if not isinstance(url, str):
-        raise ValueError(f"video URL: {expected}; got {url!r}")
-    parts = urlsplit(url)
-    if parts.scheme not in STREAM_SCHEMES:
-        raise ValueError(f"video URL {url!r}: scheme {parts.scheme!r} is not supported; {expected}")
-    try:
-        port = parts.port
-    except ValueError:
-        raise ValueError(f"video URL {url!r}: port must be an integer in 1..65535; {expected}") from None
-    if not parts.hostname or port is None or not 0 < port < 65536:
-        raise ValueError(f"video URL {url!r}: needs a host and a port in 1..65535; {expected}")
-    if parts.path not in ("", "/") or parts.query or parts.fragment or parts.username:
-        raise ValueError(f"video URL {url!r}: no path, query or user part is understood; {expected}")
-    return VideoEndpoint(parts.scheme, parts.hostname, port)  # type: ignore[arg-type]
-
-
-_EXPECTED_PATH = "expected a file ending in " + ", ".join(RECORDING_FORMATS) + " in a writable directory"
-
-
-def _check_suffix(path: str | os.PathLike) -> Path:
-    p = Path(path)
-    if p.suffix.lower() not in RECORDING_FORMATS:
-        raise ValueError(f"video recording path {str(p)!r}: unknown suffix {p.suffix!r}; {_EXPECTED_PATH}")
-    return p
-
-
-def check_recording_path(path: str | os.PathLike) -> Path:
-    """The recording file as a Path, its suffix known and its directory writable.
-
-    Raises
-    ------
-    ValueError
-        An unknown suffix, a missing or unwritable directory, or a path that is a directory.
-    """
-    p = _check_suffix(path)
-    expected = _EXPECTED_PATH
-    parent = p.parent if str(p.parent) else Path(".")
-    if p.is_dir():
-        raise ValueError(f"video recording path {str(p)!r} is a directory; {expected}")
-    if not parent.is_dir():
-        raise ValueError(f"video recording path {str(p)!r}: directory {str(parent)!r} does not exist; {expected}")
-    if not os.access(parent, os.W_OK | os.X_OK) or (p.exists() and not os.access(p, os.W_OK)):
-        raise ValueError(f"video recording path {str(p)!r} is not writable; {expected}")
-    return p
 
 
 def _check_range(name: str, value: float, lo: float, hi: float, *, integer: bool = False) -> None:
@@ -235,7 +174,7 @@ class VideoOptions:
         if self.url is not None:
             parse_video_url(self.url)
         if self.path is not None:
-            _check_suffix(self.path)
+            check_recording_suffix(self.path)
         _check_range("fps", self.fps, 1.0, 120.0)
         _check_range("bitrate", self.bitrate, 50_000, 50_000_000)
         _check_range("keyframe_interval_s", self.keyframe_interval_s, 0.1, 10.0)
@@ -296,133 +235,6 @@ class _Job:
     caption: str
 
 
-class _DatagramSink:
-    """File object PyAV's muxer writes into; cuts what it wrote into UDP payloads.
-
-    MPEG-TS: a byte stream, cut at whole 188-byte TS packets into payloads of up to
-    ``datagram_bytes``. RTP: FFmpeg's RTP muxer flushes its I/O after every RTP packet, so each
-    write is one RTP packet (its size bounded by the muxer's ``packetsize``).
-    """
-
-    def __init__(self, *, ts: bool, datagram_bytes: int) -> None:
-        self._ts = ts
-        self._chunk = datagram_bytes // TS_PACKET_BYTES * TS_PACKET_BYTES
-        self._buffer = bytearray()
-        self._packets: list[bytes] = []
-
-    def write(self, data) -> int:  # called by FFmpeg: must not raise
-        if self._ts:
-            self._buffer += data
-        else:
-            self._packets.append(bytes(data))
-        return len(data)
-
-    def take(self) -> list[bytes]:
-        """The complete datagrams written since the last call."""
-        if not self._ts:
-            out, self._packets = self._packets, []
-            return out
-        n = len(self._buffer) // TS_PACKET_BYTES * TS_PACKET_BYTES
-        out = [bytes(self._buffer[i:min(i + self._chunk, n)]) for i in range(0, n, self._chunk)]
-        del self._buffer[:n]
-        return out
-
-
-class _LiveStream:
-    """A muxer (MPEG-TS or RTP) into a `_DatagramSink`, and the connected UDP socket it feeds."""
-
-    def __init__(self, endpoint: VideoEndpoint, options: VideoOptions, width: int, height: int) -> None:
-        try:
-            infos = socket.getaddrinfo(endpoint.host, endpoint.port, type=socket.SOCK_DGRAM)
-        except OSError as exc:
-            raise ValueError(f"video URL {endpoint.url!r}: cannot resolve host {endpoint.host!r} ({exc})") from None
-        family, _, _, _, address = infos[0]
-        self.endpoint = endpoint
-        sock = socket.socket(family, socket.SOCK_DGRAM)
-        try:
-            sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, _SEND_BUFFER_BYTES)
-            if family == socket.AF_INET:
-                sock.setsockopt(socket.SOL_SOCKET, socket.SO_BROADCAST, 1)
-            # connected: a host or port that refuses shows up as an error on a later send
-            sock.connect(address)
-            sock.setblocking(False)
-        except OSError as exc:
-            sock.close()
-            raise ValueError(f"video URL {endpoint.url!r}: cannot send there ({exc})") from None
-        self.socket = sock
-        ts = endpoint.scheme == "udp"
-        self.sink = _DatagramSink(ts=ts, datagram_bytes=options.datagram_bytes)
-        if ts:
-            self.container = av.open(self.sink, "w", format="mpegts", options={"flush_packets": "1"})
-        else:
-            rtp_options = {"packetsize": str(options.datagram_bytes), "rtpflags": "skip_rtcp",
-                           "payload_type": str(options.payload_type)}
-            self.container = av.open(self.sink, "w", format="rtp", options=rtp_options)
-        self.stream = self.container.add_mux_stream("h264", width=width, height=height, time_base=_TIME_BASE)
-
-    def send_pending(self) -> str:
-        """Send what the muxer wrote; on the first failure the rest is discarded. Error text or ""."""
-        for datagram in self.sink.take():
-            try:
-                self.socket.send(datagram)
-            except OSError as exc:
-                self.sink.take()
-                return f"stream {self.endpoint.url}: {type(exc).__name__}: {exc}"
-        return ""
-
-    def close(self) -> str:
-        error = ""
-        try:
-            self.container.close()
-            error = self.send_pending()
-        except Exception as exc:  # the trailer is best effort: the viewer already has the frames
-            error = f"stream {self.endpoint.url}: closing: {type(exc).__name__}: {exc}"
-        finally:
-            self.socket.close()
-        return error
-
-
-class _Recording:
-    """The recording's muxer, writing a file opened here (so a path that cannot be written fails
-    at once: FFmpeg would only open it with the first packet)."""
-
-    def __init__(self, path: Path, width: int, height: int) -> None:
-        fmt = RECORDING_FORMATS[path.suffix.lower()]
-        # fragmented MP4: a fragment per keyframe, readable up to the last one after a crash
-        options = {"movflags": "frag_keyframe+empty_moov+default_base_moof"} if fmt == "mp4" else {}
-        self.path = path
-        try:
-            self.file = open(path, "wb")
-        except OSError as exc:
-            raise ValueError(f"video recording path {str(path)!r}: cannot open for writing ({exc}); "
-                             f"{_EXPECTED_PATH}") from None
-        try:
-            self.container = av.open(self.file, "w", format=fmt, options=options)
-            self.stream = self.container.add_mux_stream("h264", width=width, height=height, time_base=_TIME_BASE)
-        except Exception:
-            self.file.close()
-            raise
-
-    def close(self) -> str:
-        """Write the trailer and close the file; error text or ""."""
-        error = ""
-        try:
-            self.container.close()
-        except Exception as exc:
-            error = f"recording {self.path}: closing: {type(exc).__name__}: {exc}"
-        try:
-            self.file.close()
-        except OSError as exc:
-            error = error or f"recording {self.path}: closing: {type(exc).__name__}: {exc}"
-        return error
-
-
-def _mux_into(output: _LiveStream | _Recording, packet: av.Packet, pts: int, dts: int) -> None:
-    """Mux one encoder packet into an output (mux rebases the packet's time in place: reset it)."""
-    packet.stream = output.stream
-    packet.pts, packet.dts, packet.time_base = pts, dts, _TIME_BASE
-    output.container.mux(packet)
-
 
 class VideoOut:
     """The camera video: letterbox, overlay, H.264 encode, live stream and/or recording.
@@ -478,11 +290,11 @@ class VideoOut:
         self._text_scale = h / 720.0
         self._text_thickness = 1 if h < 540 else 2
         self._encoder = self._open_encoder()
-        self._recording = _Recording(self.path, w, h) if self.path is not None else None
-        self._live: _LiveStream | None = None
+        self._recording = Recording(self.path, w, h) if self.path is not None else None
+        self._live: LiveStream | None = None
         if self.endpoint is not None:
             try:
-                self._live = _LiveStream(self.endpoint, options, w, h)
+                self._live = LiveStream(self.endpoint, options, w, h)
             except BaseException:
                 self._close_recording()
                 raise
@@ -609,7 +421,7 @@ class VideoOut:
         ctx = av.CodecContext.create("libx264", "w")
         ctx.width, ctx.height = self.width, self.height
         ctx.pix_fmt = "yuv420p"
-        ctx.time_base = _TIME_BASE
+        ctx.time_base = TIME_BASE
         ctx.framerate = Fraction(o.fps).limit_denominator(1001)
         ctx.bit_rate = int(o.bitrate)
         ctx.gop_size = keyint
@@ -701,13 +513,13 @@ class VideoOut:
             pts, dts = packet.pts, packet.dts
             if self._live is not None:
                 try:
-                    _mux_into(self._live, packet, pts, dts)
+                    mux_into(self._live, packet, pts, dts)
                 except Exception as exc:
                     errors.append(f"stream {self._live.endpoint.url}: mux: {type(exc).__name__}: {exc}")
                     stream_lost = True
             if self._recording is not None:
                 try:
-                    _mux_into(self._recording, packet, pts, dts)
+                    mux_into(self._recording, packet, pts, dts)
                 except Exception as exc:  # disk full, I/O error: the stream goes on without it
                     errors.append(f"recording {self.path}: {type(exc).__name__}: {exc}; recording stopped")
                     self._close_recording()
