@@ -30,9 +30,10 @@ RECOVERED_M = 0.05  # back in the hold: the centring criterion itself (5 cm), as
 # the height loop descends at half its climb gain (the model's doubled descent, see Autopilot):
 # back from a 16 cm push up takes ~7 s
 RECOVERY_Z_S = 9.0
-# The inspection starts ~22-24 s into these flights; it must outlast the last kick plus its recovery
-# (50 + 9 s) and the carried instrument's path (42-62 s, settled by 64.5 s).
-INSPECT_S = 45.0
+# The inspection starts ~20-24 s into these flights; it must outlast the last kick plus its recovery
+# (50 + 9 s) and the carried instrument's path (42-62 s), and leave the follower 5 s to settle after
+# the stop (the settled check looks at the inspection's last second).
+INSPECT_S = 50.0
 
 
 def _view_errors(run, t_from: float, t_to: float):
