@@ -86,12 +86,12 @@ class PoseHistory:
         """(3,) angular velocity of the body at ``t`` (rad/s, body frame FLU): the rotation
         between the poses at ``t -+ window_s / 2``, over ``window_s`` (a central difference; a
         window of a few ticks averages the attitude noise). None outside the history."""
-        half = 0.5 * float(window_s)
-        before = self.body_to_world(t - half)
-        after = self.body_to_world(min(t + half, self._t[-1]) if self._t else t + half)
+        if not self._t:
+            return None
+        t0, t1 = t - 0.5 * float(window_s), min(t + 0.5 * float(window_s), self._t[-1])
+        if t1 <= t0:
+            return None
+        before, after = self.body_to_world(t0), self.body_to_world(t1)
         if before is None or after is None:
             return None
-        span = (min(t + half, self._t[-1]) - (t - half))
-        if span <= 0.0:
-            return None
-        return Rotation.from_matrix(before[:3, :3].T @ after[:3, :3]).as_rotvec() / span
+        return Rotation.from_matrix(before[:3, :3].T @ after[:3, :3]).as_rotvec() / (t1 - t0)
