@@ -19,7 +19,7 @@ import numpy as np
 from labdrone.autopilot import Autopilot, Setpoint, fronto_parallel_camera_to_object, landmark_setpoint
 from labdrone.autopilot.closed_loop import simulate_closed_loop
 from labdrone.autopilot.loop_analysis import analyse_gains
-from labdrone.estimation.frames import FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body, make_transform
+from labdrone.geometry import FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body, make_transform
 from labdrone.estimation.state import StateEstimate
 
 

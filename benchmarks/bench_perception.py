@@ -43,7 +43,7 @@ from labdrone.drone.sim import SimDrone  # noqa: E402
 from labdrone.drone.sim.capture import hold_in_front, stream_frames  # noqa: E402
 from labdrone.drone.sim.render import Renderer  # noqa: E402
 from labdrone.drone.types import CameraId, Command  # noqa: E402
-from labdrone.estimation.frames import make_transform, pose_to_transform, rot_x, rot_y  # noqa: E402
+from labdrone.geometry import make_transform, pose_to_transform, rot_x, rot_y  # noqa: E402
 from labdrone.lab import HomeConfig, default_lab_path, load_lab  # noqa: E402
 from labdrone.perception import (  # noqa: E402
     CameraModel,

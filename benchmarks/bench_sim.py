@@ -23,7 +23,7 @@ import numpy as np
 from labdrone.drone.sim import SimDrone
 from labdrone.drone.sim.render import Renderer
 from labdrone.drone.types import Command
-from labdrone.estimation.frames import concat, pose_to_transform
+from labdrone.geometry import concat, pose_to_transform
 from labdrone.lab import default_lab_path, load_lab
 
 

@@ -28,13 +28,13 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.config_reader import LabConfigError, TableReader  # re-exported: the lab's errors
-from labdrone.estimation.frames import (
+from labdrone.geometry import (
     BOTTOM_CAMERA_TO_BODY_ROTATION,
     FRONT_CAMERA_TO_BODY_ROTATION,
     euler_to_matrix,
     make_transform,
 )
-from labdrone.estimation.params import FirmwareLimits
+from labdrone.drone.types import FirmwareLimits
 
 if TYPE_CHECKING:
     from labdrone.drone.sim.config import SimConfig
@@ -96,7 +96,7 @@ class CameraConfig:
     """One of the two cameras: pinhole intrinsics, plumb-bob distortion and extrinsics.
 
     ``position_m`` is the camera centre in the body frame (FLU, m); the rotation is the standard
-    one of `labdrone.estimation.frames` (front or bottom) followed by a small correction
+    one of `labdrone.geometry` (front or bottom) followed by a small correction
     ``rpy_correction_deg`` (roll, pitch, yaw about the body axes) for a mounting error.
     ``render_distortion`` says whether the simulator distorts its images (otherwise pinhole).
     """

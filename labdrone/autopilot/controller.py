@@ -51,7 +51,7 @@ from labdrone.autopilot.pid import PidAxis, PidTerms
 from labdrone.autopilot.reached import ReachCriteria, ReachMonitor
 from labdrone.autopilot.setpoint import Setpoint
 from labdrone.drone.types import Command
-from labdrone.estimation.frames import angle_diff, rot_z
+from labdrone.geometry import angle_diff, rot_z
 from labdrone.estimation.params import PredictionParams
 from labdrone.estimation.state import StateEstimate
 

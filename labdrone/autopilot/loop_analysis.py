@@ -33,7 +33,8 @@ from numpy.typing import NDArray
 
 from labdrone.autopilot.checks import check_nonnegative, check_positive
 from labdrone.autopilot.gains import AXES, AutopilotGains, AxisGains, check_axis
-from labdrone.estimation.params import FirmwareLimits, PredictionParams
+from labdrone.drone.types import FirmwareLimits
+from labdrone.estimation.params import PredictionParams
 
 __all__ = [
     "DEFAULT_DELAY_S",

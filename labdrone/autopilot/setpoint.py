@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.autopilot.checks import check_finite
-from labdrone.estimation.frames import (
+from labdrone.geometry import (
     Mat4,
     Vec3,
     concat,
@@ -170,7 +170,7 @@ def landmark_setpoint(
     camera_to_object : ndarray (4, 4)
         The desired camera pose relative to the landmark (OpenCV camera axes).
     camera_to_body : ndarray (4, 4)
-        The camera's extrinsic (``labdrone.estimation.frames.camera_to_body``).
+        The camera's extrinsic (``labdrone.geometry.camera_to_body``).
     max_tilt : float
         Largest dropped tilt (rad) accepted; a desired view needing more (e.g. a front camera
         asked to look straight down) raises ``ValueError`` rather than giving a surprising pose.

@@ -30,7 +30,7 @@ from py_trees.common import Status
 
 from labdrone.autopilot import Setpoint, fronto_parallel_camera_to_object, landmark_setpoint
 from labdrone.drone.types import CameraId
-from labdrone.estimation.frames import rotation_angle
+from labdrone.geometry import rotation_angle
 
 from .inspection import LocaliseInstrument, average_transform
 from .mission_leaf import FlightLeaf, MissionLeaf, new_results

@@ -1,6 +1,6 @@
 """Types the drone layer produces: navdata samples, camera frames, commands, visual poses.
 
-Everything is SI and in the frames of DESIGN.md (``labdrone.estimation.frames``): angles in rad with
+Everything is SI and in the frames of DESIGN.md (``labdrone.geometry``): angles in rad with
 the z-up convention (positive pitch = nose down, positive roll = right side down, positive yaw = turn
 left), body velocities in FLU m/s, altitude in m. The AR.Drone's own units and signs (millidegrees,
 mm, FRD angles) are converted in ``drone.ardrone2`` and nowhere else.
@@ -16,6 +16,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 __all__ = [
+    "FirmwareLimits",
     "CameraId",
     "ControlState",
     "StateBit",
@@ -247,3 +248,26 @@ class VisualPose:
     quality: float
     source: str
     map_id: int = 0
+
+
+@dataclass(frozen=True)
+class FirmwareLimits:
+    """The AR.Drone's scaling of normalised PCMD values (``control:*`` config keys).
+
+    Defaults are the ones ardrone_autonomy's sample launch file sets (reference/ardrone2-protocol.md).
+    """
+
+    euler_angle_max: float = 0.21  # rad, roll/pitch at |u| = 1
+    control_vz_max: float = 0.7  # m/s, climb rate at |u_gaz| = 1 (700 mm/s)
+    control_yaw: float = 1.75  # rad/s, yaw rate at |u_yaw| = 1
+
+    def check(self) -> FirmwareLimits:
+        """``self`` if every limit is a finite positive number, else ValueError naming it."""
+        for name in ("euler_angle_max", "control_vz_max", "control_yaw"):
+            value = getattr(self, name)
+            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
+                raise ValueError(f"FirmwareLimits.{name} must be a finite number > 0; got {value!r}")
+        if self.euler_angle_max >= math.pi / 2:
+            raise ValueError("FirmwareLimits.euler_angle_max is in rad and must be < pi/2; "
+                             f"got {self.euler_angle_max!r}")
+        return self

@@ -48,7 +48,7 @@ from numpy.typing import NDArray
 
 from ..drone.types import Command, NavdataSample, VisualPose
 from .ekf import DroneEkf, gate_threshold
-from .frames import (BOTTOM_CAMERA_TO_BODY_ROTATION, FRONT_CAMERA_TO_BODY_ROTATION, Mat4,
+from labdrone.geometry import (BOTTOM_CAMERA_TO_BODY_ROTATION, FRONT_CAMERA_TO_BODY_ROTATION, Mat4,
                      camera_to_body, pose_to_transform)
 from .map_alignment import MapAlignment
 from .model import PITCH, ROLL, STATE_DIM, VZ, YAW, Z, ProcessNoise, command_vector

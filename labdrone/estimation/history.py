@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 from scipy.spatial.transform import Rotation, Slerp
 
-from .frames import euler_to_matrix, make_transform
+from labdrone.geometry import euler_to_matrix, make_transform
 
 __all__ = ["PoseHistory"]
 

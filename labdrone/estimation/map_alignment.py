@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..drone.types import VisualPose
-from .frames import Mat3, Mat4, Vec3, matrix_to_euler
+from labdrone.geometry import Mat3, Mat4, Vec3, matrix_to_euler
 
 __all__ = ["MapAlignment", "nearest_rotation"]
 

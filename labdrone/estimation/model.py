@@ -1,7 +1,7 @@
 """The AR.Drone prediction model: state transition from the flight command (thesis eq. 3.2-3.6).
 
 The discrete model is tum_ardrone's ``DroneKalmanFilter::predictInternal`` (reference/tum-ardrone.md)
-re-expressed in our frames (``frames.py``: z-up world, FLU body, ``body_to_world = Rz Ry Rx``) and in
+re-expressed in our frames (``labdrone.geometry``: z-up world, FLU body, ``body_to_world = Rz Ry Rx``) and in
 radians. For one step of length ``dt`` (s) with a valid command ``u = (roll, pitch, gaz, yaw)``:
 
 - roll/pitch first-order lag (eq. 3.5):  g_phi = dt c3 (c4 clip(u_roll, +-0.5) - phi);  phi += g_phi

@@ -38,7 +38,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-from .frames import Mat4, concat, invert_transform, matrix_to_euler, rot_y, rot_z
+from labdrone.geometry import Mat4, concat, invert_transform, matrix_to_euler, rot_y, rot_z
 
 __all__ = ["check_covariance", "check_transform", "euler_rate_matrix", "object_pose_observation"]
 

@@ -21,7 +21,9 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-__all__ = ["PredictionParams", "FirmwareLimits"]
+from labdrone.drone.types import FirmwareLimits
+
+__all__ = ["PredictionParams"]
 
 
 @dataclass(frozen=True)
@@ -99,26 +101,3 @@ class PredictionParams:
     def yaw_rate_per_command(self) -> float:
         """rad/s of yaw rate per unit yaw command (c6 in rad/s)."""
         return math.radians(self.c6)
-
-
-@dataclass(frozen=True)
-class FirmwareLimits:
-    """The AR.Drone's scaling of normalised PCMD values (``control:*`` config keys).
-
-    Defaults are the ones ardrone_autonomy's sample launch file sets (reference/ardrone2-protocol.md).
-    """
-
-    euler_angle_max: float = 0.21  # rad, roll/pitch at |u| = 1
-    control_vz_max: float = 0.7  # m/s, climb rate at |u_gaz| = 1 (700 mm/s)
-    control_yaw: float = 1.75  # rad/s, yaw rate at |u_yaw| = 1
-
-    def check(self) -> FirmwareLimits:
-        """``self`` if every limit is a finite positive number, else ValueError naming it."""
-        for name in ("euler_angle_max", "control_vz_max", "control_yaw"):
-            value = getattr(self, name)
-            if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0.0):
-                raise ValueError(f"FirmwareLimits.{name} must be a finite number > 0; got {value!r}")
-        if self.euler_angle_max >= math.pi / 2:
-            raise ValueError("FirmwareLimits.euler_angle_max is in rad and must be < pi/2; "
-                             f"got {self.euler_angle_max!r}")
-        return self

@@ -180,7 +180,7 @@ class MapScaleEstimator:
         ``altitude`` (m) is the range along the body's -z axis (`NavdataSample.altitude`),
         ``roll``, ``pitch`` (rad) the attitude of the same packet: the reading used is the height
         over a level surface, ``altitude cos(roll) cos(pitch)`` (the world-z component of the
-        body -z ray, row 3 of `frames.euler_to_matrix`).
+        body -z ray, row 3 of `labdrone.geometry.euler_to_matrix`).
         """
         altitude = altitude * math.cos(roll) * math.cos(pitch)
         if not math.isnan(self._t_alt) and t - self._t_alt > self.max_gap_s:

@@ -22,7 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from ..drone.types import Command, ControlState, NavdataSample, StateBit, VisualPose
-from .frames import (FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body, euler_to_matrix,
+from labdrone.geometry import (FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body, euler_to_matrix,
                      invert_transform, make_transform, rot_x, rot_z, wrap_angle)
 from .model import PITCH, ROLL, STATE_DIM, VX, VY, VZ, YAW, Z, ProcessNoise, predict_state, process_noise
 from .navdata_model import GRAVITY

@@ -38,7 +38,7 @@ from labdrone.drone.types import CameraId, Command, ControlState, Frame
 from labdrone.estimation import Estimator, StateEstimate
 from labdrone.estimation.history import PoseHistory
 from labdrone.estimation.params import PredictionParams
-from labdrone.estimation.frames import matrix_to_euler, pose_to_transform
+from labdrone.geometry import matrix_to_euler, pose_to_transform
 from labdrone.perception import (CameraModel, PlanarTracker, TrackerParams, TrackResult, TrackStatus,
                                  template_from_config)
 

@@ -26,7 +26,7 @@ import numpy as np
 
 from labdrone.autopilot import fronto_parallel_camera_to_object
 from labdrone.drone.types import CameraId, ControlState
-from labdrone.estimation.frames import invert_transform, pose_to_transform, rotation_angle
+from labdrone.geometry import invert_transform, pose_to_transform, rotation_angle
 
 from .mission import MissionContext, MissionLog
 

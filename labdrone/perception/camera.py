@@ -1,7 +1,7 @@
 """Pinhole camera with plumb-bob distortion: intrinsics, projection, undistortion of points.
 
 The model is OpenCV's (``cv2.projectPoints`` / ``cv2.undistortPoints``): camera frame x right,
-y down, z along the optical axis (``labdrone.estimation.frames``); pixel centres at integer
+y down, z along the optical axis (``labdrone.geometry``); pixel centres at integer
 coordinates; distortion ``(k1, k2, p1, p2, k3)``.
 """
 

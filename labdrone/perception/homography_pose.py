@@ -21,7 +21,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.estimation.frames import invert_transform, make_transform, rotation_angle
+from labdrone.geometry import invert_transform, make_transform, rotation_angle
 from labdrone.perception.camera import CameraModel
 from labdrone.perception.template import Template
 

@@ -2,7 +2,7 @@
 "given the homography transform and the pose of the drone ... the position of the instrument in
 the map ... can serve as a localization landmark"; Fig. 3.10's chain of transforms).
 
-All transforms are 4x4 ``a_to_b`` (``labdrone.estimation.frames``); the chain is
+All transforms are 4x4 ``a_to_b`` (``labdrone.geometry``); the chain is
 ``object -> camera -> body -> world``.
 """
 
@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.estimation.frames import concat, invert_transform
+from labdrone.geometry import concat, invert_transform
 from labdrone.perception.homography_pose import check_rigid_transform, skew
 
 __all__ = [

@@ -1,7 +1,7 @@
 """The estimator's z-up state expressed the way MAVLink wants it (earth-fixed FRD, body FRD, WGS84).
 
 Written once here and tested (DESIGN.md "Frames and units"); the conventions are those of
-``labdrone.estimation.frames`` (``D = diag(1, -1, -1)``, ``R = euler_to_matrix`` =
+``labdrone.geometry`` (``D = diag(1, -1, -1)``, ``R = euler_to_matrix`` =
 ``Rz(yaw) Ry(pitch) Rx(roll)`` body to world):
 
 - positions/velocities: ``p_frd = D p_world`` (x kept, y and z negated), `frames.flu_to_frd_vector`;

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from labdrone.autopilot import Autopilot, AutopilotGains, Setpoint, simulate_closed_loop, step_figures
-from labdrone.estimation.frames import wrap_angle
+from labdrone.geometry import wrap_angle
 from labdrone.estimation.params import PredictionParams
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from labdrone.autopilot import Setpoint, fronto_parallel_camera_to_object, landmark_setpoint
-from labdrone.estimation.frames import (
+from labdrone.geometry import (
     BOTTOM_CAMERA_TO_BODY_ROTATION,
     FRONT_CAMERA_TO_BODY_ROTATION,
     camera_to_body,

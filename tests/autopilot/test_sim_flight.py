@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from labdrone.autopilot import Autopilot, Setpoint
-from labdrone.estimation.frames import angle_diff
+from labdrone.geometry import angle_diff
 
 pytestmark = pytest.mark.slow
 

@@ -8,7 +8,7 @@ import pytest
 
 from labdrone.drone.types import ControlState, NavdataSample, StateBit
 from labdrone.estimation.estimator import Estimator
-from labdrone.estimation.frames import make_transform
+from labdrone.geometry import make_transform
 from labdrone.estimation.model import ProcessNoise
 from labdrone.estimation.navdata_model import AltitudeObserver
 from labdrone.estimation.synthetic import FlightScript, SensorNoise, generate_flight, replay

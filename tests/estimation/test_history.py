@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import euler_to_matrix, rotation_angle
+from labdrone.geometry import euler_to_matrix, rotation_angle
 from labdrone.estimation.history import PoseHistory
 
 

@@ -8,7 +8,7 @@ import pytest
 
 from labdrone.drone.types import VisualPose
 from labdrone.estimation.estimator import Estimator
-from labdrone.estimation.frames import (FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body,
+from labdrone.geometry import (FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body,
                                         matrix_to_euler, pose_to_transform, rot_x, rot_z)
 from labdrone.estimation.map_alignment import MapAlignment
 from labdrone.estimation.model import ProcessNoise

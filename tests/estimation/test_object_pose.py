@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.stats import chi2
 
-from labdrone.estimation.frames import (FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body,
+from labdrone.geometry import (FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body,
                                         invert_transform, make_transform, matrix_to_euler,
                                         pose_to_transform, rot_z)
 from labdrone.estimation.object_pose import object_pose_observation

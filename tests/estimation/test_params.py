@@ -10,7 +10,8 @@ from labdrone.drone.sim.config import BatteryConfig, CommandLinkConfig, Dynamics
 from labdrone.drone.sim.firmware import Firmware
 from labdrone.drone.types import Command, ControlState
 from labdrone.estimation.model import PITCH, ROLL, VZ, YAW_RATE, predict_state
-from labdrone.estimation.params import FirmwareLimits, PredictionParams
+from labdrone.drone.types import FirmwareLimits
+from labdrone.estimation.params import PredictionParams
 
 LAB = FirmwareLimits()  # the lab's control:* keys: 0.21 rad, 0.7 m/s, 1.75 rad/s
 

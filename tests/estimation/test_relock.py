@@ -5,7 +5,7 @@ import math
 import numpy as np
 
 from labdrone.estimation.estimator import Estimator
-from labdrone.estimation.frames import make_transform, rot_z
+from labdrone.geometry import make_transform, rot_z
 from labdrone.estimation.model import ProcessNoise
 from labdrone.estimation.synthetic import FlightScript, generate_flight
 

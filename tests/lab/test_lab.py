@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import FRONT_CAMERA_TO_BODY_ROTATION
+from labdrone.geometry import FRONT_CAMERA_TO_BODY_ROTATION
 from labdrone.lab import LabConfigError, default_lab_path, load_lab, parse_lab
 
 

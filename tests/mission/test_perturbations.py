@@ -16,7 +16,7 @@ import pytest
 
 from labdrone.autopilot import fronto_parallel_camera_to_object
 from labdrone.drone.types import CameraId
-from labdrone.estimation.frames import invert_transform, pose_to_transform, rotation_angle
+from labdrone.geometry import invert_transform, pose_to_transform, rotation_angle
 from labdrone.executive.mission_run import fly_mission
 from labdrone.executive.mission_session import MissionSetup
 

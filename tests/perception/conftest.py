@@ -15,7 +15,7 @@ import cv2
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import make_transform, rot_x, rot_y, rot_z
+from labdrone.geometry import make_transform, rot_x, rot_y, rot_z
 from labdrone.perception.camera import CameraModel
 from labdrone.perception.ecc import pixel_scaling
 from labdrone.perception.homography_pose import homography_from_pose

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import invert_transform, make_transform, quaternion_to_matrix, rotation_angle
+from labdrone.geometry import invert_transform, make_transform, quaternion_to_matrix, rotation_angle
 from labdrone.perception.ecc import pixel_translation
 from labdrone.perception.homography_pose import (
     check_rigid_transform,

@@ -7,7 +7,7 @@ import math
 import cv2
 import numpy as np
 
-from labdrone.estimation.frames import (
+from labdrone.geometry import (
     FRONT_CAMERA_TO_BODY_ROTATION,
     camera_to_body,
     concat,

@@ -18,7 +18,7 @@ import numpy as np
 import pytest
 
 from labdrone.drone.sim.render import Renderer
-from labdrone.estimation.frames import make_transform, pose_to_transform, rot_x, rot_y
+from labdrone.geometry import make_transform, pose_to_transform, rot_x, rot_y
 from labdrone.lab import default_lab_path, load_lab
 from labdrone.perception import (
     CameraModel,

@@ -11,7 +11,7 @@ import cv2
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import invert_transform
+from labdrone.geometry import invert_transform
 from labdrone.perception.homography_pose import (
     homography_from_pose,
     pose_difference,

@@ -11,7 +11,7 @@ import pytest
 from labdrone.drone.sim.camera import CameraPipeline
 from labdrone.drone.sim.config import VideoConfig
 from labdrone.drone.types import CameraId, Command
-from labdrone.estimation.frames import concat, pose_to_transform
+from labdrone.geometry import concat, pose_to_transform
 
 
 def _pose(lab, position=(4.05, 0.9, 1.05), yaw=0.0):

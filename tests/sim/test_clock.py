@@ -14,7 +14,7 @@ from labdrone.drone.sim import STEP_S
 from labdrone.drone.sim.config import check_navdata_rate, parse_sim_config
 from labdrone.drone.sim.drone import MAX_STEP_TO_S
 from labdrone.drone.types import CameraId, Command
-from labdrone.estimation.frames import concat, euler_to_matrix
+from labdrone.geometry import concat, euler_to_matrix
 
 
 @pytest.mark.parametrize("bad", [math.inf, math.nan, -math.inf])

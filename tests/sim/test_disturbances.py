@@ -11,7 +11,7 @@ import pytest
 from labdrone.config_reader import TableReader
 from labdrone.drone.sim.config import KickConfig, parse_sim_config
 from labdrone.drone.types import Command
-from labdrone.estimation.frames import angle_diff
+from labdrone.geometry import angle_diff
 
 from .conftest import Flight
 

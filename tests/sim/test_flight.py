@@ -10,7 +10,7 @@ import pytest
 from labdrone.drone.interface import SteppedDrone
 from labdrone.drone.sim.dynamics import GRAVITY
 from labdrone.drone.types import CameraId, Command, ControlState, StateBit
-from labdrone.estimation.frames import angle_diff
+from labdrone.geometry import angle_diff
 
 
 def _forward_controller(drone, x_goal):

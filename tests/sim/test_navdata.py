@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from labdrone.drone.types import Command, ControlState, StateBit
-from labdrone.estimation.frames import wrap_angle
+from labdrone.geometry import wrap_angle
 
 from .conftest import goto_on_truth
 

@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import concat, invert_transform, pose_to_transform
+from labdrone.geometry import concat, invert_transform, pose_to_transform
 from labdrone.lab import default_lab_path, load_lab
 from labdrone.drone.sim.render import Renderer
 

@@ -10,7 +10,7 @@ import pytest
 from labdrone.drone.sim.config import SlamSensorConfig
 from labdrone.drone.sim.slam_sensor import SOURCE_NAME, SimSlamSensor
 from labdrone.drone.types import CameraId, Command
-from labdrone.estimation.frames import make_transform, rot_z, rotation_angle
+from labdrone.geometry import make_transform, rot_z, rotation_angle
 
 from .conftest import goto_on_truth
 

@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import euler_to_matrix
+from labdrone.geometry import euler_to_matrix
 from labdrone.telemetry import DEFAULT_RATES_HZ, DEFAULT_STAGES, LandedState, Stage
 from labdrone.telemetry.streams import MSG
 

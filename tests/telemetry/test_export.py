@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from labdrone.estimation.frames import (
+from labdrone.geometry import (
     euler_to_matrix,
     flu_to_frd_euler,
     flu_to_frd_quaternion,

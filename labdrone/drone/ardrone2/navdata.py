@@ -11,7 +11,7 @@ reports FRD body quantities (ardrone_autonomy's driver negates theta, psi, vy, v
 to get the FLU/counter-clockwise ones): theta > 0 nose up, phi > 0 right side down, psi > 0
 clockwise from above, vy > 0 to the right, vz > 0 down, accelerometers in milli-g along x forward,
 y right, z down (about -1000 mg on z at rest). So, in the z-up frames of
-``labdrone.estimation.frames``: roll = phi, pitch = -theta, yaw = -psi, vy = -vy, vz = -vz,
+``labdrone.geometry``: roll = phi, pitch = -theta, yaw = -psi, vy = -vy, vz = -vz,
 ay = -acc_y, az = -acc_z. Demo altitude is taken as mm (most clients; some sources say cm).
 """
 
@@ -24,7 +24,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from labdrone.drone.types import ControlState, NavdataSample, StateBit
-from labdrone.estimation.frames import wrap_angle
+from labdrone.geometry import wrap_angle
 
 from .errors import ProtocolError
 

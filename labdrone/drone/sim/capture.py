@@ -29,7 +29,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.drone.types import CameraId, Command, Frame
-from labdrone.estimation.frames import invert_transform, pose_to_transform
+from labdrone.geometry import invert_transform, pose_to_transform
 from labdrone.lab import HomeConfig, LabConfig
 
 from .drone import SimDrone
@@ -94,7 +94,7 @@ def truth_pilot(state: TruthSample, target: NDArray[np.float64], yaw_target: flo
     Command
         Tilt, climb and yaw commands, each clipped to +-0.5: the horizontal error and velocity are
         taken in the body axes (FLU); positive pitch accelerates +x, positive roll accelerates -y,
-        positive yaw turns left (`labdrone.estimation.frames`).
+        positive yaw turns left (`labdrone.geometry`).
     """
     c, s = math.cos(state.yaw), math.sin(state.yaw)
     e = target - state.position

@@ -31,7 +31,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.drone.types import CameraId, Command, ControlState, Frame, NavdataSample, StateBit, VisualPose
-from labdrone.estimation.frames import concat
+from labdrone.geometry import concat
 from labdrone.lab import LabConfig
 
 from .camera import CameraPipeline, FrameTicket

@@ -23,7 +23,7 @@ different, richer model, so that the estimator is tested against something it do
   height ``h`` above the surface below, ``d`` from its centre; friction neglected), then lands on
   the surface below. A centre over the top lands on the top.
 
-State is SI in the world frame (z up); angles in rad (``labdrone.estimation.frames``).
+State is SI in the world frame (z up); angles in rad (``labdrone.geometry``).
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ from dataclasses import dataclass, replace
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.estimation.frames import euler_to_matrix, wrap_angle
+from labdrone.geometry import euler_to_matrix, wrap_angle
 
 from .config import DynamicsConfig
 

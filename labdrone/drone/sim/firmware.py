@@ -23,7 +23,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.drone.types import Command, ControlState, StateBit
-from labdrone.estimation.params import FirmwareLimits
+from labdrone.drone.types import FirmwareLimits
 
 from .config import BatteryConfig, CommandLinkConfig, DynamicsConfig
 from .dynamics import GRAVITY, PlantInput, StepResult

@@ -40,7 +40,7 @@ from dataclasses import dataclass
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.estimation.frames import euler_to_matrix, wrap_angle
+from labdrone.geometry import euler_to_matrix, wrap_angle
 
 from .config import DynamicsConfig, NavdataConfig
 from .dynamics import GRAVITY, PlantState

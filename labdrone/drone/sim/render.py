@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.estimation.frames import invert_transform
+from labdrone.geometry import invert_transform
 from labdrone.lab import CameraConfig, LabConfig
 
 from .world import Plane, Scene

@@ -33,7 +33,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from labdrone.drone.types import VisualPose
-from labdrone.estimation.frames import rot_z
+from labdrone.geometry import rot_z
 
 from .config import SlamSensorConfig
 

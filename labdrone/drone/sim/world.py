@@ -26,7 +26,7 @@ import cv2
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.estimation.frames import make_transform
+from labdrone.geometry import make_transform
 from labdrone.lab import LabConfig, plane_axes_to_world
 
 __all__ = ["Plane", "EdgeSupport", "Scene", "draw_trace"]

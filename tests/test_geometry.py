@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from labdrone.estimation import frames as fr
+from labdrone import geometry as fr
 
 RNG = np.random.default_rng(7)
 
