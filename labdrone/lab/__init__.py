@@ -368,7 +368,7 @@ class LabConfig:
 
 def default_lab_path() -> Path:
     """The shipped default lab, ``labdrone/trees/lab.toml``."""
-    return Path(__file__).resolve().parent / "trees" / "lab.toml"
+    return Path(__file__).resolve().parent.parent / "trees" / "lab.toml"
 
 
 def load_lab(path: str | Path) -> LabConfig:
