@@ -33,15 +33,17 @@ import cv2
 import py_trees
 from py_trees.common import Status
 
-from labdrone.behaviours import BatteryAbove, Blackboard, NavdataCache, PortValues
-from labdrone.behaviours.ports import parse_binding
+from labdrone.behaviours import BatteryAbove, NavdataCache
+from labdrone.behaviours.registry import MissionServices, drone_registry
+from labdrone.bt import Blackboard, PortValues
+from labdrone.bt.builder import load_tree
+from labdrone.bt.decorators import Precondition, SubTree
+from labdrone.bt.leaves import AlwaysFailure, AlwaysSuccess, ScriptAction
+from labdrone.bt.ports import parse_binding
+from labdrone.bt.registry import NodeRegistry
 from labdrone.drone.types import ControlState, NavdataSample, StateBit
-from labdrone.executive.builder import load_tree
 from labdrone.executive.clock import SimClock
-from labdrone.executive.decorators import Precondition, SubTree
-from labdrone.executive.leaves import AlwaysFailure, AlwaysSuccess, ScriptAction
 from labdrone.executive.record import FlightRecord
-from labdrone.executive.registry import NodeRegistry, Services
 from labdrone.executive.runner import Runner
 
 N_NODES = 60
@@ -138,7 +140,7 @@ def ported_direct(navdata: NavdataCache) -> py_trees.behaviour.Behaviour:
     root_bb = Blackboard()
     _entries(root_bb)
 
-    precondition_ports = NodeRegistry.default().get("Precondition").ports
+    precondition_ports = drone_registry().get("Precondition").ports
 
     def battery(bb: Blackboard, key: str) -> BatteryAbove:
         return BatteryAbove("BatteryAbove", ports=_ports(BatteryAbove.PORTS, bb, threshold="{" + key + "}"), navdata=navdata)
@@ -179,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
     tree_spec = spec()
     n = count(tree_spec)
     xml = f'<root BTCPP_format="4">\n  <BehaviorTree ID="Bench">\n{to_xml(tree_spec)}  </BehaviorTree>\n</root>\n'
-    registry = NodeRegistry.default()
+    registry = drone_registry()
     with tempfile.TemporaryDirectory() as tmp:
         path = Path(tmp) / "bench60.xml"
         path.write_text(xml)
@@ -195,7 +197,7 @@ def main(argv: list[str] | None = None) -> int:
     with tempfile.TemporaryDirectory() as tmp:
         ported_path = Path(tmp) / "ported.xml"
         ported_path.write_text(PORTED_XML)
-        ported = load_tree(ported_path, registry=registry, services=Services(clock=SimClock(), navdata=navdata))
+        ported = load_tree(ported_path, registry=registry, services=MissionServices(clock=SimClock(), navdata=navdata))
     _entries(ported.blackboard)
     ported_by_hand = ported_direct(navdata)
     if ported.node_count() != sum(1 for _ in ported_by_hand.iterate()):
@@ -215,7 +217,7 @@ def main(argv: list[str] | None = None) -> int:
     cycles = []
     for _ in range(args.batches):
         forever = py_trees.decorators.SuccessIsRunning("forever", loaded.root)  # keep the runner going
-        services = Services(clock=SimClock())
+        services = MissionServices(clock=SimClock())
         record = FlightRecord(forever, keep=False)  # no drone: no navdata wait, no failsafe landing
         runner = Runner(forever, services=services, max_time=(args.ticks - 1) / 30.0, record=record)
         t0 = time.perf_counter()

@@ -1,14 +1,14 @@
-"""labdrone.behaviours: the py_trees leaves of LabDrone missions and the kit they are built with.
+"""labdrone.behaviours: the drone's py_trees leaves, built on `labdrone.bt`.
 
-The kit (`ports`, `blackboard`, `base`) is what the executive's registry builds nodes from; the
-leaves are grouped by mission concern (`flight`, `conditions`; the inspection mission's
+The leaves are grouped by mission concern (`flight`, `conditions`; the inspection mission's
 `localisation`, `mapless` (no world source: the real drone), `navigation`, `inspection`, `landing`, `failsafe`, which act through the
-``mission`` service, `labdrone.executive.mission.MissionContext`). `LEAVES` lists every leaf class the
-executive registers by default.
+``mission`` service, `labdrone.executive.mission.MissionContext`). `LEAVES` lists every leaf class;
+`drone_registry` is BT.CPP's built-in nodes plus these, and `MissionServices` what they are built
+with.
 """
 
-from .base import Leaf, SupportsNow
-from .blackboard import Blackboard
+from labdrone.bt.base import Leaf
+
 from .conditions import BatteryAbove, IsFlying, NavdataAlive
 from .failsafe import CommandRequested, GroundLinkAlive, MotorsOff, SetFailsafe
 from .flight import Hover, Land, TakeOff
@@ -17,24 +17,16 @@ from .landing import AlignOverPad, FindPad
 from .localisation import InitialiseLocalisation, LocalisationAlive, MapScaleGood, SetStage
 from .mapless import DeadReckoningBounded, HasMapSource, LeaveInstrument, PadFix, PlaceInstrument
 from .mission_leaf import FlightLeaf, MissionLeaf
-from .navigation import FlyTo, GoHome
 from .navdata import NavdataCache
-from .ports import NO_DEFAULT, PORT_TYPES, Literal, PortError, PortSpec, PortValues, Ref, check_port_value
+from .navigation import FlyTo, GoHome
+from .registry import SERVICE_NAMES, MissionServices, drone_registry
 
 __all__ = [
     "LEAVES",
-    "Leaf",
-    "SupportsNow",
-    "Blackboard",
+    "MissionServices",
+    "SERVICE_NAMES",
+    "drone_registry",
     "NavdataCache",
-    "PortSpec",
-    "PortValues",
-    "PortError",
-    "Literal",
-    "Ref",
-    "NO_DEFAULT",
-    "PORT_TYPES",
-    "check_port_value",
     "TakeOff",
     "Land",
     "Hover",

@@ -8,11 +8,11 @@ from __future__ import annotations
 
 from py_trees.common import Status
 
+from labdrone.bt.base import Leaf, SupportsNow
+from labdrone.bt.ports import PortSpec, PortValues
 from labdrone.drone.types import ControlState
 
-from .base import Leaf, SupportsNow
 from .navdata import NavdataCache
-from .ports import PortSpec, PortValues
 
 __all__ = ["BatteryAbove", "NavdataAlive", "IsFlying"]
 

@@ -9,8 +9,9 @@ from __future__ import annotations
 
 from py_trees.common import Status
 
+from labdrone.bt.ports import PortSpec
+
 from .mission_leaf import MissionLeaf
-from .ports import PortSpec
 
 __all__ = ["GroundLinkAlive", "CommandRequested", "SetFailsafe", "MotorsOff"]
 

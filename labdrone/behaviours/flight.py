@@ -15,12 +15,12 @@ from __future__ import annotations
 
 from py_trees.common import Status
 
+from labdrone.bt.base import Leaf, SupportsNow
+from labdrone.bt.ports import PortSpec, PortValues
 from labdrone.drone.interface import Drone
 from labdrone.drone.types import Command, ControlState, NavdataSample
 
-from .base import Leaf, SupportsNow
 from .navdata import NavdataCache
-from .ports import PortSpec, PortValues
 
 __all__ = ["TakeOff", "Land", "Hover", "FRESH_S"]
 

@@ -12,10 +12,10 @@ import math
 from py_trees.common import Status
 
 from labdrone.autopilot import Setpoint
+from labdrone.bt.ports import PortSpec
 from labdrone.drone.types import CameraId
 
 from .mission_leaf import FlightLeaf, new_results
-from .ports import PortSpec
 
 __all__ = ["FindPad", "AlignOverPad"]
 

@@ -10,9 +10,9 @@ from __future__ import annotations
 from py_trees.common import Status
 
 from labdrone.autopilot import Setpoint
+from labdrone.bt.ports import PortSpec
 
 from .mission_leaf import FlightLeaf, MissionLeaf
-from .ports import PortSpec
 
 __all__ = ["SetStage", "InitialiseLocalisation", "MapScaleGood", "LocalisationAlive"]
 

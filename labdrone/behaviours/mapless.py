@@ -29,12 +29,12 @@ import numpy as np
 from py_trees.common import Status
 
 from labdrone.autopilot import Setpoint, fronto_parallel_camera_to_object, landmark_setpoint
+from labdrone.bt.ports import PortSpec
 from labdrone.drone.types import CameraId
 from labdrone.geometry import rotation_angle
 
 from .inspection import LocaliseInstrument, average_transform
 from .mission_leaf import FlightLeaf, MissionLeaf, new_results
-from .ports import PortSpec
 
 __all__ = ["HasMapSource", "DeadReckoningBounded", "PadFix", "PlaceInstrument", "LeaveInstrument"]
 

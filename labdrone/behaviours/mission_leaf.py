@@ -12,8 +12,8 @@ from typing import Any
 
 from py_trees.common import Status
 
-from .base import Leaf
-from .ports import PortValues
+from labdrone.bt.base import Leaf
+from labdrone.bt.ports import PortValues
 
 __all__ = ["MissionLeaf", "FlightLeaf", "new_results"]
 

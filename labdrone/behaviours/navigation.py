@@ -12,9 +12,9 @@ import math
 from py_trees.common import Status
 
 from labdrone.autopilot import Setpoint
+from labdrone.bt.ports import PortSpec
 
 from .mission_leaf import FlightLeaf
-from .ports import PortSpec
 
 __all__ = ["FlyTo", "GoHome"]
 

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import sys
 
-from .errors import TreeError
+from labdrone.bt.errors import TreeError
 
 __all__ = ["report_tree_error"]
 

@@ -9,14 +9,15 @@ from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import Any
 
-from labdrone.behaviours.blackboard import Blackboard
+from labdrone.behaviours.registry import drone_registry
+from labdrone.bt.blackboard import Blackboard
+from labdrone.bt.builder import BuiltTree, load_tree
+from labdrone.bt.registry import NodeRegistry
 
-from .builder import BuiltTree, load_tree
 from .mission_record import MissionSummary, settle, summarise, write_record
 from .mission_session import MissionSetup, mission_entries
 from .record import FlightRecord
-from .registry import NodeRegistry
-from .runner import RunResult, Runner
+from .runner import Runner, RunResult
 from .session import Session, open_session
 
 __all__ = ["MissionRun", "fly_mission"]
@@ -70,7 +71,7 @@ def fly_mission(tree_path: str, *, seed: int = 0, drone: str = "sim", lab_path: 
         blackboard.set(key, value)
     stream = open(os.path.join(record, "flight_record.jsonl"), "w", encoding="utf-8") if record else None
     try:
-        tree = load_tree(tree_path, registry=NodeRegistry.default(), services=services, tree_id=tree_id,
+        tree = load_tree(tree_path, registry=drone_registry(), services=services, tree_id=tree_id,
                          blackboard=blackboard)
         hooks = list(session.before_tick)
         if before_tick is not None:

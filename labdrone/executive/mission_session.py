@@ -2,7 +2,7 @@
 
 `MissionSetup` is what the CLI says (instrument, inspection time, telemetry URL, tlog path,
 progress); `attach_mission` builds the `MissionContext` (estimator, autopilot, trackers, the
-MAVLink bridge when asked for) into the run's `Services` and returns its per-tick hooks.
+MAVLink bridge when asked for) into the run's `MissionServices` and returns its per-tick hooks.
 `mission_entries` gives the root blackboard entries the mission trees read (``{@key}``).
 """
 
@@ -12,8 +12,9 @@ import dataclasses
 from dataclasses import dataclass
 from typing import Any
 
+from labdrone.behaviours.registry import MissionServices
+
 from .mission import MissionContext, MissionOptions, progress_stream
-from .registry import Services
 from .video_feed import VideoFeed, video_options
 
 __all__ = ["MissionSetup", "attach_mission", "mission_entries"]
@@ -48,8 +49,8 @@ class MissionSetup:
     video: tuple[str, ...] = ()
 
 
-def attach_mission(services: Services, *, lab: Any, simulated: bool,
-                   setup: MissionSetup) -> tuple[Services, MissionContext]:
+def attach_mission(services: MissionServices, *, lab: Any, simulated: bool,
+                   setup: MissionSetup) -> tuple[MissionServices, MissionContext]:
     """``services`` with the mission's services filled in, and the `MissionContext`."""
     instrument = setup.instrument or lab.instruments[0].name
     inspect_s = lab.mission.inspect_s if setup.inspect_s is None else float(setup.inspect_s)

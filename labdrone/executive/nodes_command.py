@@ -6,8 +6,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .groot import tree_nodes_model_xml
-from .registry import NodeRegistry
+from labdrone.behaviours.registry import drone_registry
+from labdrone.bt.groot import tree_nodes_model_xml
+from labdrone.bt.registry import NodeRegistry
 
 __all__ = ["add_arguments", "run"]
 
@@ -21,7 +22,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """List the registry, or write the Groot2 model; exit status 0, or 2 if FILE cannot be written."""
-    registry = NodeRegistry.default()
+    registry = drone_registry()
     if args.groot:
         text = tree_nodes_model_xml(registry)
         if args.groot == "-":

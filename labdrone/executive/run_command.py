@@ -13,17 +13,18 @@ import signal
 import sys
 from types import FrameType
 
-from labdrone.behaviours.blackboard import Blackboard
+from labdrone.behaviours.registry import drone_registry
+from labdrone.bt.blackboard import Blackboard
+from labdrone.bt.builder import load_tree
+from labdrone.bt.errors import TreeError
+from labdrone.bt.registry import NodeRegistry
 from labdrone.config_reader import LabConfigError
 
-from .builder import load_tree
-from .errors import TreeError
 from .errors_cli import report_tree_error
-from .record import FlightRecord
-from .registry import NodeRegistry
-from .runner import Runner
 from .mission_record import format_summary, settle, summarise, write_record
 from .mission_session import MissionSetup, mission_entries
+from .record import FlightRecord
+from .runner import Runner
 from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, open_session
 
 __all__ = ["add_arguments", "run"]
@@ -109,7 +110,7 @@ def run(args: argparse.Namespace) -> int:
                     blackboard.set(key, value)
             for key, value in args.entries:
                 blackboard.set(key, value)
-            tree = load_tree(args.tree, registry=NodeRegistry.default(), services=services, tree_id=args.tree_id,
+            tree = load_tree(args.tree, registry=drone_registry(), services=services, tree_id=args.tree_id,
                              blackboard=blackboard)
         except TreeError as exc:
             return report_tree_error(exc, prog="run")

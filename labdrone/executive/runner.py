@@ -44,13 +44,13 @@ from typing import Any, Protocol
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.base import Leaf
-from labdrone.behaviours.ports import Literal
+from labdrone.behaviours.registry import MissionServices
+from labdrone.bt.base import Leaf
+from labdrone.bt.ports import Literal
 from labdrone.drone.interface import SteppedDrone
 from labdrone.drone.types import ControlState, NavdataSample
 
 from .record import FlightRecord
-from .registry import Services
 
 __all__ = ["Hook", "RunResult", "Runner", "KillSource", "GroundKill", "sample_down", "ground_command_kinds"]
 
@@ -196,7 +196,7 @@ class Runner:
     ----------
     root : py_trees.behaviour.Behaviour
         The tree (``BuiltTree.root``).
-    services : Services
+    services : MissionServices
         Must hold ``clock``; ``drone`` and ``navdata`` are used when present; a ``telemetry``
         bridge is told the ground command kinds the tree reads (`ground_command_kinds`).
     rate_hz : float
@@ -214,7 +214,7 @@ class Runner:
         Period (s) at which the failsafe re-sends ``land()`` until LANDED is seen.
     """
 
-    def __init__(self, root: Behaviour, *, services: Services, rate_hz: float = 30.0,
+    def __init__(self, root: Behaviour, *, services: MissionServices, rate_hz: float = 30.0,
                  max_time: float | None = None, before_tick: Sequence[Hook] = (),
                  after_tick: Sequence[Hook] = (), record: FlightRecord | None = None,
                  first_navdata_timeout: float | None = 5.0, land_timeout: float = 20.0,

@@ -5,7 +5,7 @@ is the default (`DEFAULT_DRONE`); the stub stays available as ``--drone stub``.
 Simulated drones run on a `SimClock`, the real AR.Drone on a `WallClock`.
 
 `open_session` is the one place that assembles a run: later issues add their services (lab
-description, estimator, autopilot, perception, telemetry) to the `Services` it builds and their
+description, estimator, autopilot, perception, telemetry) to the `MissionServices` it builds and their
 per-tick work to ``before_tick`` / ``after_tick`` (the runner drains navdata itself).
 """
 
@@ -18,9 +18,9 @@ from types import MappingProxyType
 from typing import Any
 
 from labdrone.behaviours.navdata import NavdataCache
+from labdrone.behaviours.registry import MissionServices
 
 from .clock import PacedSimClock, SimClock, WallClock
-from .registry import Services
 from .runner import Hook
 
 __all__ = ["DRONES", "DEFAULT_DRONE", "DroneChoice", "DroneUnavailable", "Session", "open_session"]
@@ -71,9 +71,9 @@ DEFAULT_DRONE = "sim"
 
 @dataclass
 class Session:
-    """Services and per-tick hooks of one run; `close` releases what was opened."""
+    """MissionServices and per-tick hooks of one run; `close` releases what was opened."""
 
-    services: Services
+    services: MissionServices
     simulated: bool
     before_tick: list[Hook] = field(default_factory=list)
     after_tick: list[Hook] = field(default_factory=list)
@@ -125,7 +125,7 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
     else:
         clock = PacedSimClock() if realtime else SimClock()
     drone = choice.factory(clock=clock, seed=seed, lab=lab)
-    services = Services(drone=drone, clock=clock, navdata=NavdataCache(), lab=lab)
+    services = MissionServices(drone=drone, clock=clock, navdata=NavdataCache(), lab=lab)
     if lab is None:
         return Session(services, choice.simulated)
     from labdrone.lab import LabConfigError

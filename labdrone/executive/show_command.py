@@ -5,11 +5,13 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .builder import load_tree
-from .display import dot_tree, svg_tree, text_tree
-from .errors import TreeError
+from labdrone.behaviours.registry import drone_registry
+from labdrone.bt.builder import load_tree
+from labdrone.bt.display import dot_tree, svg_tree, text_tree
+from labdrone.bt.errors import TreeError
+from labdrone.bt.registry import NodeRegistry
+
 from .errors_cli import report_tree_error
-from .registry import NodeRegistry
 from .session import DEFAULT_DRONE, DroneUnavailable, open_session
 
 __all__ = ["add_arguments", "run"]
@@ -32,7 +34,7 @@ def run(args: argparse.Namespace) -> int:
     except DroneUnavailable as exc:
         print(f"labdrone show: {exc}", file=sys.stderr)
         return 2
-    registry = NodeRegistry.default()
+    registry = drone_registry()
     try:
         tree = load_tree(args.tree, registry=registry, services=session.services, tree_id=args.tree_id,
                          stub_unknown=args.stub_unknown)

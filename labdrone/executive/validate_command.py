@@ -10,12 +10,14 @@ from __future__ import annotations
 import argparse
 import sys
 
-from .builder import build_tree
-from .errors import TreeError
+from labdrone.behaviours.registry import drone_registry
+from labdrone.bt.builder import build_tree
+from labdrone.bt.errors import TreeError
+from labdrone.bt.registry import NodeRegistry
+from labdrone.bt.xmldoc import load_document
+
 from .errors_cli import report_tree_error
-from .registry import NodeRegistry
 from .session import DEFAULT_DRONE, DroneUnavailable, open_session
-from .xmldoc import load_document
 
 __all__ = ["add_arguments", "run", "validate_file"]
 
@@ -57,7 +59,7 @@ def validate_file(path: str, *, registry: NodeRegistry, tree_id: str | None, stu
 
 def run(args: argparse.Namespace) -> int:
     """Validate every file; exit status 0 if all are fine, 2 if any has a problem."""
-    registry = NodeRegistry.default()
+    registry = drone_registry()
     status = 0
     for path in args.trees:
         try:

@@ -2,7 +2,7 @@
 
 import pytest
 
-from labdrone.behaviours.blackboard import Blackboard
+from labdrone.bt.blackboard import Blackboard
 
 
 def test_remap_reads_and_writes_the_parent_entry():

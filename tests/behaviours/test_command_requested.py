@@ -2,8 +2,8 @@
 
 from py_trees.common import Status
 
-from labdrone.behaviours import Blackboard, Literal, PortValues, check_port_value
 from labdrone.behaviours.failsafe import CommandRequested
+from labdrone.bt import Blackboard, Literal, PortValues, check_port_value
 
 
 def _leaf(bb: Blackboard, **values: str) -> CommandRequested:

@@ -5,8 +5,8 @@ import dataclasses
 import pytest
 from py_trees.common import Status
 
-from labdrone.behaviours import (BatteryAbove, Blackboard, Hover, IsFlying, Land, Literal, NavdataAlive, NavdataCache,
-                                 PortError, PortSpec, PortValues, Ref, TakeOff, check_port_value)
+from labdrone.behaviours import BatteryAbove, Hover, IsFlying, Land, NavdataAlive, NavdataCache, TakeOff
+from labdrone.bt import Blackboard, Literal, PortError, PortSpec, PortValues, Ref, check_port_value
 from labdrone.drone.stub import StubDrone
 from labdrone.drone.types import ControlState, StateBit
 

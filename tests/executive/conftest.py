@@ -5,14 +5,15 @@ from __future__ import annotations
 import pytest
 from py_trees.common import Status
 
-from labdrone.behaviours.base import Leaf
 from labdrone.behaviours.navdata import NavdataCache
-from labdrone.behaviours.ports import PortSpec, PortValues
+from labdrone.behaviours.registry import MissionServices, drone_registry
+from labdrone.bt.base import Leaf
+from labdrone.bt.builder import BuiltTree, build_tree
+from labdrone.bt.ports import PortSpec, PortValues
+from labdrone.bt.registry import NodeRegistry
+from labdrone.bt.xmldoc import load_document
 from labdrone.drone.stub import StubDrone
-from labdrone.executive.builder import BuiltTree, build_tree
 from labdrone.executive.clock import SimClock
-from labdrone.executive.registry import NodeRegistry, Services
-from labdrone.executive.xmldoc import load_document
 
 _CODES = {"S": Status.SUCCESS, "F": Status.FAILURE, "R": Status.RUNNING}
 
@@ -49,14 +50,14 @@ class Scripted(Leaf):
 
 @pytest.fixture
 def registry() -> NodeRegistry:
-    reg = NodeRegistry.default()
+    reg = drone_registry()
     reg.register_leaf(Scripted)
     return reg
 
 
 @pytest.fixture
-def services() -> Services:
-    return Services(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
+def services() -> MissionServices:
+    return MissionServices(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
 
 
 @pytest.fixture
@@ -65,7 +66,7 @@ def build(tmp_path, registry, services):
     counter = [0]
 
     def _build(body: str, *, tree_id: str | None = None, stub_unknown: bool = False,
-               services_: Services | None = None) -> BuiltTree:
+               services_: MissionServices | None = None) -> BuiltTree:
         text = body if body.lstrip().startswith("<root") else (
             f'<root BTCPP_format="4">\n<BehaviorTree ID="T">\n{body}\n</BehaviorTree>\n</root>\n')
         counter[0] += 1

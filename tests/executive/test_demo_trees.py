@@ -6,20 +6,20 @@ import pytest
 from py_trees.common import Status
 
 from labdrone.behaviours.navdata import NavdataCache
+from labdrone.behaviours.registry import MissionServices, drone_registry
+from labdrone.bt.builder import load_tree
 from labdrone.drone.stub import StubDrone
 from labdrone.drone.types import ControlState
-from labdrone.executive.builder import load_tree
 from labdrone.executive.clock import SimClock
 from labdrone.executive.record import FlightRecord
-from labdrone.executive.registry import Services
 from labdrone.executive.runner import Runner
 
 TREES = os.path.join(os.path.dirname(__file__), "..", "..", "labdrone", "trees")
 
 
 def fly(name, drone, tree_id=None, runner_options=None, **entries):
-    services = Services(drone=drone, clock=SimClock(), navdata=NavdataCache())
-    tree = load_tree(os.path.join(TREES, name), services=services, tree_id=tree_id)
+    services = MissionServices(drone=drone, clock=SimClock(), navdata=NavdataCache())
+    tree = load_tree(os.path.join(TREES, name), services=services, registry=drone_registry(), tree_id=tree_id)
     for key, value in entries.items():
         tree.blackboard.set(key, value)
     record = FlightRecord(tree.root, node_ids={k: o.node_id for k, o in tree.origins.items()})
@@ -125,16 +125,16 @@ def test_battery_condition_fails_before_the_first_sample_unless_the_runner_waits
     """Oracle for the wait: BatteryAbove ticked before any sample arrived (32 ms late, no wait)
     fails with "no navdata yet"; with the runner's wait it succeeds at the first slot after it."""
     drone = DelayedLink(StubDrone(), 0.032)
-    services = Services(drone=drone, clock=SimClock(), navdata=NavdataCache())
+    services = MissionServices(drone=drone, clock=SimClock(), navdata=NavdataCache())
     from labdrone.behaviours import BatteryAbove
-    from labdrone.behaviours.ports import PortValues, parse_binding
+    from labdrone.bt.ports import PortValues, parse_binding
 
     spec = BatteryAbove.PORTS[0]
     leaf = BatteryAbove("battery", ports=PortValues({spec.name: spec}, {spec.name: parse_binding(spec, "0.2")}, None),
                         navdata=services.navdata)
     result = Runner(leaf, services=services, first_navdata_timeout=None).run()
     assert result.reason == "failure" and leaf.feedback_message == "no navdata yet"
-    fresh = Services(drone=DelayedLink(StubDrone(), 0.032), clock=SimClock(), navdata=NavdataCache())
+    fresh = MissionServices(drone=DelayedLink(StubDrone(), 0.032), clock=SimClock(), navdata=NavdataCache())
     result = Runner(BatteryAbove("battery", ports=leaf.ports, navdata=fresh.navdata), services=fresh).run()
     assert result.reason == "success" and result.t_end == pytest.approx(1 / 30)  # first slot after 32 ms
 

@@ -6,10 +6,11 @@ import numpy as np
 import pytest
 from py_trees.common import Status
 
-from labdrone.behaviours.base import Leaf
+from labdrone.behaviours.registry import MissionServices, drone_registry
+from labdrone.bt.base import Leaf
+from labdrone.bt.registry import NodeRegistry
 from labdrone.drone.stub import StubDrone
 from labdrone.executive.clock import SimClock
-from labdrone.executive.registry import NodeRegistry, Services
 from labdrone.executive.runner import Runner
 
 S, F, R = Status.SUCCESS, Status.FAILURE, Status.RUNNING
@@ -70,9 +71,9 @@ def test_port_error_halts_the_running_child(build, helpers, services):
 def test_every_registered_ported_control_and_decorator_is_guarded():
     """Every Control/Decorator declared with ports is built from a class that fails on port errors
     (so a new node cannot forget the rule)."""
-    reg = NodeRegistry.default()
-    services = Services(clock=SimClock())
-    from labdrone.behaviours.ports import PortValues
+    reg = drone_registry()
+    services = MissionServices(clock=SimClock())
+    from labdrone.bt.ports import PortValues
 
     for decl in reg:
         if decl.kind not in ("Control", "Decorator") or not decl.ports:
@@ -80,11 +81,11 @@ def test_every_registered_ported_control_and_decorator_is_guarded():
         if decl.node_id == "Precondition":  # its ports are a script and a status, read when built
             continue
         n = max(decl.min_children, 1)
-        from labdrone.executive.leaves import AlwaysSuccess
+        from labdrone.bt.leaves import AlwaysSuccess
 
         children = [AlwaysSuccess(f"c{i}", ports=PortValues({}, {}, None)) for i in range(n)]
-        from labdrone.behaviours.blackboard import Blackboard
-        from labdrone.behaviours.ports import parse_binding
+        from labdrone.bt.blackboard import Blackboard
+        from labdrone.bt.ports import parse_binding
 
         bindings = {p.name: parse_binding(p, p.default if p.has_default else "1") for p in decl.ports}
         node = decl.factory(decl.node_id, children, PortValues(decl.port_map, bindings, Blackboard()),
@@ -126,15 +127,15 @@ def test_leaf_exception_becomes_failure_and_the_failsafe_runs(tmp_path, explodin
     feedback, counted; the Fallback's failsafe branch runs and the run ends in SUCCESS, with the
     count in the RunResult and the flight record."""
     from labdrone.behaviours.navdata import NavdataCache
-    from labdrone.executive.builder import build_tree
+    from labdrone.bt.builder import build_tree
+    from labdrone.bt.xmldoc import load_document
     from labdrone.executive.record import FlightRecord
-    from labdrone.executive.xmldoc import load_document
 
     path = tmp_path / "t.xml"
     path.write_text('<root BTCPP_format="4"><BehaviorTree ID="T"><Fallback>'
                     '<Sequence><ExplodingStart/></Sequence><Exploding/>'
                     '<Scripted name="failsafe" plan="S"/></Fallback></BehaviorTree></root>')
-    services = Services(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
+    services = MissionServices(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
     tree = build_tree(load_document(path), registry=exploding_registry, services=services)
     record = FlightRecord(tree.root)
     result = Runner(tree.root, services=services, record=record, max_time=1.0).run()
@@ -151,14 +152,14 @@ def test_exception_escaping_the_root_still_lands(tmp_path, registry):
     """An exception outside any leaf (a hook) ends the run with reason 'exception' and the failsafe
     landing of an airborne drone."""
     from labdrone.behaviours.navdata import NavdataCache
-    from labdrone.executive.builder import build_tree
-    from labdrone.executive.xmldoc import load_document
+    from labdrone.bt.builder import build_tree
+    from labdrone.bt.xmldoc import load_document
 
     path = tmp_path / "t.xml"
     path.write_text('<root BTCPP_format="4"><BehaviorTree ID="T"><Sequence><TakeOff/>'
                     '<Scripted name="hold" plan="R"/></Sequence></BehaviorTree></root>')
     drone = StubDrone(takeoff_duration=0.5)
-    services = Services(drone=drone, clock=SimClock(), navdata=NavdataCache())
+    services = MissionServices(drone=drone, clock=SimClock(), navdata=NavdataCache())
     tree = build_tree(load_document(path), registry=registry, services=services)
 
     def hook(t):

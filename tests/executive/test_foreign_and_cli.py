@@ -7,10 +7,11 @@ from xml.parsers import expat
 
 import pytest
 
-from labdrone.executive.builder import load_tree
+from labdrone.behaviours.registry import drone_registry
+from labdrone.bt.builder import load_tree
+from labdrone.bt.errors import TreeError
+from labdrone.bt.xmldoc import load_document
 from labdrone.executive.cli import main
-from labdrone.executive.errors import TreeError
-from labdrone.executive.xmldoc import load_document
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 DEMO = os.path.join(os.path.dirname(__file__), "..", "..", "labdrone", "trees", "demo.xml")
@@ -27,7 +28,7 @@ def test_foreign_files_parse(name):
 def test_unknown_leaves_reported_with_lines(services):
     """Without --stub-unknown every foreign node is reported at its own line."""
     with pytest.raises(TreeError) as info:
-        load_tree(os.path.join(DATA, "nav2_replanning.xml"), services=services)
+        load_tree(os.path.join(DATA, "nav2_replanning.xml"), services=services, registry=drone_registry())
     unknown = {(e.line, e.message.split("'")[1]) for e in info.value.errors}
     assert (8, "RecoveryNode") in unknown and (9, "PipelineSequence") in unknown
     assert (13, "ComputePathToPose") in unknown and (11, "RateController") in unknown
@@ -40,7 +41,7 @@ def test_unknown_leaves_reported_with_lines(services):
 
 def test_stub_unknown_keeps_structure(services):
     """--stub-unknown builds placeholders with their children; our own nodes stay real."""
-    tree = load_tree(os.path.join(DATA, "nav2_replanning.xml"), services=services, stub_unknown=True)
+    tree = load_tree(os.path.join(DATA, "nav2_replanning.xml"), services=services, registry=drone_registry(), stub_unknown=True)
     root = tree.root
     assert type(root).__name__ == "PlaceholderControl" and len(root.children) == 2
     rate = root.children[0].children[1]
@@ -54,8 +55,8 @@ def test_groot_project_uses_models_includes_and_subtrees(services, tmp_path):
     """The Groot2 project needs --tree; models give placeholder kinds and check attributes."""
     path = os.path.join(DATA, "groot2_project.xml")
     with pytest.raises(TreeError, match="choose one with --tree"):
-        load_tree(path, services=services, stub_unknown=True)
-    tree = load_tree(path, services=services, stub_unknown=True, tree_id="MainTree")
+        load_tree(path, services=services, stub_unknown=True, registry=drone_registry())
+    tree = load_tree(path, services=services, stub_unknown=True, tree_id="MainTree", registry=drone_registry())
     ids = {o.node_id for o in tree.placeholders}
     assert ids == {"IsGripperReady", "DetectPart", "MoveArm", "CloseGripper", "OpenGripper"}
     for wrong, message in (('speed="0.4"', "'sped' is not a port of MoveArm"),
@@ -66,12 +67,12 @@ def test_groot_project_uses_models_includes_and_subtrees(services, tmp_path):
         edited.write_text(edited.read_text().replace(
             wrong, wrong.replace("speed", "sped").replace("grasp_force", "grasp_forse")))
         with pytest.raises(TreeError, match=message):
-            load_tree(edited, services=services, stub_unknown=True, tree_id="MainTree")
+            load_tree(edited, services=services, stub_unknown=True, tree_id="MainTree", registry=drone_registry())
 
 
 def test_crossdoor_conditions_and_root_reference(services):
     """The BT.CPP-example-style file loads with placeholders and its scripts compiled."""
-    tree = load_tree(os.path.join(DATA, "btcpp_crossdoor.xml"), services=services, stub_unknown=True)
+    tree = load_tree(os.path.join(DATA, "btcpp_crossdoor.xml"), services=services, registry=drone_registry(), stub_unknown=True)
     assert {o.node_id for o in tree.placeholders} == {"IsDoorClosed", "WalkThrough", "SaySomething", "OpenDoor",
                                                       "PickLock", "SmashDoor"}
 
@@ -160,7 +161,7 @@ def test_cli_nodes_lists_ports_and_help_lists_commands(capsys):
 
 def test_text_tree_drawing(build):
     """`show` draws one node a line with box characters, IDs, names, ports and placeholders."""
-    from labdrone.executive.display import text_tree
+    from labdrone.bt.display import text_tree
 
     tree = build('''<Sequence name="main">
       <Timeout msec="500"><AlwaysSuccess/></Timeout>

@@ -11,9 +11,9 @@ import pytest
 from pymavlink import mavutil
 
 from labdrone.behaviours.navdata import NavdataCache
+from labdrone.behaviours.registry import MissionServices
 from labdrone.drone.stub import StubDrone
 from labdrone.executive.clock import SimClock
-from labdrone.executive.registry import Services
 from labdrone.executive.runner import GroundKill, Runner, ground_command_kinds
 from labdrone.telemetry import BridgeOptions, LandedState, MavlinkBridge, Stage, VehicleSnapshot
 
@@ -67,10 +67,10 @@ def test_ground_kill_cuts_the_motors_of_a_tree_that_ignores_it(build, command, p
     motors off; the runner does not land a drone whose motors are cut."""
     clock = SimClock()
     drone = StubDrone(takeoff_duration=1.0)
-    services = Services(drone=drone, clock=clock, navdata=NavdataCache())
+    services = MissionServices(drone=drone, clock=clock, navdata=NavdataCache())
     ground = Ground(clock)
     try:
-        services = Services(drone=drone, clock=clock, navdata=services.navdata, telemetry=ground.bridge)
+        services = MissionServices(drone=drone, clock=clock, navdata=services.navdata, telemetry=ground.bridge)
         tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=services)
         sent = []
 
@@ -145,7 +145,7 @@ def test_runner_tells_the_bridge_the_kinds_the_tree_reads(build, services):
             self.kinds = kinds
 
     bridge = Bridge()
-    svc = Services(clock=SimClock(), telemetry=bridge, mission=object())
+    svc = MissionServices(clock=SimClock(), telemetry=bridge, mission=object())
     tree = build('<Fallback><CommandRequested kind="land"/><Inverter><CommandRequested kind="call_teacher"/>'
                  '</Inverter><AlwaysSuccess/></Fallback>', services_=svc)
     Runner(tree.root, services=svc)

@@ -2,10 +2,10 @@
 
 import pytest
 
-from labdrone.executive.builder import load_tree
-from labdrone.executive.errors import TreeError
-from labdrone.executive.registry import Services
-from labdrone.executive.xmldoc import load_document
+from labdrone.behaviours.registry import MissionServices
+from labdrone.bt.builder import load_tree
+from labdrone.bt.errors import TreeError
+from labdrone.bt.xmldoc import load_document
 
 
 def write(tmp_path, name, text):
@@ -124,7 +124,7 @@ def test_child_counts_and_kinds(build):
 def test_missing_service_fails_to_build(tmp_path, registry):
     """A node whose service this run does not provide fails with file:line naming the service."""
     p = write(tmp_path, "s.xml", '<root BTCPP_format="4">\n<BehaviorTree ID="T">\n<TakeOff/>\n</BehaviorTree></root>')
-    err = error_of(load_tree, p, registry=registry, services=Services())
+    err = error_of(load_tree, p, registry=registry, services=MissionServices())
     assert err.line == 3 and "needs the service(s) drone, clock, navdata" in err.message
 
 

@@ -7,14 +7,15 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 from py_trees.common import Status
 
-from labdrone.executive.builder import build_tree
-from labdrone.executive.errors import TreeError
-from labdrone.executive.registry import NodeRegistry, Services
-from labdrone.executive.validate_command import validate_file
 from labdrone.behaviours.navdata import NavdataCache
+from labdrone.behaviours.registry import MissionServices, drone_registry
+from labdrone.bt.builder import build_tree
+from labdrone.bt.errors import TreeError
+from labdrone.bt.registry import NodeRegistry
+from labdrone.bt.xmldoc import load_document, parse_xml
 from labdrone.drone.stub import StubDrone
 from labdrone.executive.clock import SimClock
-from labdrone.executive.xmldoc import load_document, parse_xml
+from labdrone.executive.validate_command import validate_file
 
 DATA = os.path.join(os.path.dirname(__file__), "data")
 DEMO = os.path.join(os.path.dirname(__file__), "..", "..", "labdrone", "trees", "demo.xml")
@@ -51,10 +52,10 @@ def check(text: str, tmp_path) -> None:
 
 
 def _services():
-    return Services(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
+    return MissionServices(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
 
 
-REGISTRY = NodeRegistry.default()
+REGISTRY = drone_registry()
 SERVICES_FACTORY = _services
 
 

@@ -7,11 +7,11 @@ import pytest
 from py_trees.common import Status
 
 from labdrone.behaviours.navdata import NavdataCache
+from labdrone.behaviours.registry import MissionServices
 from labdrone.drone.stub import StubDrone, StubEvent
 from labdrone.drone.types import ControlState
 from labdrone.executive.clock import SimClock, WallClock
 from labdrone.executive.record import FlightRecord
-from labdrone.executive.registry import Services
 from labdrone.executive.run_command import _run_with_signals
 from labdrone.executive.runner import Runner
 
@@ -51,7 +51,7 @@ def test_request_stop_and_hook_exception_end_in_landing(build, services):
     runner.before_tick.append(lambda t: runner.request_stop("SIGINT") if t >= 3.0 else None)
     result = runner.run()
     assert result.reason == "stopped: SIGINT" and result.landed_by_failsafe
-    fresh = Services(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
+    fresh = MissionServices(drone=StubDrone(), clock=SimClock(), navdata=NavdataCache())
     tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=fresh)
 
     def boom(t):
@@ -125,7 +125,7 @@ def test_wall_clock_runner_skips_missed_slots(build):
     fake = FakeWall(late_every=10, lateness=0.25)
     clock = WallClock(source=fake.source, sleep=fake.sleep)
     assert clock.now() == 0.0
-    services = Services(clock=clock, navdata=NavdataCache())
+    services = MissionServices(clock=clock, navdata=NavdataCache())
     tree = build('<Sleep msec="2000"/>', services_=services)
     times = []
     result = Runner(tree.root, services=services, rate_hz=10, after_tick=[times.append]).run()
@@ -201,7 +201,7 @@ def test_failsafe_landing_resends_a_lost_land_until_navdata_says_landed(build):
     """The first land request is lost: the shutdown keeps draining navdata and re-sends land every
     0.5 s until LANDED is seen; only then does run() return (and the caller close the link)."""
     drone = DeafToLand(lost=1)
-    services = Services(drone=drone, clock=SimClock(), navdata=NavdataCache())
+    services = MissionServices(drone=drone, clock=SimClock(), navdata=NavdataCache())
     tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=services)
     result = Runner(tree.root, services=services, max_time=4.0).run()
     assert result.landed_by_failsafe and result.land_confirmed is True
@@ -216,7 +216,7 @@ def test_failsafe_landing_cuts_the_motors_when_landed_is_never_seen(build, caplo
     """Every land request lost: after land_timeout the runner cuts the motors with a loud warning
     and says so in the result."""
     drone = DeafToLand(lost=10**6)
-    services = Services(drone=drone, clock=SimClock(), navdata=NavdataCache())
+    services = MissionServices(drone=drone, clock=SimClock(), navdata=NavdataCache())
     tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=services)
     with caplog.at_level("WARNING", logger="labdrone.executive"):
         result = Runner(tree.root, services=services, max_time=4.0, land_timeout=3.0).run()
@@ -231,7 +231,7 @@ def test_failsafe_landing_confirms_on_the_wall_clock(build):
     fake = FakeWall(late_every=10**9, lateness=0.0)
     clock = WallClock(source=fake.source, sleep=fake.sleep)
     drone = DeafToLand(lost=1)
-    services = Services(drone=drone, clock=clock, navdata=NavdataCache())
+    services = MissionServices(drone=drone, clock=clock, navdata=NavdataCache())
     tree = build('<Sequence><TakeOff/><Hover duration="60"/></Sequence>', services_=services)
 
     result = Runner(tree.root, services=services, max_time=4.0).run()

@@ -4,8 +4,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from labdrone.behaviours.blackboard import Blackboard
-from labdrone.executive.script import ScriptError, compile_script
+from labdrone.bt.blackboard import Blackboard
+from labdrone.bt.script import ScriptError, compile_script
 
 
 def run(code, **entries):

@@ -4,7 +4,7 @@
 import pytest
 from py_trees.common import Status
 
-from labdrone.executive.errors import TreeError
+from labdrone.bt.errors import TreeError
 
 S, F, R, I = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.INVALID
 

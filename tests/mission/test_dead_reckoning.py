@@ -14,8 +14,8 @@ import dataclasses
 from py_trees.common import Status
 
 from labdrone.autopilot import Setpoint
-from labdrone.behaviours import (Blackboard, DeadReckoningBounded, HasMapSource, Literal, NavdataCache, PortValues,
-                                 check_port_value)
+from labdrone.behaviours import DeadReckoningBounded, HasMapSource, NavdataCache
+from labdrone.bt import Blackboard, Literal, PortValues, check_port_value
 from labdrone.drone.stub import StubDrone
 from labdrone.drone.types import ControlState, StateBit
 from labdrone.executive.clock import SimClock

@@ -5,7 +5,8 @@ from __future__ import annotations
 
 from types import MappingProxyType
 
-from labdrone.behaviours import Blackboard, NavdataCache
+from labdrone.behaviours import NavdataCache
+from labdrone.bt import Blackboard
 from labdrone.drone.stub import StubDrone
 from labdrone.executive.clock import SimClock
 from labdrone.executive.mission import MissionContext, MissionOptions

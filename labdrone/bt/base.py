@@ -1,13 +1,13 @@
-"""The base of every LabDrone leaf: declared ports, declared services, py_trees lifecycle.
+"""The base of every leaf: declared ports, declared services, py_trees lifecycle.
 
-A leaf class declares, as class attributes, what the executive's node registry needs to build it
-from XML and to describe it to Groot2:
+A leaf class declares, as class attributes, what the node registry (`labdrone.bt.registry`)
+needs to build it from XML and to describe it to Groot2:
 
 - ``NODE_ID``: the XML tag (``<TakeOff/>``), ``KIND``: "Action" or "Condition";
 - ``PORTS``: a tuple of `PortSpec`;
-- ``SERVICES``: the names of the services its constructor takes by keyword (``"drone"``,
-  ``"clock"``, ``"navdata"``, later ``"estimator"``, ``"autopilot"``...). The executive hands them
-  in (constructor injection) and refuses to build a node whose service is missing;
+- ``SERVICES``: the names of the services its constructor takes by keyword (``"clock"``, or an
+  application's own: a robot, its estimator...). The builder hands them in from the services
+  container (constructor injection) and refuses to build a node whose service is missing;
 - ``DESCRIPTION``: one line.
 
 Its constructor is ``__init__(self, name, *, ports, <service>=...)``. The rest is py_trees:
@@ -40,7 +40,7 @@ from .ports import PortError, PortSpec, PortValues
 __all__ = ["SupportsNow", "Leaf", "fail_on_port_error"]
 
 _STATUSES = frozenset(Status)
-_LOG = logging.getLogger("labdrone.behaviours")
+_LOG = logging.getLogger("labdrone.bt")
 
 _B = TypeVar("_B", bound=type)
 
@@ -51,7 +51,7 @@ def fail_on_port_error(cls: _B) -> _B:
     Wraps ``cls.tick`` (the py_trees generator): the error's text becomes the
     ``feedback_message``, the node is stopped with FAILURE (which halts a running child) and
     yields itself, as a finished tick does. Used on every control node and decorator that reads
-    ports while ticking (`labdrone.executive.controls`, `labdrone.executive.decorators`).
+    ports while ticking (`labdrone.bt.controls`, `labdrone.bt.decorators`).
     """
     inner: Callable[..., Iterator[py_trees.behaviour.Behaviour]] = cls.tick  # type: ignore[attr-defined]
 
@@ -73,7 +73,7 @@ def fail_on_port_error(cls: _B) -> _B:
 
 
 class SupportsNow(Protocol):
-    """Anything with the executive clock's ``now()`` (s): ``labdrone.executive.clock.Clock``."""
+    """Anything with a clock's ``now()`` (s), simulated or wall time."""
 
     def now(self) -> float:
         ...

@@ -1,70 +1,75 @@
-"""The node registry: every node ID the executive can build, with typed ports and services.
+"""The node registry: every node ID the builder can make, with typed ports and services.
 
 Each node is declared once (`NodeDecl`): kind, ports, the services its factory needs, how many
 children it takes, and the factory. Leaves declare themselves as class attributes of
-`labdrone.behaviours.Leaf` subclasses and are registered with `NodeRegistry.register_leaf`;
-control nodes and decorators are declared in `nodes.py`. The services are handed in by
-constructor injection from one `Services` container, so a test builds trees against stubs.
+`labdrone.bt.base.Leaf` subclasses and are registered with `NodeRegistry.register_leaf`;
+BT.CPP's control nodes and decorators are declared in `nodes.py`, its leaves in `leaves.py`
+(`NodeRegistry.builtin`). Services are handed to factories by constructor injection from one
+container (`Services`, or any object with its ``get``/``provided`` methods), so a test builds
+trees against stubs. A registry may name the services its nodes may ask for
+(``service_names``): a declaration asking for another one is refused when it is registered.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator, Mapping
-from dataclasses import dataclass, fields
-from typing import Any
+from collections.abc import Callable, Iterable, Iterator, Mapping
+from dataclasses import dataclass
+from types import MappingProxyType
+from typing import Any, Protocol
 
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.base import Leaf
-from labdrone.behaviours.navdata import NavdataCache
-from labdrone.behaviours.ports import PortSpec, PortValues
+from .base import Leaf
+from .ports import PortSpec, PortValues
 
-__all__ = ["KINDS", "Services", "NodeDecl", "NodeRegistry", "Factory", "SERVICE_NAMES"]
+__all__ = ["KINDS", "Services", "ServiceProvider", "NodeDecl", "NodeRegistry", "Factory"]
 
 KINDS: tuple[str, ...] = ("Action", "Condition", "Control", "Decorator")
 
 
-@dataclass(frozen=True)
-class Services:
-    """What node factories may ask for by name. Slots later issues fill default to None.
+class ServiceProvider(Protocol):
+    """What the builder reads services from: ``get(name)`` (None when absent), ``provided()``."""
 
-    Attributes
-    ----------
-    drone : Drone
-        The drone flown (``labdrone.drone.interface.Drone``).
-    clock : Clock
-        The executive clock (``labdrone.executive.clock``).
-    navdata : NavdataCache
-        Navdata drained by the runner each tick.
-    lab, estimator, autopilot, perception, telemetry, recorder : object or None
-        Lab description, EKF, autopilot, perception services, MAVLink bridge, flight recorder.
-    mission : object or None
-        The mission's shared state (``labdrone.executive.mission.MissionContext``: stage,
-        landmarks, perception request, ground commands), read and written by mission leaves.
+    def get(self, name: str) -> Any:
+        ...
+
+    def provided(self) -> tuple[str, ...]:
+        ...
+
+
+class Services:
+    """An immutable set of named services: ``Services(clock=clock, drone=drone)``.
+
+    ``services.clock`` and ``services.get("clock")`` give the service; ``get`` gives None for a
+    name that was not provided, attribute access raises AttributeError naming what was.
     """
 
-    drone: Any = None
-    clock: Any = None
-    navdata: NavdataCache | None = None
-    lab: Any = None
-    estimator: Any = None
-    autopilot: Any = None
-    perception: Any = None
-    telemetry: Any = None
-    recorder: Any = None
-    mission: Any = None
+    __slots__ = ("_named",)
+
+    def __init__(self, **named: Any) -> None:
+        object.__setattr__(self, "_named", MappingProxyType(dict(named)))
 
     def get(self, name: str) -> Any:
         """The service called ``name``, or None when this run has none."""
-        return getattr(self, name)
+        return self._named.get(name)
 
     def provided(self) -> tuple[str, ...]:
-        """Names of the services that are present."""
-        return tuple(f.name for f in fields(self) if getattr(self, f.name) is not None)
+        """Names of the services that are present (not None)."""
+        return tuple(k for k, v in self._named.items() if v is not None)
 
+    def __getattr__(self, name: str) -> Any:
+        named = object.__getattribute__(self, "_named")
+        if name in named:
+            return named[name]
+        raise AttributeError(f"Services has no service {name!r}; provided: {tuple(named)}")
 
-SERVICE_NAMES: tuple[str, ...] = tuple(f.name for f in fields(Services))
+    def __setattr__(self, name: str, value: Any) -> None:
+        raise AttributeError("Services is immutable")
+
+    def __repr__(self) -> str:
+        return f"Services({', '.join(self.provided())})"
+
 
 # factory(name, children, ports, services, skip) -> Behaviour; ``skip`` is the status standing
 # for BT.CPP's SKIPPED under this node's parent (see conditions.skip_status).
@@ -104,9 +109,8 @@ class NodeDecl:
             raise ValueError(f"NodeDecl {self.node_id!r}: kind must be one of {KINDS}; got {self.kind!r}")
         if not self.node_id.isidentifier():
             raise ValueError(f"NodeDecl: node ID must be an identifier; got {self.node_id!r}")
-        unknown = [s for s in self.services if s not in SERVICE_NAMES]
-        if unknown:
-            raise ValueError(f"NodeDecl {self.node_id!r}: unknown services {unknown}; known: {SERVICE_NAMES}")
+        if not all(isinstance(s, str) and s.isidentifier() for s in self.services):
+            raise ValueError(f"NodeDecl {self.node_id!r}: service names must be identifiers; got {self.services}")
         names = [p.name for p in self.ports]
         if len(set(names)) != len(names):
             raise ValueError(f"NodeDecl {self.node_id!r}: duplicate port names in {names}")
@@ -128,13 +132,19 @@ def _leaf_factory(cls: type[Leaf]) -> Factory:
 class NodeRegistry:
     """Node IDs the builder knows, in registration order."""
 
-    def __init__(self) -> None:
+    def __init__(self, *, service_names: Iterable[str] | None = None) -> None:
         self._decls: dict[str, NodeDecl] = {}
+        self.service_names: tuple[str, ...] | None = None if service_names is None else tuple(service_names)
 
     def register(self, decl: NodeDecl) -> None:
-        """Add ``decl``; raises ValueError if its ID is taken."""
+        """Add ``decl``; raises ValueError if its ID is taken or it asks for an unknown service."""
         if decl.node_id in self._decls:
             raise ValueError(f"node ID {decl.node_id!r} is already registered")
+        if self.service_names is not None:
+            unknown = [s for s in decl.services if s not in self.service_names]
+            if unknown:
+                raise ValueError(f"NodeDecl {decl.node_id!r}: unknown services {unknown}; "
+                                 f"known: {self.service_names}")
         self._decls[decl.node_id] = decl
 
     def register_leaf(self, cls: type[Leaf]) -> NodeDecl:
@@ -162,16 +172,14 @@ class NodeRegistry:
         return tuple(self._decls)
 
     @classmethod
-    def default(cls) -> "NodeRegistry":
-        """BT.CPP's built-in controls, decorators and leaves, plus `labdrone.behaviours.LEAVES`."""
-        from labdrone.behaviours import LEAVES
-
+    def builtin(cls, *, service_names: Iterable[str] | None = None) -> "NodeRegistry":
+        """A registry holding BT.CPP's built-in controls, decorators and leaves."""
         from .leaves import BUILTIN_LEAVES
         from .nodes import BUILTIN_DECLS
 
-        registry = cls()
+        registry = cls(service_names=service_names)
         for decl in BUILTIN_DECLS:
             registry.register(decl)
-        for leaf in BUILTIN_LEAVES + LEAVES:
+        for leaf in BUILTIN_LEAVES:
             registry.register_leaf(leaf)
         return registry

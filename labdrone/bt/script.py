@@ -36,7 +36,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from labdrone.behaviours.blackboard import Blackboard
+from .blackboard import Blackboard
 
 __all__ = ["ScriptError", "Script", "compile_script"]
 

@@ -14,10 +14,9 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.base import Leaf, SupportsNow
-from labdrone.behaviours.blackboard import Blackboard
-from labdrone.behaviours.ports import Binding, PortSpec, PortValues, Ref
-
+from .base import Leaf, SupportsNow
+from .blackboard import Blackboard
+from .ports import Binding, PortSpec, PortValues, Ref
 from .script import Script, ScriptError, compile_script
 
 __all__ = ["AlwaysSuccess", "AlwaysFailure", "Sleep", "SetBlackboard", "UnsetBlackboard", "ScriptAction",

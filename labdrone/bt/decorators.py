@@ -31,10 +31,9 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.base import SupportsNow, fail_on_port_error
-from labdrone.behaviours.blackboard import Blackboard
-from labdrone.behaviours.ports import PortValues
-
+from .base import SupportsNow, fail_on_port_error
+from .blackboard import Blackboard
+from .ports import PortValues
 from .script import ScriptError, compile_script
 
 __all__ = ["Repeat", "Retry", "Timeout", "Delay", "RunOnce", "Precondition", "SubTree"]

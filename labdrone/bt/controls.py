@@ -14,7 +14,7 @@ the classes here are the ones that need their own tick (docs/bt_mapping.md has t
 
 A port that cannot be read while ticking (a ``case_i`` or count bound to an entry never
 written, a wrong type) makes the node FAILURE with the reason as feedback, halting its running
-children (`labdrone.behaviours.base.fail_on_port_error`), as it does a leaf.
+children (`labdrone.bt.base.fail_on_port_error`), as it does a leaf.
 
 Each follows the py_trees composite contract: ``tick()`` is a generator yielding every ticked
 node and finally itself; ``stop(INVALID)`` halts running children (``Composite.stop``).
@@ -28,8 +28,8 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.base import fail_on_port_error
-from labdrone.behaviours.ports import PortError, PortValues
+from .base import fail_on_port_error
+from .ports import PortError, PortValues
 
 __all__ = ["SequenceWithMemory", "ParallelCounts", "ParallelAll", "IfThenElse", "WhileDoElse", "Switch",
            "resolve_threshold", "switch_values_equal"]

@@ -19,14 +19,13 @@ from typing import Any
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.blackboard import Blackboard
-from labdrone.behaviours.ports import Binding, PortError, PortSpec, PortValues, check_port_value, parse_binding
-
+from .blackboard import Blackboard
 from .conditions import POST_CONDITIONS, PRE_CONDITIONS, Conditioned, Conditions, skip_status
 from .decorators import SubTree
 from .errors import TreeError, closest_names
 from .leaves import PlaceholderControl, PlaceholderDecorator, PlaceholderLeaf
-from .registry import NodeRegistry, Services
+from .ports import Binding, PortError, PortSpec, PortValues, check_port_value, parse_binding
+from .registry import NodeRegistry, ServiceProvider, Services
 from .script import ScriptError, compile_script
 from .xmldoc import Document, Element, ModelEntry, check_id, load_document
 
@@ -105,7 +104,7 @@ def choose_tree(document: Document, tree_id: str | None) -> str:
 
 
 class _Builder:
-    def __init__(self, document: Document, registry: NodeRegistry, services: Services, stub_unknown: bool):
+    def __init__(self, document: Document, registry: NodeRegistry, services: ServiceProvider, stub_unknown: bool):
         self.doc = document
         self.registry = registry
         self.services = services
@@ -299,14 +298,14 @@ class _Builder:
         return self._finish(node, el, f"SubTree:{tree_id}", conditions, scope, skip)
 
 
-def build_tree(document: Document, *, registry: NodeRegistry | None = None, services: Services | None = None,
+def build_tree(document: Document, *, registry: NodeRegistry | None = None, services: ServiceProvider | None = None,
                tree_id: str | None = None, stub_unknown: bool = False,
                blackboard: Blackboard | None = None) -> BuiltTree:
     """Build the chosen tree of ``document``.
 
     Parameters
     ----------
-    registry : NodeRegistry, default `NodeRegistry.default()`
+    registry : NodeRegistry, default `NodeRegistry.builtin()` (BT.CPP's built-in nodes only)
     services : Services, default empty (nodes that need a service then fail to build)
     tree_id : str, optional
         Which ``<BehaviorTree>``; see `choose_tree`.
@@ -320,7 +319,7 @@ def build_tree(document: Document, *, registry: NodeRegistry | None = None, serv
     TreeError
         The first problem; ``.errors`` holds every problem found.
     """
-    registry = registry if registry is not None else NodeRegistry.default()
+    registry = registry if registry is not None else NodeRegistry.builtin()
     services = services if services is not None else Services()
     chosen = choose_tree(document, tree_id)
     scope = blackboard if blackboard is not None else Blackboard()
@@ -336,7 +335,7 @@ def build_tree(document: Document, *, registry: NodeRegistry | None = None, serv
 
 
 def load_tree(path: str | os.PathLike[str], *, registry: NodeRegistry | None = None,
-              services: Services | None = None, tree_id: str | None = None, stub_unknown: bool = False,
+              services: ServiceProvider | None = None, tree_id: str | None = None, stub_unknown: bool = False,
               blackboard: Blackboard | None = None) -> BuiltTree:
     """`load_document` then `build_tree` (same parameters)."""
     return build_tree(load_document(path), registry=registry, services=services, tree_id=tree_id,

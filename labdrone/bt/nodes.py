@@ -13,9 +13,8 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.ports import PortSpec, PortValues
-
 from . import controls, decorators
+from .ports import PortSpec, PortValues
 from .registry import NodeDecl
 
 __all__ = ["BUILTIN_DECLS"]

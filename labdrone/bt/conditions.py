@@ -24,8 +24,7 @@ import py_trees
 from py_trees.behaviour import Behaviour
 from py_trees.common import Status
 
-from labdrone.behaviours.blackboard import Blackboard
-
+from .blackboard import Blackboard
 from .script import Script, ScriptError
 
 __all__ = ["PRE_CONDITIONS", "POST_CONDITIONS", "Conditions", "Conditioned", "skip_status"]
