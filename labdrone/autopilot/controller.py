@@ -16,7 +16,7 @@ Per tick:
    estimated yaw, ``e_body = Rz(yaw)^T e_world``; the estimated world velocity likewise. The yaw
    error is wrapped to [-pi, pi), so the drone turns the short way and a target past ±180 deg
    completes.
-3. Loops (``u = factor (kp e + ki I - kd v)``, `PidAxis`): forward error -> pitch (positive =
+3. Loops (``u = factor (kp e - kd v) + ki I``, `PidAxis`): forward error -> pitch (positive =
    nose down = accelerate +x body); left error -> minus roll (positive roll accelerates -y);
    height error -> gaz (descending commands divided by the model's descend gain 2); yaw error ->
    yaw (positive = turn left).

@@ -148,8 +148,9 @@ class AutopilotGains:
     yaw : AxisGains
         Heading loop (output: yaw command).
     lost_factor : float
-        Factor on every loop's output while the localisation source is lost (tum: 0.75, thesis
-        §3.4.4 "reducing all the PID parameters by a factor").
+        Factor on every loop's P and D terms while the localisation source is lost (tum: 0.75,
+        thesis §3.4.4 "reducing all the PID parameters by a factor"); the integral is not scaled
+        (`PidAxis`).
     min_scale_factor : float
         Gain factor when the map scale is poor. tum multiplies by its scale accuracy in [0, 1]
         without a floor; a factor near 0 would leave the drone uncontrolled, so we stop here.

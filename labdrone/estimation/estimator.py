@@ -405,13 +405,13 @@ class Estimator:
         agree when it is inside the gate probability. Angle differences are wrapped.
 
         The filter's error is not the same at every candidate: the 200 Hz navdata renews its roll
-        and pitch (1 deg noise) within tens of ms. An earlier form, ``C_i = R_i + (P_i - P_0)``,
-        counted only the growth of the filter's uncertainty since the first candidate (zero in a
-        steady state): against tight poses (0.1 deg, 1 mm: the calibrated pad) the filter's own
-        1 deg wobble made every run of consistent poses look inhomogeneous, and a landmark
-        stored 10 cm off stayed gated for good (tests/estimation/test_height_sources.py). ``P_i``
-        in full counts the error's common part twice, which only loosens the test; a burst of
-        outliers (~1 m, ~20 deg apart) is far outside it either way (tests/estimation/test_relock.py).
+        and pitch (1 deg noise) within tens of ms, so ``P_i`` enters in full. Counting only the
+        growth of the filter's uncertainty since the first candidate (``C_i = R_i + (P_i - P_0)``,
+        zero in a steady state) would make every run of consistent tight poses (0.1 deg, 1 mm:
+        the calibrated pad) look inhomogeneous through the filter's own 1 deg wobble, and a
+        landmark stored 10 cm off would stay gated for good (tests/estimation/test_height_sources.py).
+        ``P_i`` in full counts the error's common part twice, which only loosens the test; a burst
+        of outliers (~1 m, ~20 deg apart) is far outside it either way (tests/estimation/test_relock.py).
         """
         k = len(candidates)
         if k < 2:

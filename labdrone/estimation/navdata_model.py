@@ -31,8 +31,8 @@ An anchored height is the true height plus the anchor's error, a constant betwee
 white noise; the EKF, told it is white, reads a constant disagreement with a tight pose source as
 motion: the poses (delayed ~75 ms) put z at their level, the 200 Hz ultrasound readings after the
 newest pose pull it back towards theirs, and with ``P[z, vz]`` large against ``P[z, z]`` each pull
-lands mostly in ``vz``. A 4 cm offset against the pad's 1 mm poses held ``vz`` at -0.5 m/s over
-a hovering drone (tests/estimation/test_height_sources.py). So each accepted pose is a
+lands mostly in ``vz``: a 4 cm offset against the pad's 1 mm poses, left uncalibrated, holds ``vz``
+at -0.5 m/s over a hovering drone (tests/estimation/test_height_sources.py). So each accepted pose is a
 measurement of the anchor, ``z_ref + (z_pose - height)``, in a scalar Kalman filter whose state is
 ``z_ref`` (variance ``var_ref``: the filter's ``var(z)`` when the anchor is taken, growing by
 ``anchor_drift**2`` per second; `AltitudeObserver.calibrate`). ``height`` is a smoothed reading

@@ -60,8 +60,7 @@ def precision_gains(travel: AutopilotGains) -> AutopilotGains:
     default, 2 s time constant) pushes with drag * 0.05 = 0.02 m/s^2, which the loop can only
     answer with a tilt, i.e. a standing error of (0.02 / g) / (euler_angle_max * kp). With the
     travel gains (kp 0.35) that is 3 cm per standard deviation of the gust, so 2-sigma gusts push
-    the drone past the 5 cm of a centred inspection (campaign at 579b1f2: 15/20 seeds, misses at
-    72-90 % centred, slow 6 cm circles around the stand-off point).
+    the drone past the 5 cm of a centred inspection, in slow circles around the stand-off point.
 
     kp 1.0, ki 0.05, kd 0.9 (integral zone and limits kept). Analysed on the plant the drone flies
     -- the tilt per unit command set by the lab's ``control:euler_angle_max`` (0.21 rad, 12 deg;
@@ -69,10 +68,10 @@ def precision_gains(travel: AutopilotGains) -> AutopilotGains:
     ``loop_analysis.analyse_axis`` gives PM 47 deg, GM 13.0 dB at the 100 ms command delay
     (36 deg, 7.9 dB at 200 ms), 5 % overshoot, crossover 2.0 rad/s. On tum's 24 deg plant (a drone
     configured with twice the tilt) the same gains keep PM 31 deg, GM 7 dB: stable, ringing.
-    Used only for holds of a few centimetres around a target localised by the homography.
-    Campaign with them: 20/20 seeds, centred >= 95 % on every seed.
-    (ki 0.15 removed a standing 2 cm offset on single seeds but wound up and oscillated over a
-    20-seed campaign: 5/20 approaches never settled.)
+    Used only for holds of a few centimetres around a target localised by the homography;
+    ``benchmarks/campaign.py`` measures them (success count, centred share per seed). ki stays
+    small: a larger integral removes a standing 2 cm offset but winds up on the approach and
+    oscillates.
     """
     def stiff(axis: AxisGains) -> AxisGains:
         return dataclasses.replace(axis, kp=1.0, ki=0.05, kd=0.9)
@@ -305,7 +304,7 @@ class MissionContext:
 
     def set_target(self, setpoint: Setpoint, *, force_new: bool = False, precise: bool = False) -> bool:
         """Fly to ``setpoint`` (the control hook sends the autopilot's commands). ``precise``: hold
-        it with `PRECISION_GAINS` (a landmark-relative hold: the stand-off view, above the pad),
+        it with `precision_gains` (``self.precision_gains``: a landmark-relative hold: the stand-off view, above the pad),
         else the autopilot's travel gains."""
         gains = self.precision_gains if precise else self.travel_gains
         if self.autopilot.gains is not gains:

@@ -32,7 +32,7 @@ from .mission import MissionContext, MissionLog
 
 __all__ = ["CENTRED_M", "CENTRED_DEG", "MissionSummary", "summarise", "settle", "write_record", "format_summary"]
 
-# issue 7: "held centred" = the instrument's centre within 5 cm of the optical axis (the camera's
+# "held centred" (the mission's acceptance criterion) = the instrument's centre within 5 cm of the optical axis (the camera's
 # lateral offset from the panel normal through its centre) and the view within 5 deg of square
 # on; the stand-off distance error is reported beside it, not part of "centred".
 CENTRED_M = 0.05

@@ -17,7 +17,7 @@ from labdrone.behaviours.registry import MissionServices
 from .mission import MissionContext, MissionOptions, progress_stream
 from .video_feed import VideoFeed, video_options
 
-__all__ = ["MissionSetup", "attach_mission", "mission_entries"]
+__all__ = ["MissionSetup", "attach_mission", "check_instrument", "mission_entries"]
 
 
 @dataclass(frozen=True)
@@ -49,10 +49,27 @@ class MissionSetup:
     video: tuple[str, ...] = ()
 
 
+def check_instrument(lab: Any, name: object, *, where: str) -> str:
+    """``name`` if the lab has an instrument of that name, else ValueError naming the lab's.
+
+    ``where`` says who asked (``"--instrument"``, ``"--set instrument"``): a mission must not take
+    off to look for an instrument the lab does not have.
+    """
+    names = [i.name for i in lab.instruments]
+    if not isinstance(name, str) or name not in names:
+        raise ValueError(f"{where}: the lab ({lab.source}) has no instrument {name!r}; "
+                         f"its instruments: {', '.join(names)}")
+    return name
+
+
 def attach_mission(services: MissionServices, *, lab: Any, simulated: bool,
                    setup: MissionSetup) -> tuple[MissionServices, MissionContext]:
-    """``services`` with the mission's services filled in, and the `MissionContext`."""
-    instrument = setup.instrument or lab.instruments[0].name
+    """``services`` with the mission's services filled in, and the `MissionContext`.
+
+    Raises ValueError when ``setup.instrument`` is not one of the lab's instruments.
+    """
+    instrument = lab.instruments[0].name if setup.instrument is None else check_instrument(
+        lab, setup.instrument, where="--instrument")
     inspect_s = lab.mission.inspect_s if setup.inspect_s is None else float(setup.inspect_s)
     options = MissionOptions(instrument=instrument, inspect_s=inspect_s,
                              simulated=simulated,

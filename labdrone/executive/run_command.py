@@ -22,7 +22,7 @@ from labdrone.config_reader import LabConfigError
 
 from .errors_cli import report_tree_error
 from .mission_record import format_summary, settle, summarise, write_record
-from .mission_session import MissionSetup, mission_entries
+from .mission_session import MissionSetup, check_instrument, mission_entries
 from .record import FlightRecord
 from .runner import Runner
 from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, open_session
@@ -110,10 +110,15 @@ def run(args: argparse.Namespace) -> int:
                     blackboard.set(key, value)
             for key, value in args.entries:
                 blackboard.set(key, value)
+            if mission is not None:
+                check_instrument(mission.lab, blackboard.get("instrument"), where="--set instrument")
             tree = load_tree(args.tree, registry=drone_registry(), services=services, tree_id=args.tree_id,
                              blackboard=blackboard)
         except TreeError as exc:
             return report_tree_error(exc, prog="run")
+        except ValueError as exc:  # --set instrument=NAME naming no instrument of the lab
+            print(f"labdrone run: {exc}", file=sys.stderr)
+            return 2
         for warning in tree.document.warnings:
             print(f"warning: {warning}", file=sys.stderr)
         stream = None

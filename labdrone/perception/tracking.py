@@ -264,10 +264,10 @@ class PlanarTracker:
         D is measured on the object's position in the camera frame (``object_to_camera``), which
         the homography fixes well at any range (its direction to a fraction of a pixel, its depth
         from the apparent size), not on the camera's position in the object frame: that one is
-        the object position turned by the plane's orientation, so a tilt error of a few degrees
-        at 5 m moves it by half a metre (-R^T t), and detections far out were lost frame after
-        frame by "jumps" of 0.3-0.8 m that were only the poorly determined tilt (seed 0: 17
-        losses between 4.9 and 3.4 m). beta, the rotation angle, is the same in both frames."""
+        the object position turned by the plane's orientation (-R^T t), so a tilt error of a few
+        degrees at 5 m moves it by half a metre, and far detections would fail the test on tilt
+        noise alone (docs/thesis.md, Fig. 3.9). beta, the rotation angle, is the same in both
+        frames."""
         if ref_pose is None:
             return ""
         dt, da = pose_difference(pose.object_to_camera, ref_pose.object_to_camera)
