@@ -27,14 +27,19 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.config_reader import LabConfigError, TableReader  # re-exported: the lab's errors
+from labdrone.config_reader import (  # re-exported: the lab's errors
+    LabConfigError,
+    TableReader,
+)
+from labdrone.drone.types import FirmwareLimits
 from labdrone.geometry import (
     BOTTOM_CAMERA_TO_BODY_ROTATION,
     FRONT_CAMERA_TO_BODY_ROTATION,
     euler_to_matrix,
     make_transform,
 )
-from labdrone.drone.types import FirmwareLimits
+from labdrone.lab.affect import AffectConfig, parse_affect
+from labdrone.lab.student import StudentConfig, WebcamConfig, parse_student
 
 if TYPE_CHECKING:
     from labdrone.drone.sim.config import SimConfig
@@ -53,6 +58,9 @@ __all__ = [
     "FailsafeConfig",
     "MavlinkConfig",
     "LabConfig",
+    "AffectConfig",
+    "StudentConfig",
+    "WebcamConfig",
     "load_lab",
     "parse_lab",
     "default_lab_path",
@@ -335,6 +343,9 @@ class LabConfig:
     mavlink: MavlinkConfig
     firmware: FirmwareLimits
     sim: "SimConfig" = field(default=None)  # type: ignore[assignment]  # the [sim] section
+    markers: tuple = ()  # the [[markers]] boards: labdrone.lab.markers.MarkerBoardConfig
+    affect: AffectConfig = field(default_factory=AffectConfig)  # [affect]: student affect, thesis §4.6
+    student: StudentConfig = field(default_factory=StudentConfig)  # [student]: the student's webcam
 
     def camera(self, name: str) -> CameraConfig:
         """The camera named "front" or "bottom"."""
@@ -395,6 +406,7 @@ def parse_lab(data: dict[str, Any], *, file: Path) -> LabConfig:
     """Validate an already-parsed TOML document; ``file`` is used for messages and paths."""
     # imported here: the simulator package imports this module for its types
     from labdrone.drone.sim.config import parse_sim_config
+    from labdrone.lab.markers import parse_markers
 
     top = TableReader(data, file=file)
     name = top.str("name")
@@ -428,11 +440,15 @@ def parse_lab(data: dict[str, Any], *, file: Path) -> LabConfig:
     mavlink = _parse_mavlink(top.table("mavlink"))
     firmware = _parse_firmware(top.table("firmware", required=False))
     sim = parse_sim_config(top.table("sim", required=False))
+    markers = parse_markers(top.tables("markers"), room=room)
+    affect = parse_affect(top.table("affect", required=False))
+    student = parse_student(top.table("student", required=False))
     top.finish()
     return LabConfig(
         name=name, source=file, room=room, benches=benches, instruments=instruments, pad=pad,
         teacher=teacher, front_camera=front, bottom_camera=bottom, home=home, mission=mission,
-        failsafe=failsafe, mavlink=mavlink, firmware=firmware, sim=sim,
+        failsafe=failsafe, mavlink=mavlink, firmware=firmware, sim=sim, markers=markers,
+        affect=affect, student=student,
     )
 
 
