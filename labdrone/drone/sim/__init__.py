@@ -33,6 +33,7 @@ from .firmware import Firmware
 from .navdata import NavdataModel, NavdataReading
 from .render import Renderer
 from .slam_sensor import SimSlamSensor, SlamMap
+from .student import StudentScript, StudentTruth, SyntheticStudent, load_student_script, read_truth
 from .truth import FrameRecord, GroundTruth, NavdataRecord, TruthEvent, TruthSample
 from .world import EdgeSupport, Plane, Scene
 
@@ -61,4 +62,9 @@ __all__ = [
     "TruthEvent",
     "FrameRecord",
     "NavdataRecord",
+    "SyntheticStudent",
+    "StudentTruth",
+    "StudentScript",
+    "load_student_script",
+    "read_truth",
 ]
