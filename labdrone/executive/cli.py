@@ -28,6 +28,10 @@ COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "tune": ("labdrone.autopilot.tune_command", "analyse and check the autopilot loops"),
     "template": ("labdrone.perception.template_command", "make an instrument/pad template from a photograph"),
     "report": ("labdrone.executive.report_command", "plot a mission flight record (PNGs) and print its summary"),
+    "navdata": ("labdrone.executive.navdata_command", "decode captured navdata (pcap/pcapng, raw packets)"),
+    "video": ("labdrone.executive.video_command", "decode captured video (pcap/pcapng, raw TCP 5555 dump)"),
+    "check": ("labdrone.executive.check_command",
+              "pre-flight check of an AR.Drone 2.0: link, firmware, navdata, battery, video"),
 })
 
 

@@ -208,7 +208,7 @@ def test_damaged_navdata_and_video_are_dropped_and_counted(pair):
     assert after.navdata_malformed - before.navdata_malformed == 4
     assert after.navdata_stale - before.navdata_stale == 1
     assert after.video_garbage_bytes - before.video_garbage_bytes >= 200
-    assert after.video_dropped_headers - before.video_dropped_headers == 1
+    assert after.video_dropped_headers - before.video_dropped_headers == 2  # the lying header, the truncated frame
 
     triggers = emu.triggers
     emu.pause_navdata(True)

@@ -3,17 +3,20 @@
 - `ArDroneClient` (client.py): the `labdrone.drone.interface.Drone` over the wire protocol; its
   address and options in `ArDroneLink`, its counters in `LinkStats`.
 - at.py: AT commands (encoding with sequence numbers, float-as-int, packing, parsing).
-- navdata.py: navdata packets (parser, SI/z-up conversion, builder).
-- video.py: PaVE framing and H.264 decode/encode (PyAV).
+- navdata.py: navdata packets (parser, layout-remembering `navdata.NavdataParser`, SI/z-up
+  conversion, builder); navdata_options.py: the layout, names and units of every option.
+- video.py: PaVE framing (checked against the payload: annexb.py) and H.264 decode/encode (PyAV).
+- capture.py: captured traffic read back (pcap/pcapng through dpkt, raw files); decode.py: JSON-
+  ready reports of it (``labdrone navdata`` / ``labdrone video``).
 - `ArDroneEmulator` (emulator.py): the protocol in front of the simulator, for tests and dry runs
-  (``python -m labdrone.drone.ardrone2.emulator --port-base N``).
+  (``python -m labdrone.drone.ardrone2.emulator --port-base N``); ftp_responder.py: its TCP 5551.
 
 The AR.Drone's own units and FRD signs are converted in this package and nowhere else.
 """
 
 from .at import AtEncoder, ConfigIds, float_to_int, int_to_float
 from .client import ArDroneClient, ArDroneLink, LinkStats
-from .errors import ProtocolError
+from .errors import CaptureError, ProtocolError
 
 __all__ = [
     "ArDroneClient",
@@ -23,6 +26,7 @@ __all__ = [
     "EmulatorPorts",
     "EmulatorSnapshot",
     "ProtocolError",
+    "CaptureError",
     "AtEncoder",
     "ConfigIds",
     "float_to_int",

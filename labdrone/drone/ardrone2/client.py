@@ -9,7 +9,7 @@ Three threads, each owning its socket (reference/ardrone2-protocol.md):
   without an ACK is re-sent ``config_retries`` times, then counted as failed).
 - **Navdata receiver** (UDP 5554): sends ``01 00 00 00`` to start the stream and again after
   ``navdata_timeout_s`` of silence; a bootstrap packet (state bit 11) queues
-  ``general:navdata_demo``; malformed packets (`navdata.parse_packet` raises) are dropped and
+  ``general:navdata_demo``; malformed packets (`navdata.NavdataParser` raises) are dropped and
   counted, so are packets whose sequence is not above the last one.
 - **Video receiver** (TCP 5555): connects (and reconnects), cuts the stream into PaVE frames,
   decodes H.264 from an IDR on (grayscale by default, ``color=True`` for BGR); corrupt headers and
@@ -484,6 +484,7 @@ class ArDroneClient:
 
     def _navdata_loop(self) -> None:
         dest = (self.link.host, self.link.navdata_port)
+        parser = navdata.NavdataParser()
         last_seq = -1
         last_rx = -math.inf
         last_trigger = -math.inf
@@ -510,7 +511,7 @@ class ArDroneClient:
                 continue
             t_received = self._clock.now()
             try:
-                packet = navdata.parse_packet(data)
+                packet = parser.parse(data)
                 sample = None
                 if packet.demo is not None:
                     sample = navdata.to_sample(packet, t_capture=t_received - self._navdata_delay,

@@ -16,13 +16,18 @@ What it honours, as the firmware does (reference/ardrone2-protocol.md):
   header and checksum only) until it configures ``general:navdata_demo``;
 - AT*CONFIG after AT*CONFIG_IDS (once a ``custom:session_id`` is set, the ids must match, or the
   CONFIG is refused without an ACK); an accepted CONFIG sets the command-ACK state bit until
-  AT*CTRL=5; keys applied: general:navdata_demo, general:navdata_options, general:com_watchdog,
+  AT*CTRL=5; keys applied: general:navdata_demo, general:navdata_options (every option of tags
+  0..27 asked for is sent with its real size: demo, time, phys-measures and the altitude option's
+  vision/raw altitudes from the simulator, the others zero-filled), general:com_watchdog,
   video:video_channel, control:euler_angle_max / control_vz_max / control_yaw (the simulated
   firmware's scaling); every key is recorded in `config`;
 - the com watchdog (timings from the lab's ``[sim.command]``): no AT traffic for ``watchdog_s``
   (50 ms) sets state bit 30; after ``hover_after_s`` (0.25 s) the drone stops obeying the last
   PCMD and hovers; after ``lost_s`` (2 s, or ``general:com_watchdog`` if configured) it sets
   COM_LOST and lands.
+
+The FTP server of TCP 5551 serves ``version.txt`` (``firmware_version``), read-only
+(`ftp_responder.FtpResponder`).
 
 Not emulated: the configuration file on TCP 5559 (AT*CTRL=4 is accepted and ignored), the
 control port 5559, tag detection, magnetometer calibration (AT*CALIB is counted only).
@@ -48,8 +53,9 @@ from numpy.typing import NDArray
 from labdrone.drone.types import CameraId, Command, ControlState, Frame, NavdataSample, StateBit
 from labdrone.lab import LabConfig
 
-from . import at, navdata, video
+from . import at, navdata, navdata_options, video
 from .errors import ProtocolError
+from .ftp_responder import FtpResponder
 
 __all__ = ["EmulatorPorts", "EmulatorSnapshot", "ArDroneEmulator", "main"]
 
@@ -64,22 +70,24 @@ _LINK_BITS = StateBit.COM_WATCHDOG | StateBit.COM_LOST | StateBit.COMMAND_ACK | 
     | StateBit.NAVDATA_BOOTSTRAP
 _FULL_OPTIONS = (1 << navdata.TAG_DEMO) | (1 << navdata.TAG_TIME) | (1 << navdata.TAG_PHYS_MEASURES)
 _DEMO_OPTIONS = (1 << navdata.TAG_DEMO) | (1 << navdata.TAG_TIME)
+_TAG_ALTITUDE = 10
 
 
 @dataclass(frozen=True)
 class EmulatorPorts:
-    """Where the emulator listens: ``at`` (UDP), ``navdata`` (UDP), ``video`` (TCP)."""
+    """Where the emulator listens: ``at`` (UDP), ``navdata`` (UDP), ``video`` (TCP), ``ftp`` (TCP)."""
 
     host: str
     at: int
     navdata: int
     video: int
+    ftp: int = 0
 
     @classmethod
     def from_base(cls, base: int, *, host: str = "127.0.0.1") -> "EmulatorPorts":
-        """The drone's layout shifted: navdata ``base``, video ``base + 1``, AT ``base + 2``
-        (5554/5555/5556 for ``base`` 5554)."""
-        return cls(host=host, at=base + 2, navdata=base, video=base + 1)
+        """The drone's layout shifted: navdata ``base``, video ``base + 1``, AT ``base + 2``, FTP
+        ``base - 3`` (5554/5555/5556/5551 for ``base`` 5554)."""
+        return cls(host=host, at=base + 2, navdata=base, video=base + 1, ftp=base - 3)
 
 
 @dataclass(frozen=True)
@@ -132,10 +140,12 @@ class ArDroneEmulator:
         Video frames between two IDR frames.
     clock : callable
         Monotonic seconds (the drone's own time base).
+    firmware_version : str
+        What ``version.txt`` says on the FTP port (the options sent are 2.4.8's).
     """
 
     def __init__(self, lab: LabConfig, *, ports: EmulatorPorts | None = None, seed: int = 0, gop: int = 15,
-                 clock: Callable[[], float] = time.monotonic) -> None:
+                 clock: Callable[[], float] = time.monotonic, firmware_version: str = "2.4.8") -> None:
         from labdrone.drone.sim import SimDrone  # the simulator is only needed when emulating
 
         self._requested_ports = ports if ports is not None else EmulatorPorts.from_base(5554, host="0.0.0.0")
@@ -148,6 +158,8 @@ class ArDroneEmulator:
         self.sim = SimDrone(lab, seed=seed, t0=0.0)
         self._lab = lab
         self._gop = gop
+        self._ftp = FtpResponder({"version.txt": f"{firmware_version}\n".encode()}, host=self.ports.host,
+                                 port=self.ports.ftp)
         self._clock = clock
         self._t0 = clock()
         self._lock = threading.RLock()  # guards the simulation and the firmware-side state below
@@ -171,6 +183,8 @@ class ArDroneEmulator:
         self._session: str | None = None
         self._pending_ids: tuple[str, str, str] | None = None
         self._nav_seq = 0
+        self._zero_options = {tag: navdata_options.encode_option(tag)
+                              for tag in range(navdata_options.FULL_MASK.bit_length())}
         self._next_demo_t = 0.0
         self._nav_dest: tuple[str, int] | None = None
         self._video_frame: Frame | None = None
@@ -209,9 +223,10 @@ class ArDroneEmulator:
         self._video_listener.bind((p.host, p.video))
         self._video_listener.listen(1)
         self._video_listener.settimeout(0.05)
+        self._ftp.start(any_port_if_taken=True)  # auxiliary: read the bound port from `ports`
         self.ports = EmulatorPorts(host=p.host, at=self._at_sock.getsockname()[1],
                                    navdata=self._nav_sock.getsockname()[1],
-                                   video=self._video_listener.getsockname()[1])
+                                   video=self._video_listener.getsockname()[1], ftp=self._ftp.port)
         self._t0 = self._clock()
         for name, target in (("at", self._at_loop), ("navdata-in", self._trigger_loop),
                              ("physics", self._physics_loop), ("video-accept", self._accept_loop),
@@ -229,6 +244,7 @@ class ArDroneEmulator:
         for th in self._threads:
             th.join(timeout=2.0)
         self._threads.clear()
+        self._ftp.close()
         for s in (getattr(self, "_at_sock", None), getattr(self, "_nav_sock", None),
                   getattr(self, "_video_listener", None), self._video_conn):
             if s is not None:
@@ -429,14 +445,22 @@ class ArDroneEmulator:
         mask = self._options_mask if self._options_mask is not None else (
             _DEMO_OPTIONS if self._demo else _FULL_OPTIONS)
         options = []
-        if mask & (1 << navdata.TAG_DEMO):
-            minor = 6 if not s.state & StateBit.VISION and s.control_state.airborne else 0  # 6: no vision
-            d = navdata.demo_option_from_sample(s, minor=minor, num_frames=self.video_frames_sent)
-            options.append(navdata.demo_option(d))
-        if mask & (1 << navdata.TAG_TIME):
-            options.append(navdata.time_option(max(s.t_capture, 0.0)))
-        if mask & (1 << navdata.TAG_PHYS_MEASURES):
-            options.append(navdata.phys_measures_option(ax=s.ax, ay=s.ay, az=s.az))
+        for tag in range(navdata_options.FULL_MASK.bit_length()):  # ascending tags, as the firmware sends
+            if not mask & (1 << tag):
+                continue
+            if tag == navdata.TAG_DEMO:
+                minor = 6 if not s.state & StateBit.VISION and s.control_state.airborne else 0  # 6: no vision
+                d = navdata.demo_option_from_sample(s, minor=minor, num_frames=self.video_frames_sent)
+                options.append(navdata.demo_option(d))
+            elif tag == navdata.TAG_TIME:
+                options.append(navdata.time_option(max(s.t_capture, 0.0)))
+            elif tag == navdata.TAG_PHYS_MEASURES:
+                options.append(navdata.phys_measures_option(ax=s.ax, ay=s.ay, az=s.az))
+            elif tag == _TAG_ALTITUDE:
+                mm = int(round(s.altitude * 1e3))
+                options.append(navdata_options.encode_option(tag, {"altitude_vision": mm, "altitude_raw": mm}))
+            else:
+                options.append(self._zero_options[tag])
         return navdata.build_packet(state=bits, seq=self._nav_seq, vision=int(s.state & StateBit.VISION != 0),
                                     options=tuple(options))
 
@@ -537,7 +561,7 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m labdrone.drone.ardrone2.emulator",
                                      description="Loopback AR.Drone 2.0 emulator driven by the simulator.")
     parser.add_argument("--port-base", type=int, default=5554,
-                        help="navdata UDP port; video TCP is +1, AT UDP +2 (default 5554: the drone's)")
+                        help="navdata UDP port; video TCP is +1, AT UDP +2, FTP TCP -3 (default 5554: the drone's)")
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on")
     parser.add_argument("--lab", default=None, help="lab description (default: the shipped trees/lab.toml)")
     parser.add_argument("--seed", type=int, default=0)
@@ -546,8 +570,8 @@ def main(argv: list[str] | None = None) -> int:
     emulator = ArDroneEmulator(lab, ports=EmulatorPorts.from_base(args.port_base, host=args.host), seed=args.seed)
     with emulator:
         p = emulator.ports
-        print(f"AR.Drone 2.0 emulator on {p.host}: AT udp {p.at}, navdata udp {p.navdata}, video tcp {p.video}",
-              flush=True)
+        print(f"AR.Drone 2.0 emulator on {p.host}: AT udp {p.at}, navdata udp {p.navdata}, video tcp {p.video}, "
+              f"ftp tcp {p.ftp}", flush=True)
         try:
             while True:
                 time.sleep(1.0)

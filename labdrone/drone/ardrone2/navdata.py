@@ -6,6 +6,13 @@ size (the size counts the 4-byte option header); the last is the checksum option
 size 8, u32 = sum of every preceding byte as uint8, mod 2^32). Options are found by tag and
 skipped by size, never by an assumed size (tag 27 changed size with firmware 2.4.8).
 
+Every option is located when a packet is parsed (`NavdataPacket.spans`) and decoded with its
+precompiled layout (`navdata_options`): the demo, time and phys-measures options at once (the
+sample needs them), any other on request (`NavdataPacket.option`), one ``unpack_from`` each.
+`NavdataParser` remembers the option layouts it has seen: the drone sends the same options packet
+after packet, so a packet whose option headers equal a remembered layout is checked with a single
+``unpack_from`` of the header words instead of a walk option by option. `parse_packet` always walks.
+
 Conversion to `labdrone.drone.types.NavdataSample` happens here and nowhere else. The AR.Drone
 reports FRD body quantities (ardrone_autonomy's driver negates theta, psi, vy, vz and phys_accs y/z
 to get the FLU/counter-clockwise ones): theta > 0 nose up, phi > 0 right side down, psi > 0
@@ -26,6 +33,7 @@ import numpy as np
 from labdrone.drone.types import ControlState, NavdataSample, StateBit
 from labdrone.geometry import wrap_angle
 
+from . import navdata_options as options
 from .errors import ProtocolError
 
 __all__ = [
@@ -40,6 +48,7 @@ __all__ = [
     "DemoOption",
     "PhysMeasures",
     "NavdataPacket",
+    "NavdataParser",
     "parse_packet",
     "to_sample",
     "checksum",
@@ -62,6 +71,7 @@ GRAVITY_M_S2 = 9.80665  # one g, for the milli-g accelerometers
 
 _HEADER = struct.Struct("<IIII")
 _OPTION_HEADER = struct.Struct("<HH")
+_U32 = struct.Struct("<I")
 _DEMO = struct.Struct("<IIfffifffI")  # ctrl_state .. num_frames: bytes 4..44 of the option
 DEMO_SIZE = 148  # full option size on the wire (the camera matrices follow num_frames)
 _PHYS = struct.Struct("<fH3f3fIII")  # packed: 42 bytes after the option header (size 46)
@@ -132,6 +142,14 @@ class NavdataPacket:
         Option tags in wire order (the checksum's included).
     demo, time_s, phys : optional
         The decoded demo option, the drone's clock from the time option (s), the phys-measures option.
+    spans : tuple of (tag, offset, size)
+        Every option in wire order: its tag, the offset of its header in `raw`, its size (header
+        included).
+    raw : bytes
+        The datagram.
+    checksum_ok : bool or None
+        The checksum option's verdict; None without a checksum option. Only False when parsed with
+        ``check_checksum=False`` (otherwise a mismatch raises).
     """
 
     state: StateBit
@@ -141,11 +159,27 @@ class NavdataPacket:
     demo: DemoOption | None = None
     time_s: float | None = None
     phys: PhysMeasures | None = None
+    spans: tuple[tuple[int, int, int], ...] = ()
+    raw: bytes = b""
+    checksum_ok: bool | None = None
 
     @property
     def bootstrap(self) -> bool:
         """The drone waits for the navdata_demo configuration (state bit 11)."""
         return bool(self.state & StateBit.NAVDATA_BOOTSTRAP)
+
+    @property
+    def unknown_tags(self) -> tuple[int, ...]:
+        """Tags of options without a known layout (skipped by their size), in wire order."""
+        return tuple(t for t in self.tags if t != TAG_CHECKSUM and t not in options.LAYOUTS)
+
+    def option(self, tag: int) -> tuple | None:
+        """The values of the first option ``tag`` in field order (`navdata_options.LAYOUTS`), or
+        None if the packet has none or its tag is unknown."""
+        for t, offset, size in self.spans:
+            if t == tag:
+                return options.decode_option(tag, self.raw, offset, size)
+        return None
 
 
 def checksum(data: bytes) -> int:
@@ -158,8 +192,113 @@ def decode_time(raw: int) -> float:
     return (raw >> _TIME_US_BITS) + (raw & ((1 << _TIME_US_BITS) - 1)) * 1e-6
 
 
-def parse_packet(data: bytes, *, require_checksum: bool = True) -> NavdataPacket:
-    """Parse one navdata datagram.
+@dataclass(frozen=True)
+class _Layout:
+    """Where the options of a packet are, found by a walk and reusable for every packet whose
+    option headers are the same words at the same offsets."""
+
+    size: int
+    spans: tuple[tuple[int, int, int], ...]
+    tags: tuple[int, ...]
+    words: tuple[int, ...]  # each option header read as u32 (tag | size << 16), in wire order
+    check: struct.Struct | None  # header + every option header word + the checksum value (if any)
+    checksum_at: int  # offset of the checksum option, -1 if none
+    demo_at: int
+    time_at: int
+    phys_at: int
+
+
+def _check_body(tag: int, size: int, seq: int) -> None:
+    """The demo, time and phys-measures options must hold the fields the sample needs."""
+    body = size - _OPTION_HEADER.size
+    if tag == TAG_DEMO and body < _DEMO.size:
+        raise ProtocolError(f"navdata seq {seq}: demo option size {size}; expected at least {_DEMO.size + 4}")
+    if tag == TAG_TIME and body < 4:
+        raise ProtocolError(f"navdata seq {seq}: time option size {size}; expected 8")
+    if tag == TAG_PHYS_MEASURES and body < _PHYS.size:
+        raise ProtocolError(f"navdata seq {seq}: phys_measures option size {size}; expected {_PHYS.size + 4}")
+
+
+def _walk(data: bytes, n: int, seq: int, *, remember: bool = False) -> _Layout:
+    """Locate and check every option of a packet of ``n`` bytes (header already checked);
+    ``remember``: also compile the struct that re-checks the layout in one unpack."""
+    spans: list[tuple[int, int, int]] = []
+    first: dict[int, int] = {}
+    checksum_at = -1
+    pos = _HEADER.size
+    unpack = _OPTION_HEADER.unpack_from
+    while pos < n:
+        if checksum_at >= 0:
+            raise ProtocolError(f"navdata seq {seq}: {n - pos} bytes after the checksum option")
+        if pos + _OPTION_HEADER.size > n:
+            raise ProtocolError(f"navdata seq {seq}: option header at byte {pos} runs past the end ({n})")
+        tag, size = unpack(data, pos)
+        if size < _OPTION_HEADER.size or pos + size > n:
+            raise ProtocolError(f"navdata seq {seq}: option tag {tag} at byte {pos} has size {size}; "
+                                f"expected 4..{n - pos}")
+        if tag not in first:
+            if tag == TAG_CHECKSUM:
+                if size != 8:
+                    raise ProtocolError(f"navdata seq {seq}: checksum option size expected 8; got {size}")
+                checksum_at = pos
+            elif tag <= TAG_PHYS_MEASURES:
+                _check_body(tag, size, seq)
+            first[tag] = pos
+        spans.append((tag, pos, size))
+        pos += size
+    check = None
+    if remember:  # magic, state, seq, vision, each option header word (its body skipped), the checksum
+        fmt = "<IIII" + "".join("II" if t == TAG_CHECKSUM else f"I{s - 4}x" for t, _, s in spans)
+        check = struct.Struct(fmt)
+    return _Layout(size=n, spans=tuple(spans), tags=tuple([t for t, _, _ in spans]),
+                   words=tuple([t | s << 16 for t, _, s in spans]), check=check, checksum_at=checksum_at,
+                   demo_at=first.get(TAG_DEMO, -1), time_at=first.get(TAG_TIME, -1),
+                   phys_at=first.get(TAG_PHYS_MEASURES, -1))
+
+
+def _check_header(data: bytes) -> int:
+    n = len(data)
+    if n < _HEADER.size + 8:
+        raise ProtocolError(f"navdata packet of {n} bytes is shorter than header + checksum (24)")
+    if n > MAX_PACKET_BYTES:
+        raise ProtocolError(f"navdata packet of {n} bytes exceeds {MAX_PACKET_BYTES}")
+    return n
+
+
+def _finish(data: bytes, lay: _Layout, state: int, seq: int, vision: int, checksum_value: int | None, *,
+            require_checksum: bool, check_checksum: bool) -> NavdataPacket:
+    """Checksum verdict and the demo / time / phys options of a located packet."""
+    ok = None
+    if lay.checksum_at >= 0:
+        # sum of the bytes before the checksum option as uint8, mod 2^32
+        expected = int(np.frombuffer(data, np.uint8, lay.checksum_at).sum(dtype=np.uint64)) & 0xFFFFFFFF
+        ok = checksum_value == expected
+        if not ok and check_checksum:
+            raise ProtocolError(f"navdata seq {seq}: checksum expected {expected}; got {checksum_value}")
+    elif require_checksum:
+        raise ProtocolError(f"navdata seq {seq}: no checksum option")
+    demo = None if lay.demo_at < 0 else DemoOption(*_DEMO.unpack_from(data, lay.demo_at + 4))
+    time_s = None if lay.time_at < 0 else decode_time(_U32.unpack_from(data, lay.time_at + 4)[0])
+    phys = None
+    if lay.phys_at >= 0:
+        v = _PHYS.unpack_from(data, lay.phys_at + 4)
+        phys = PhysMeasures(accs_mg=(v[2], v[3], v[4]), gyros_deg_s=(v[5], v[6], v[7]))
+    return NavdataPacket(state=StateBit(state), seq=seq, vision=vision, tags=lay.tags, demo=demo, time_s=time_s,
+                         phys=phys, spans=lay.spans, raw=data, checksum_ok=ok)
+
+
+def parse_packet(data: bytes, *, require_checksum: bool = True, check_checksum: bool = True) -> NavdataPacket:
+    """Parse one navdata datagram (walking its options; `NavdataParser` is faster on a stream).
+
+    Parameters
+    ----------
+    data : bytes
+        The UDP payload.
+    require_checksum : bool
+        A packet without a checksum option is an error.
+    check_checksum : bool
+        A checksum that does not match is an error; False: the packet is returned with
+        ``checksum_ok`` False (for decoding tools).
 
     Raises
     ------
@@ -168,63 +307,60 @@ def parse_packet(data: bytes, *, require_checksum: bool = True) -> NavdataPacket
         below 4, a demo/time/phys option too short for its fields, a checksum that does not match,
         a missing checksum option (with ``require_checksum``), or bytes after the checksum.
     """
-    n = len(data)
-    if n < _HEADER.size + 8:
-        raise ProtocolError(f"navdata packet of {n} bytes is shorter than header + checksum (24)")
-    if n > MAX_PACKET_BYTES:
-        raise ProtocolError(f"navdata packet of {n} bytes exceeds {MAX_PACKET_BYTES}")
+    data = bytes(data)
+    n = _check_header(data)
     magic, state, seq, vision = _HEADER.unpack_from(data, 0)
     if magic != NAVDATA_MAGIC:
         raise ProtocolError(f"navdata magic: expected 0x{NAVDATA_MAGIC:08x}; got 0x{magic:08x}")
-    tags: list[int] = []
-    demo = phys = None
-    time_s = None
-    have_checksum = False
-    pos = _HEADER.size
-    while pos < n:
-        if have_checksum:
-            raise ProtocolError(f"navdata seq {seq}: {n - pos} bytes after the checksum option")
-        if pos + _OPTION_HEADER.size > n:
-            raise ProtocolError(f"navdata seq {seq}: option header at byte {pos} runs past the end ({n})")
-        tag, size = _OPTION_HEADER.unpack_from(data, pos)
-        if size < _OPTION_HEADER.size or pos + size > n:
-            raise ProtocolError(f"navdata seq {seq}: option tag {tag} at byte {pos} has size {size}; "
-                                f"expected 4..{n - pos}")
-        body = data[pos + _OPTION_HEADER.size:pos + size]
-        if tag == TAG_CHECKSUM:
-            if size != 8:
-                raise ProtocolError(f"navdata seq {seq}: checksum option size expected 8; got {size}")
-            (value,) = struct.unpack_from("<I", body, 0)
-            expected = checksum(data[:pos])
-            if value != expected:
-                raise ProtocolError(f"navdata seq {seq}: checksum expected {expected}; got {value}")
-            have_checksum = True
-        elif tag == TAG_DEMO and demo is None:
-            if len(body) < _DEMO.size:
-                raise ProtocolError(f"navdata seq {seq}: demo option size {size}; expected at least {_DEMO.size + 4}")
-            demo = DemoOption(*_DEMO.unpack_from(body, 0))
-        elif tag == TAG_TIME and time_s is None:
-            if len(body) < 4:
-                raise ProtocolError(f"navdata seq {seq}: time option size {size}; expected 8")
-            time_s = decode_time(struct.unpack_from("<I", body, 0)[0])
-        elif tag == TAG_PHYS_MEASURES and phys is None:
-            if len(body) < _PHYS.size:
-                raise ProtocolError(f"navdata seq {seq}: phys_measures option size {size}; expected {_PHYS.size + 4}")
-            v = _PHYS.unpack_from(body, 0)
-            phys = PhysMeasures(accs_mg=(v[2], v[3], v[4]), gyros_deg_s=(v[5], v[6], v[7]))
-        # any other tag: skipped by its size
-        tags.append(tag)
-        pos += size
-    if require_checksum and not have_checksum:
-        raise ProtocolError(f"navdata seq {seq}: no checksum option")
-    return NavdataPacket(state=StateBit(state), seq=seq, vision=vision, tags=tuple(tags), demo=demo,
-                         time_s=time_s, phys=phys)
+    lay = _walk(data, n, seq)
+    value = _U32.unpack_from(data, lay.checksum_at + 4)[0] if lay.checksum_at >= 0 else None
+    return _finish(data, lay, state, seq, vision, value, require_checksum=require_checksum,
+                   check_checksum=check_checksum)
 
 
-def _finite(where: str, v: float) -> float:
-    if not math.isfinite(v):
-        raise ProtocolError(f"navdata {where}: expected a finite number; got {v!r}")
-    return v
+class NavdataParser:
+    """`parse_packet` for a stream: remembers the last ``max_layouts`` option layouts it walked.
+
+    A packet of a remembered size whose option header words all equal the remembered ones has the
+    same structure as a packet already checked, so one ``unpack_from`` replaces the walk; the
+    checksum and the decoded options are computed for every packet. Same results and errors as
+    `parse_packet`. Not thread-safe: one parser per receiving thread.
+    """
+
+    def __init__(self, *, max_layouts: int = 8) -> None:
+        self._layouts: dict[int, _Layout] = {}
+        self._max_layouts = max(int(max_layouts), 1)
+        self.walks = 0
+
+    def parse(self, data: bytes, *, require_checksum: bool = True, check_checksum: bool = True) -> NavdataPacket:
+        """Parse one datagram (see `parse_packet`)."""
+        data = bytes(data)
+        n = len(data)
+        lay = self._layouts.get(n)
+        if lay is not None and lay.check is not None:
+            v = lay.check.unpack_from(data, 0)
+            if v[0] == NAVDATA_MAGIC and v[4:4 + len(lay.words)] == lay.words:
+                value = v[-1] if lay.checksum_at >= 0 else None
+                return _finish(data, lay, v[1], v[2], v[3], value, require_checksum=require_checksum,
+                               check_checksum=check_checksum)
+        _check_header(data)
+        magic, state, seq, vision = _HEADER.unpack_from(data, 0)
+        if magic != NAVDATA_MAGIC:
+            raise ProtocolError(f"navdata magic: expected 0x{NAVDATA_MAGIC:08x}; got 0x{magic:08x}")
+        lay = _walk(data, n, seq, remember=True)
+        self.walks += 1
+        if len(self._layouts) >= self._max_layouts:
+            self._layouts.pop(next(iter(self._layouts)))
+        self._layouts[n] = lay
+        value = _U32.unpack_from(data, lay.checksum_at + 4)[0] if lay.checksum_at >= 0 else None
+        return _finish(data, lay, state, seq, vision, value, require_checksum=require_checksum,
+                       check_checksum=check_checksum)
+
+
+def _check_finite(named: tuple[tuple[str, float], ...]) -> None:
+    for where, v in named:
+        if not math.isfinite(v):
+            raise ProtocolError(f"navdata {where}: expected a finite number; got {v!r}")
 
 
 def to_sample(packet: NavdataPacket, *, t_capture: float, t_received: float) -> NavdataSample:
@@ -242,19 +378,25 @@ def to_sample(packet: NavdataPacket, *, t_capture: float, t_received: float) -> 
         control_state = ControlState(d.control_major)
     except ValueError:
         raise ProtocolError(f"navdata seq {packet.seq}: control state {d.control_major}; expected 0..9") from None
+    accs = packet.phys.accs_mg if packet.phys is not None else (0.0, 0.0, 0.0)
+    # one test for the common case: a sum of finite values is finite unless it overflows
+    if not math.isfinite(d.phi_mdeg + d.theta_mdeg + d.psi_mdeg + d.vx_mm_s + d.vy_mm_s + d.vz_mm_s + sum(accs)):
+        _check_finite(tuple(("phys_accs", a) for a in accs) + (
+            ("phi", d.phi_mdeg), ("theta", d.theta_mdeg), ("psi", d.psi_mdeg), ("vx", d.vx_mm_s),
+            ("vy", d.vy_mm_s), ("vz", d.vz_mm_s)))
     ax, ay, az = 0.0, 0.0, GRAVITY_M_S2
     if packet.phys is not None:
-        acc_x, acc_y, acc_z = (_finite("phys_accs", a) * 1e-3 * GRAVITY_M_S2 for a in packet.phys.accs_mg)
+        acc_x, acc_y, acc_z = (a * 1e-3 * GRAVITY_M_S2 for a in accs)
         ax, ay, az = acc_x, -acc_y, -acc_z  # FRD -> FLU
     return NavdataSample(
         t_capture=t_capture, t_received=t_received, seq=packet.seq, state=packet.state,
         control_state=control_state, battery=min(max(d.battery_percent / 100.0, 0.0), 1.0),
-        roll=math.radians(_finite("phi", d.phi_mdeg) * 1e-3),
-        pitch=-math.radians(_finite("theta", d.theta_mdeg) * 1e-3),
-        yaw=float(wrap_angle(-math.radians(_finite("psi", d.psi_mdeg) * 1e-3))),
+        roll=math.radians(d.phi_mdeg * 1e-3),
+        pitch=-math.radians(d.theta_mdeg * 1e-3),
+        yaw=float(wrap_angle(-math.radians(d.psi_mdeg * 1e-3))),
         altitude=d.altitude_mm * 1e-3,
-        vx=_finite("vx", d.vx_mm_s) * 1e-3, vy=-_finite("vy", d.vy_mm_s) * 1e-3,
-        vz=-_finite("vz", d.vz_mm_s) * 1e-3,
+        vx=d.vx_mm_s * 1e-3, vy=-d.vy_mm_s * 1e-3,
+        vz=-d.vz_mm_s * 1e-3,
         ax=ax, ay=ay, az=az,
     )
 

@@ -4,7 +4,11 @@ Each frame on the stream is a PaVE header (reference/ardrone2-protocol.md, ARDro
 ``video_encapsulation.h``) followed by ``payload_size`` bytes of H.264 Baseline in Annex-B NAL
 units. The header is 64 bytes on current firmware, 68 on some: ``header_size`` says, and the
 extra bytes are skipped. `PaveStreamParser` cuts a TCP byte stream into frames and resynchronises
-on the next "PaVE" signature after garbage or a corrupt header (each counted). `H264Decoder`
+on the next "PaVE" signature after garbage or a corrupt header (each counted). PaVE has no
+checksum, so a header is checked against itself (`parse_pave_header`: the two size fields agree,
+sizes fit the macroblock grid, ...) and against its payload (`check_payload`: Annex-B from the
+first byte, a first slice of the header's frame type, no other frame's header inside): a single
+flipped header bit loses at most that frame and never hands a mis-cut frame on. `H264Decoder`
 (PyAV) starts at an intra frame (IDR, or I with its SPS/PPS), after any decode error waits
 for the next one, and returns images
 cropped from the encoded size (640x368) to the displayed size (640x360) in **grayscale** (the
@@ -23,6 +27,7 @@ import av
 import numpy as np
 from numpy.typing import NDArray
 
+from . import annexb
 from .errors import ProtocolError
 
 __all__ = [
@@ -37,6 +42,7 @@ __all__ = [
     "PaveHeader",
     "PaveFrame",
     "parse_pave_header",
+    "check_payload",
     "build_pave",
     "PaveStreamParser",
     "H264Decoder",
@@ -47,6 +53,7 @@ PAVE_SIGNATURE = b"PaVE"
 PAVE_HEADER_SIZE = 64
 CODEC_H264 = 4
 FRAME_IDR, FRAME_I, FRAME_P, FRAME_HEADERS = 1, 2, 3, 4
+_TYPE_NAMES = {FRAME_IDR: "IDR", FRAME_I: "I", FRAME_P: "P", FRAME_HEADERS: "headers"}
 MAX_PAYLOAD_BYTES = 1 << 20  # a 640x368 Baseline frame is tens of kB; beyond this the header lies
 _MAX_HEADER_SIZE = 128
 _MAX_SIDE = 4096
@@ -73,21 +80,35 @@ class PaveHeader:
 
 @dataclass(frozen=True, eq=False)
 class PaveFrame:
-    """A header and its payload (Annex-B H.264)."""
+    """A header and its payload (Annex-B H.264); ``stream_offset``: where its header starts in the
+    bytes fed to the parser (-1 if not from a parser)."""
 
     header: PaveHeader
     payload: bytes
+    stream_offset: int = -1
 
 
-def parse_pave_header(data: bytes) -> PaveHeader:
+def _ceil16(n: int) -> int:
+    return -(-n // 16) * 16
+
+
+def parse_pave_header(data: bytes, *, max_payload_bytes: int = MAX_PAYLOAD_BYTES) -> PaveHeader:
     """Parse and check a PaVE header from the first 64 bytes of ``data``.
+
+    PaVE has no header checksum, so the fields are checked against each other: the two size
+    fields (offsets 8 and 48) must agree; the encoded size must be the display size rounded up to
+    whole macroblocks (16 px; 640x360 -> 640x368) with display sides a multiple of 8 (the 2.0's
+    640x360 and 1280x720, the bottom camera's 320x240); the header size a multiple of 4; chunk and slice
+    indices below their totals. A single flipped bit in any of these fields breaks one of the
+    rules (tests/ardrone2/test_video_fuzz.py).
 
     Raises
     ------
     ProtocolError
         Fewer than 64 bytes, no "PaVE" signature, a codec other than H.264, a header size outside
-        64..128, a payload size of 0 or above `MAX_PAYLOAD_BYTES`, a zero or absurd frame size,
-        a display size larger than the encoded one.
+        64..128 or not a multiple of 4, size fields that disagree, a payload size of 0 or above
+        ``max_payload_bytes``, an unknown frame type, a chunk or slice index past its total, an
+        encoded or display size breaking the rules above.
     """
     if len(data) < PAVE_HEADER_SIZE:
         raise ProtocolError(f"PaVE header: expected {PAVE_HEADER_SIZE} bytes; got {len(data)}")
@@ -97,18 +118,79 @@ def parse_pave_header(data: bytes) -> PaveHeader:
     h = PaveHeader(version=f[1], codec=f[2], header_size=f[3], payload_size=f[4], encoded_width=f[5],
                    encoded_height=f[6], display_width=f[7], display_height=f[8], frame_number=f[9],
                    timestamp_ms=f[10], frame_type=f[13], stream_id=f[17])
+    where = f"PaVE frame {h.frame_number}"
     if h.codec != CODEC_H264:
-        raise ProtocolError(f"PaVE frame {h.frame_number}: codec expected {CODEC_H264} (H.264); got {h.codec}")
-    if not PAVE_HEADER_SIZE <= h.header_size <= _MAX_HEADER_SIZE:
-        raise ProtocolError(f"PaVE frame {h.frame_number}: header_size expected 64..{_MAX_HEADER_SIZE}; got {h.header_size}")
-    if not 0 < h.payload_size <= MAX_PAYLOAD_BYTES:
-        raise ProtocolError(f"PaVE frame {h.frame_number}: payload_size expected 1..{MAX_PAYLOAD_BYTES}; got {h.payload_size}")
-    if not (0 < h.encoded_width <= _MAX_SIDE and 0 < h.encoded_height <= _MAX_SIDE):
-        raise ProtocolError(f"PaVE frame {h.frame_number}: encoded size {h.encoded_width}x{h.encoded_height}")
-    if not (0 < h.display_width <= h.encoded_width and 0 < h.display_height <= h.encoded_height):
-        raise ProtocolError(f"PaVE frame {h.frame_number}: display size {h.display_width}x{h.display_height} "
-                            f"expected within the encoded {h.encoded_width}x{h.encoded_height}")
+        raise ProtocolError(f"{where}: codec (offset 5) expected {CODEC_H264} (H.264); got {h.codec}")
+    if not (PAVE_HEADER_SIZE <= h.header_size <= _MAX_HEADER_SIZE and h.header_size % 4 == 0):
+        raise ProtocolError(f"{where}: header_size (offset 6) expected a multiple of 4 in 64..{_MAX_HEADER_SIZE}; "
+                            f"got {h.header_size}")
+    advertised = f[23]
+    if h.payload_size != advertised:
+        raise ProtocolError(f"{where}: payload_size (offset 8) {h.payload_size} disagrees with the advertised "
+                            f"size (offset 48) {advertised}")
+    if not 0 < h.payload_size <= max_payload_bytes:
+        raise ProtocolError(f"{where}: payload_size (offset 8) expected 1..{max_payload_bytes}; got {h.payload_size}")
+    if h.frame_type not in (FRAME_IDR, FRAME_I, FRAME_P, FRAME_HEADERS):
+        raise ProtocolError(f"{where}: frame_type (offset 30) expected 1 (IDR), 2 (I), 3 (P) or 4 (headers); "
+                            f"got {h.frame_type}")
+    total_chunks, chunk_index, total_slices, slice_index = f[11], f[12], f[18], f[19]
+    if chunk_index >= max(total_chunks, 1) or slice_index >= max(total_slices, 1):
+        raise ProtocolError(f"{where}: chunk {chunk_index} of {total_chunks} (offsets 28-29), slice {slice_index} "
+                            f"of {total_slices} (offsets 42-43): an index expected below its total")
+    ew, eh, dw, dh = h.encoded_width, h.encoded_height, h.display_width, h.display_height
+    if not (0 < ew <= _MAX_SIDE and 0 < eh <= _MAX_SIDE and ew % 16 == 0 and eh % 16 == 0):
+        raise ProtocolError(f"{where}: encoded size (offsets 12-15) {ew}x{eh}; expected multiples of 16 "
+                            f"up to {_MAX_SIDE}")
+    if not (0 < dw <= ew and 0 < dh <= eh):
+        raise ProtocolError(f"{where}: display size (offsets 16-19) {dw}x{dh} expected within the encoded {ew}x{eh}")
+    if dw % 8 or dh % 8 or (_ceil16(dw), _ceil16(dh)) != (ew, eh):
+        raise ProtocolError(f"{where}: display size (offsets 16-19) {dw}x{dh}; expected multiples of 8 that "
+                            f"round up to the encoded {ew}x{eh} by whole macroblocks")
     return h
+
+
+def check_payload(header: PaveHeader, payload: bytes) -> None:
+    """Check that ``payload`` is what ``header`` says: Annex-B from its first byte, and a first
+    slice of the header's frame type (IDR: an IDR slice; I: an intra slice; P: a non-intra slice
+    of a non-IDR picture; headers: no slice).
+
+    A header whose ``header_size`` is off by a few bytes cuts the payload elsewhere, a frame type
+    flipped (P marked IDR) would start the decoder on a P frame, and a frame cut short is filled up
+    by the frames behind it (its payload then holds their valid PaVE headers): all fail here.
+
+    Raises
+    ------
+    ProtocolError
+        Naming the frame, what was expected and what the payload holds.
+    """
+    where = f"PaVE frame {header.frame_number}"
+    if not annexb.starts_with_start_code(payload):
+        raise ProtocolError(f"{where}: payload expected to start with an Annex-B start code (00 00 01); "
+                            f"got {payload[:4].hex(' ')} (header_size {header.header_size} wrong?)")
+    first = annexb.first_slice(payload)
+    t = header.frame_type
+    if t == FRAME_HEADERS:
+        ok = first is None
+    elif first is None:
+        ok = False
+    elif t == FRAME_IDR:
+        ok = first[0] == annexb.NAL_IDR
+    elif t == FRAME_I:
+        ok = first[1] in (annexb.SLICE_I, annexb.SLICE_SI)
+    else:
+        ok = first[0] == annexb.NAL_SLICE and first[1] not in (annexb.SLICE_I, annexb.SLICE_SI)
+    if not ok:
+        found = "no slice" if first is None else f"a first slice of NAL type {first[0]}, slice type {first[1]}"
+        raise ProtocolError(f"{where}: frame_type {t} ({_TYPE_NAMES[t]}) but the payload holds {found}")
+    at = payload.find(PAVE_SIGNATURE)
+    while at >= 0:
+        try:
+            inner = parse_pave_header(payload[at:at + PAVE_HEADER_SIZE])
+        except ProtocolError:
+            at = payload.find(PAVE_SIGNATURE, at + 1)
+            continue
+        raise ProtocolError(f"{where}: payload holds the PaVE header of frame {inner.frame_number} at its byte "
+                            f"{at}: the frame was cut short and the next one filled it")
 
 
 def build_pave(header: PaveHeader, payload: bytes) -> bytes:
@@ -125,23 +207,57 @@ def build_pave(header: PaveHeader, payload: bytes) -> bytes:
 class PaveStreamParser:
     """Cuts a TCP byte stream into PaVE frames.
 
+    A frame is handed out when its header passes `parse_pave_header` and its payload
+    `check_payload`; anything else is dropped and counted and parsing resumes at the next "PaVE"
+    signature after the one that failed, so a damaged header loses its own frame and no other.
+    A frame is delivered as soon as its last byte arrives (no look-ahead, no added latency).
+
+    Parameters
+    ----------
+    max_payload_bytes : int
+        Largest payload accepted. A header claiming more is dropped at once instead of buffering
+        that many bytes (which would swallow every frame behind it): this bounds the buffer to one
+        header and one payload.
+
     Attributes
     ----------
     frames : int
         Frames delivered.
     dropped_headers : int
-        Corrupt headers (bad fields, oversized payloads) dropped; parsing resumes at the next
-        signature.
+        Frames dropped: a corrupt header, or a payload that is not what its header says.
+    oversized : int
+        Of `dropped_headers`, those claiming a payload above ``max_payload_bytes``.
     garbage_bytes : int
         Bytes skipped while looking for a signature.
+    last_error : str
+        Why the last frame was dropped ("" if none was).
     """
 
-    def __init__(self, *, max_buffer_bytes: int = 4 * MAX_PAYLOAD_BYTES) -> None:
+    def __init__(self, *, max_payload_bytes: int = MAX_PAYLOAD_BYTES) -> None:
+        if not (isinstance(max_payload_bytes, int) and max_payload_bytes > 0):
+            raise ValueError(f"PaveStreamParser: max_payload_bytes must be an integer > 0; got {max_payload_bytes!r}")
         self._buf = bytearray()
-        self._max_buffer = max_buffer_bytes
+        self._max_payload = max_payload_bytes
+        self._offset = 0  # stream offset of self._buf[0]
         self.frames = 0
         self.dropped_headers = 0
+        self.oversized = 0
         self.garbage_bytes = 0
+        self.last_error = ""
+
+    @property
+    def buffered_bytes(self) -> int:
+        """Bytes held waiting for the rest of a frame."""
+        return len(self._buf)
+
+    def _consume(self, n: int) -> None:
+        del self._buf[:n]
+        self._offset += n
+
+    def _drop(self, exc: ProtocolError) -> None:
+        self.dropped_headers += 1
+        self.last_error = f"byte {self._offset}: {exc}"
+        self._consume(len(PAVE_SIGNATURE))  # resynchronise on the next signature
 
     def feed(self, data: bytes) -> list[PaveFrame]:
         """Append ``data`` and return every frame it completes, in order."""
@@ -153,30 +269,33 @@ class PaveStreamParser:
                 keep = len(PAVE_SIGNATURE) - 1  # a signature may straddle two reads
                 skipped = max(len(self._buf) - keep, 0)
                 self.garbage_bytes += skipped
-                del self._buf[:skipped]
+                self._consume(skipped)
                 return out
             if start > 0:
                 self.garbage_bytes += start
-                del self._buf[:start]
+                self._consume(start)
             if len(self._buf) < PAVE_HEADER_SIZE:
                 return out
+            head = bytes(self._buf[:PAVE_HEADER_SIZE])
             try:
-                header = parse_pave_header(bytes(self._buf[:PAVE_HEADER_SIZE]))
-            except ProtocolError:
-                self.dropped_headers += 1
-                del self._buf[:len(PAVE_SIGNATURE)]  # resynchronise on the next signature
+                header = parse_pave_header(head, max_payload_bytes=self._max_payload)
+            except ProtocolError as exc:
+                if _PAVE.unpack_from(head, 0)[4] > self._max_payload:
+                    self.oversized += 1
+                self._drop(exc)
                 continue
             end = header.header_size + header.payload_size
             if len(self._buf) < end:
-                if len(self._buf) > self._max_buffer:  # cannot happen with a valid header; be safe
-                    self.dropped_headers += 1
-                    del self._buf[:len(PAVE_SIGNATURE)]
-                    continue
                 return out
             payload = bytes(self._buf[header.header_size:end])
-            del self._buf[:end]
+            try:
+                check_payload(header, payload)
+            except ProtocolError as exc:
+                self._drop(exc)
+                continue
+            out.append(PaveFrame(header, payload, self._offset))
+            self._consume(end)
             self.frames += 1
-            out.append(PaveFrame(header, payload))
 
 
 class H264Decoder:
