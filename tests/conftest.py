@@ -1,1 +1,10 @@
-"""Shared pytest configuration: markers live in pyproject.toml (``--strict-markers``)."""
+"""Shared pytest configuration: markers live in pyproject.toml (``--strict-markers``).
+
+BLAS runs single-threaded, as the CLI does (`labdrone.executive.cli`): on 2 cores OpenBLAS's
+threads turn the face pipeline's small solves from 0.1 ms into 100 ms under load.
+"""
+
+import os
+
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
