@@ -19,6 +19,12 @@ from types import MappingProxyType
 
 __all__ = ["COMMANDS", "main"]
 
+# BLAS single-threaded, before any command imports numpy: the executive's numerical work is small
+# matrices (the EKF, PnP, the face model's least squares), where OpenBLAS's threads only cost —
+# on 2 cores under load they turn a 0.1 ms solve into 100 ms. A user's setting is kept.
+for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(_var, "1")
+
 # name -> (module, one-line help)
 COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "run": ("labdrone.executive.run_command", "fly a mission tree against a drone (see --drone)"),
@@ -28,6 +34,8 @@ COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "tune": ("labdrone.autopilot.tune_command", "analyse and check the autopilot loops"),
     "template": ("labdrone.perception.template_command", "make an instrument/pad template from a photograph"),
     "report": ("labdrone.executive.report_command", "plot a mission flight record (PNGs) and print its summary"),
+    "affect": ("labdrone.executive.affect_command",
+               "the student's state (face, head pose, cues, Dempster-Shafer fusion) from a video or script"),
     "navdata": ("labdrone.executive.navdata_command", "decode captured navdata (pcap/pcapng, raw packets)"),
     "video": ("labdrone.executive.video_command", "decode captured video (pcap/pcapng, raw TCP 5555 dump)"),
     "check": ("labdrone.executive.check_command",

@@ -39,6 +39,9 @@ class MissionSetup:
     video : tuple of str
         Camera video targets (`labdrone.executive.video_feed`): a ``udp://`` or ``rtp://`` stream
         and/or a recording path; empty: no video.
+    student : str or None
+        The student's webcam source (`labdrone.executive.student.open_student_source`: a video
+        file, a synthetic-student script, ``camera:N``); None: the student is not watched.
     """
 
     instrument: str | None = None
@@ -47,6 +50,7 @@ class MissionSetup:
     tlog_path: str | None = None
     quiet: bool = True
     video: tuple[str, ...] = ()
+    student: str | None = None
 
 
 def check_instrument(lab: Any, name: object, *, where: str) -> str:
@@ -90,7 +94,14 @@ def attach_mission(services: MissionServices, *, lab: Any, simulated: bool,
 
         cam = lab.front_camera
         context.frame_listeners.append(VideoFeed(VideoOut(video, width=cam.width, height=cam.height), context))
-    services = dataclasses.replace(services, estimator=context.estimator, autopilot=context.autopilot,
+    if setup.student is not None:
+        from .student import StudentFeed, StudentService, StudentStateEstimator, open_student_source
+
+        cam = lab.student.webcam
+        source = open_student_source(setup.student, clock=services.clock, width=cam.width, height=cam.height)
+        service = StudentService(source, StudentStateEstimator(lab), clock=services.clock, threaded=not simulated)
+        context.student = StudentFeed(service, context)
+        services = dataclasses.replace(services, estimator=context.estimator, autopilot=context.autopilot,
                                    telemetry=bridge, mission=context)
     return services, context
 

@@ -75,6 +75,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--video", action="append", default=[], metavar="TARGET",
                         help="camera video: udp://HOST:PORT (MPEG-TS), rtp://HOST:PORT (RTP H.264, QGroundControl "
                              "port 5600) and/or a recording file (.mp4, .mkv, .ts); repeatable")
+    parser.add_argument("--student", metavar="SOURCE",
+                        help="watch the student: a webcam video file, a synthetic-student script (.toml, e.g. "
+                             "trees/students/confused.toml) or camera:N; the state goes to the blackboard "
+                             "(student_state, student_masses), MAVLink (st_* values, STATUSTEXT) and the record")
     parser.add_argument("--quiet", action="store_true", help="print only the final lines")
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument("--realtime", dest="realtime", action="store_true", default=None,
@@ -88,7 +92,7 @@ def run(args: argparse.Namespace) -> int:
     """Fly the tree; exit status 0 success, 1 mission failed or stopped by max-time, 2 bad input, 130 signal."""
     setup = MissionSetup(instrument=args.instrument, inspect_s=args.inspect_s, mavlink_url=args.mavlink,
                          tlog_path=os.path.join(args.record, "telemetry.tlog") if args.record else None,
-                         quiet=args.quiet, video=tuple(args.video))
+                         quiet=args.quiet, video=tuple(args.video), student=args.student)
     try:
         if args.record:
             os.makedirs(args.record, exist_ok=True)

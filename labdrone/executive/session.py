@@ -86,6 +86,9 @@ class Session:
             close = getattr(listener, "close", None)
             if close is not None:
                 close()
+        student = getattr(mission, "student", None)
+        if student is not None:
+            student.service.close()
         if self.services.telemetry is not None:
             self.services.telemetry.close()
         if self.services.drone is not None:
@@ -139,6 +142,8 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
         drone.close()
         raise DroneUnavailable(f"mission services: {exc}") from None
     before: list[Hook] = [context.before_tick]
+    if context.student is not None:
+        before.append(context.student)  # after the mission's hook: the tree then sees this tick's state
     if services.telemetry is not None:
         # The ground's emergency stop cuts the motors before anything else runs, tree or not.
         from .runner import GroundKill
