@@ -10,14 +10,10 @@ to the mission leaves as the ``mission`` service. It owns
 - the landmarks (``name -> object_to_world``): the pad from the lab description (the world origin
   is its centre by convention), instruments once localised by the mission;
 - the `SourceSwitch` (world far, homography near) and the stage log, ground commands, failsafe;
-- the localisation mode: with a map source the world source carries the pose between landmarks;
-  without one (the real AR.Drone 2.0 in a lab without marker boards, or ``[sim.slam] enabled =
-  false``) the EKF flies on navdata odometry alone between landmark fixes (the pad, the
-  instrument), for at most ``[mission] max_dead_reckoning_s`` (`MissionContext.dead_reckoning_s`).
-  The map source is the lab's marker boards when it has any (``[[markers]]``: the
-  `MarkerWorldSource` reads every frame the mission takes, metric poses in the world frame fed as
-  the "world" source at their capture time; the SLAM sensor's poses, if any, are then drained
-  unused: one world source at a time), else the simulator's SLAM sensor model;
+- the localisation mode: with a map source (the simulator's SLAM sensor) the world source
+  carries the pose between landmarks; without one (the real AR.Drone 2.0, or ``[sim.slam]
+  enabled = false``) the EKF flies on navdata odometry alone between landmark fixes (the pad, the
+  instrument), for at most ``[mission] max_dead_reckoning_s`` (`MissionContext.dead_reckoning_s`);
 - the per-tick rows of the flight record (`MissionLog`).
 
 The runner calls `MissionContext.before_tick` (after it drained the navdata, before the tree
@@ -42,19 +38,15 @@ from labdrone.drone.types import CameraId, Command, ControlState, Frame
 from labdrone.estimation import Estimator, StateEstimate
 from labdrone.estimation.history import PoseHistory
 from labdrone.estimation.params import PredictionParams
-from labdrone.estimation.scale import MapScaleEstimator
 from labdrone.geometry import matrix_to_euler, pose_to_transform
 from labdrone.perception import (CameraModel, PlanarTracker, TrackerParams, TrackResult, TrackStatus,
                                  template_from_config)
-from labdrone.perception.markers_source import MarkerWorldSource
 
 from .source_switch import WORLD, SourceSwitch
 
-__all__ = ["PAD", "precision_gains", "MetricMapScale", "MissionOptions", "PerceptionRequest", "TrackView", "MissionLog", "MissionContext"]
+__all__ = ["PAD", "precision_gains", "MissionOptions", "PerceptionRequest", "TrackView", "MissionLog", "MissionContext"]
 
 PAD = "pad"
-_IDENTITY = np.eye(4)
-_IDENTITY.setflags(write=False)
 _FLYING = (ControlState.HOVERING, ControlState.FLYING)
 _STAGE_IDS = {"IDLE": 0, "INITIALISE": 1, "DETECT": 2, "INSPECT": 3, "GO_HOME": 4, "FIND_PAD": 5, "LAND": 6,
               "TEACHER_CALL": 7, "FAILSAFE": 8, "EMERGENCY": 9}
@@ -85,21 +77,6 @@ def precision_gains(travel: AutopilotGains) -> AutopilotGains:
         return dataclasses.replace(axis, kp=1.0, ki=0.05, kd=0.9)
 
     return dataclasses.replace(travel, x=stiff(travel.x), y=stiff(travel.y))
-
-
-class MetricMapScale(MapScaleEstimator):
-    """The map scale of a metric world source (the marker boards, surveyed in the world frame):
-    one map unit per metre by construction, good from the start, so the scale manoeuvre of stage 1
-    (``InitialiseLocalisation``) ends as soon as the source first corrects the filter. The
-    estimator is built with ``known_map_scale=1.0`` besides: nothing feeds this estimator."""
-
-    def reset(self) -> None:
-        super().reset()
-        self.accuracy = 0.0
-
-    @property
-    def good(self) -> bool:
-        return True
 
 
 @dataclass(frozen=True)
@@ -201,13 +178,10 @@ class MissionContext:
         self.instrument = options.instrument  # the one asked for (a ground command may change it)
         self.camera_to_body = {CameraId.FRONT: lab.front_camera.camera_to_body,
                                CameraId.BOTTOM: lab.bottom_camera.camera_to_body}
-        self.markers = MarkerWorldSource.from_lab(lab, simulated=options.simulated)
-        """The marker-board world source (None: the lab has no boards)."""
-        metric = {} if self.markers is None else {"known_map_scale": 1.0, "map_scale": MetricMapScale()}
         self.estimator = estimator if estimator is not None else Estimator(
             params=PredictionParams.for_firmware(lab.firmware),
             front_camera_to_body=self.camera_to_body[CameraId.FRONT],
-            bottom_camera_to_body=self.camera_to_body[CameraId.BOTTOM], **metric)
+            bottom_camera_to_body=self.camera_to_body[CameraId.BOTTOM])
         self.autopilot = autopilot if autopilot is not None else Autopilot()
         self.travel_gains = self.autopilot.gains
         self.precision_gains = precision_gains(self.travel_gains)
@@ -229,8 +203,8 @@ class MissionContext:
         self._last_progress = -math.inf
         self._localised = False
         self._lost_since = math.inf
-        self._has_world_source = self.markers is not None or (
-            callable(getattr(drone, "poll_visual_poses", None)) and bool(getattr(drone, "has_world_source", True)))
+        self._has_world_source = (callable(getattr(drone, "poll_visual_poses", None))
+                                  and bool(getattr(drone, "has_world_source", True)))
         self.max_dead_reckoning_s = float(lab.mission.max_dead_reckoning_s)
         self._fix_t = math.nan  # the last landmark fix, or the last tick on the ground before the first (s)
         self._models: dict[CameraId, CameraModel] = {}
@@ -346,10 +320,9 @@ class MissionContext:
 
     @property
     def has_map_source(self) -> bool:
-        """Whether a world (map) source can localise the drone between landmarks: the lab's marker
-        boards, or the simulator's SLAM sensor model. False on the real AR.Drone 2.0 (no PTAM) in
-        a lab without boards and with ``[sim.slam] enabled = false`` and no boards: the mission
-        then flies on navdata odometry between landmark fixes."""
+        """Whether a world (map) source can localise the drone between landmarks: the simulator's
+        SLAM sensor model. False on the real AR.Drone 2.0 (no PTAM) and with ``[sim.slam] enabled
+        = false``: the mission then flies on navdata odometry between landmark fixes."""
         return self._has_world_source
 
     def dead_reckoning_s(self, t: float) -> float:
@@ -376,24 +349,17 @@ class MissionContext:
     def before_tick(self, t: float) -> None:
         """1. this tick's navdata into the estimator; 2. the asked-for tracker on the newest frame
         (object poses to the estimator when the switch says so); 3. the world source's poses
-        (when the switch says so): the marker boards' fix of that frame, or the SLAM sensor's;
-        4. ground commands onto the blackboard."""
+        (when the switch says so); 4. ground commands onto the blackboard."""
         est = self.estimator
         for sample in self.navdata.this_tick:
             est.add_navdata(sample)
         newest = est.state()
         self.history.add(newest.t, newest.x)
-        wanted = self.request is not None or self.frame_listeners or self.markers is not None
-        frame = self.drone.latest_frame() if wanted else None
+        frame = self.drone.latest_frame() if self.request is not None or self.frame_listeners else None
         self._perceive(t, frame)
         if frame is not None and self.frame_listeners:
             self._hand_out(frame)
-        if self.markers is not None:
-            if frame is not None:
-                self._localise_on_markers(frame)
-            if callable(getattr(self.drone, "poll_visual_poses", None)):
-                self.drone.poll_visual_poses()  # one world source at a time: the boards
-        elif self._has_world_source:
+        if self._has_world_source:
             world = self.switch.feeds(WORLD)
             for pose in self.drone.poll_visual_poses():
                 if world:
@@ -410,16 +376,6 @@ class MissionContext:
         if self.bridge is not None:
             for command in self.bridge.poll_commands():
                 self._ground_command(command)
-
-    def _localise_on_markers(self, frame: Frame) -> None:
-        """The boards' fix of ``frame`` to the estimator as the metric "world" source at the
-        frame's capture time (an object pose whose object is the world: no map alignment, no
-        scale), when the switch feeds the world source."""
-        fix = self.markers.localise(frame, prior_body_to_world=self.history.body_to_world(frame.t_capture),
-                                    body_rate_rad_s=self.history.body_rate(frame.t_capture))
-        if fix is not None and fix.found and self.switch.feeds(WORLD):
-            self.estimator.add_object_pose(fix.t_capture, fix.camera_to_world, _IDENTITY, fix.covariance,
-                                           camera=frame.camera.value, source=WORLD)
 
     def _hand_out(self, frame: Frame) -> None:
         """``frame`` and the tracker's answer on it (None if no tracker ran on it) to the frame
@@ -534,9 +490,7 @@ class MissionContext:
             if ap.target is not None and localised:
                 est = self.estimator
                 state = est.predict(t + est.config.control_delay_s)
-                if self.markers is not None:  # marker boards, homographies: metric
-                    command = ap.update(state, t, metric=True)
-                elif self._has_world_source and self.switch.feeds(WORLD):  # up to scale: gains follow its accuracy
+                if self._has_world_source and self.switch.feeds(WORLD):  # up to scale: gains follow its accuracy
                     command = ap.update(state, t, scale_error=est.map_scale.accuracy)
                 elif self._has_world_source:  # instrument / pad homography poses are metric (template size)
                     command = ap.update(state, t, metric=True)
