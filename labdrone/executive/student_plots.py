@@ -39,6 +39,8 @@ def _mass_panel(ax: Any, t: np.ndarray, rows: list[dict[str, Any]], evidence: st
     for key in _mass_keys(rows, prefix):
         label = key[len(prefix):-1]
         m = np.array([float(r.get(key) or 0.0) for r in rows])
+        if m.max(initial=0.0) < 0.05 and label != "Ω":  # sets that never carry mass clutter the legend
+            continue
         single = label.strip("{}")
         ax.plot(t, m, label=f"m({label})", color=_COLOURS.get(single, None), lw=1.2)
     ax.set_ylim(-0.05, 1.05)
