@@ -17,10 +17,9 @@ from types import MappingProxyType
 from typing import Any
 
 from py_trees.behaviour import Behaviour
-from py_trees.common import Status
 
 from .blackboard import Blackboard
-from .conditions import POST_CONDITIONS, PRE_CONDITIONS, Conditioned, Conditions, skip_status
+from .conditions import POST_CONDITIONS, PRE_CONDITIONS, Conditioned, Conditions
 from .decorators import SubTree
 from .errors import TreeError, closest_names
 from .leaves import PlaceholderControl, PlaceholderDecorator, PlaceholderLeaf
@@ -33,7 +32,6 @@ __all__ = ["Origin", "BuiltTree", "build_tree", "load_tree", "choose_tree"]
 
 EXPLICIT_KINDS = ("Action", "Condition", "Control", "Decorator")
 CONDITION_ATTRS = PRE_CONDITIONS + POST_CONDITIONS
-_FALLBACKS = ("Fallback", "ReactiveFallback")
 _MAX_DEPTH = 200
 _FIELD = MappingProxyType({
     "_failureIf": "failure_if", "_successIf": "success_if", "_skipIf": "skip_if", "_while": "while_",
@@ -134,22 +132,21 @@ class _Builder:
             self.fail(el, f"attribute {key!r} is not supported on {owner}{closest_names(key, known)}")
 
     def _finish(self, node: Behaviour, el: Element, node_id: str, conditions: Conditions | None,
-                scope: Blackboard, skip: Status, *, placeholder: bool = False) -> Behaviour:
+                scope: Blackboard, *, placeholder: bool = False) -> Behaviour:
         self.origins[node.id] = Origin(el.file, el.line, node_id, placeholder)
         if conditions is None:
             return node
         present = [key for key in CONDITION_ATTRS if getattr(conditions, _FIELD[key]) is not None]
-        wrapper = Conditioned(f"{node.name} [{' '.join(present)}]", node, conditions=conditions, blackboard=scope,
-                              skip=skip)
+        wrapper = Conditioned(f"{node.name} [{' '.join(present)}]", node, conditions=conditions, blackboard=scope)
         self.origins[wrapper.id] = Origin(el.file, el.line, node_id, placeholder)
         return wrapper
 
     # --- nodes ------------------------------------------------------------------------------
-    def node(self, el: Element, scope: Blackboard, skip: Status, stack: tuple[str, ...], depth: int) -> Behaviour:
+    def node(self, el: Element, scope: Blackboard, stack: tuple[str, ...], depth: int) -> Behaviour:
         if depth > _MAX_DEPTH:
             raise el.error(f"tree nested deeper than {_MAX_DEPTH} levels")
         if el.tag == "SubTree":
-            return self.subtree(el, scope, skip, stack, depth)
+            return self.subtree(el, scope, stack, depth)
         attrs = dict(el.attrs)
         declared_kind = None
         if el.tag in EXPLICIT_KINDS:
@@ -161,10 +158,9 @@ class _Builder:
         attrs.pop("_description", None)
         conditions = self._conditions(el, attrs)
         decl = self.registry.get(node_id)
-        child_skip = skip_status(node_id in _FALLBACKS)
-        children = [self.node(c, scope, child_skip, stack, depth + 1) for c in el.children]
+        children = [self.node(c, scope, stack, depth + 1) for c in el.children]
         if decl is None:
-            return self.unknown(el, node_id, declared_kind, name, attrs, children, conditions, scope, skip)
+            return self.unknown(el, node_id, declared_kind, name, attrs, children, conditions, scope)
         self._reject_reserved(el, attrs, f"<{el.tag}>")
         if declared_kind is not None and declared_kind != decl.kind:
             article = "an" if decl.kind[0] in "AEIOU" else "a"
@@ -178,7 +174,7 @@ class _Builder:
             else:
                 expected = f"{decl.min_children} to {decl.max_children}"
             self.fail(el, f"{decl.kind} {node_id!r} takes {expected} child node(s); got {n}")
-            return self._placeholder(el, node_id, decl.kind, name, attrs, children, conditions, scope, skip)
+            return self._placeholder(el, node_id, decl.kind, name, attrs, children, conditions, scope)
         specs = decl.port_map
         bindings: dict[str, Binding] = {}
         for key, text in attrs.items():
@@ -205,29 +201,27 @@ class _Builder:
             self.fail(el, f"{node_id} needs the service(s) {', '.join(missing)}, which this run does not provide "
                           f"(provided: {provided})")
         if len(self.errors):
-            return self._placeholder(el, node_id, decl.kind, name, attrs, children, conditions, scope, skip)
+            return self._placeholder(el, node_id, decl.kind, name, attrs, children, conditions, scope)
         svc = {s: self.services.get(s) for s in decl.services}
         try:
-            node = decl.factory(name, children, PortValues(specs, bindings, scope), svc, skip)
+            node = decl.factory(name, children, PortValues(specs, bindings, scope), svc)
         except (ValueError, ScriptError) as exc:
             self.fail(el, f"{node_id}: {exc}")
-            return self._placeholder(el, node_id, decl.kind, name, attrs, children, conditions, scope, skip)
-        return self._finish(node, el, node_id, conditions, scope, skip)
+            return self._placeholder(el, node_id, decl.kind, name, attrs, children, conditions, scope)
+        return self._finish(node, el, node_id, conditions, scope)
 
     def _placeholder(self, el: Element, node_id: str, kind: str, name: str, attrs: dict[str, str],
-                     children: list[Behaviour], conditions: Conditions | None, scope: Blackboard,
-                     skip: Status) -> Behaviour:
+                     children: list[Behaviour], conditions: Conditions | None, scope: Blackboard) -> Behaviour:
         if kind == "Control" or len(children) > 1:
             node: Behaviour = PlaceholderControl(name, children, node_id=node_id, attributes=attrs)
         elif len(children) == 1:
             node = PlaceholderDecorator(name, children[0], node_id=node_id, attributes=attrs)
         else:
             node = PlaceholderLeaf(name, node_id=node_id, attributes=attrs)
-        return self._finish(node, el, node_id, conditions, scope, skip, placeholder=True)
+        return self._finish(node, el, node_id, conditions, scope, placeholder=True)
 
     def unknown(self, el: Element, node_id: str, declared_kind: str | None, name: str, attrs: dict[str, str],
-                children: list[Behaviour], conditions: Conditions | None, scope: Blackboard,
-                skip: Status) -> Behaviour:
+                children: list[Behaviour], conditions: Conditions | None, scope: Blackboard) -> Behaviour:
         model: ModelEntry | None = self.doc.models.get(node_id)
         kind = declared_kind or (model.kind if model is not None else "")
         if not kind and children:  # no model: the shape tells control from decorator
@@ -244,9 +238,9 @@ class _Builder:
                 if key not in allowed and not key.startswith("_"):
                     self.fail(el, f"attribute {key!r} is not a port of {node_id} in the TreeNodesModel at "
                                   f"{model.file}:{model.line} (its ports: {', '.join(sorted(allowed)) or 'none'})")
-        return self._placeholder(el, node_id, kind, name, attrs, children, conditions, scope, skip)
+        return self._placeholder(el, node_id, kind, name, attrs, children, conditions, scope)
 
-    def subtree(self, el: Element, scope: Blackboard, skip: Status, stack: tuple[str, ...], depth: int) -> Behaviour:
+    def subtree(self, el: Element, scope: Blackboard, stack: tuple[str, ...], depth: int) -> Behaviour:
         attrs = dict(el.attrs)
         tree_id = check_id(attrs.pop("ID", None), el, "ID")
         name = attrs.pop("name", None) or tree_id
@@ -264,11 +258,11 @@ class _Builder:
         tree = self.doc.trees.get(tree_id)
         if tree is None:
             self.fail(el, f"SubTree ID {tree_id!r} names no BehaviorTree{closest_names(tree_id, self.doc.trees)}")
-            return self._placeholder(el, f"SubTree:{tree_id}", "Action", name, attrs, [], conditions, scope, skip)
+            return self._placeholder(el, f"SubTree:{tree_id}", "Action", name, attrs, [], conditions, scope)
         if tree_id in stack:
             chain = " -> ".join(stack + (tree_id,))
             self.fail(el, f"SubTree cycle: {chain}")
-            return self._placeholder(el, f"SubTree:{tree_id}", "Action", name, attrs, [], conditions, scope, skip)
+            return self._placeholder(el, f"SubTree:{tree_id}", "Action", name, attrs, [], conditions, scope)
         model = self.doc.models.get(tree_id)
         if model is not None and model.kind == "SubTree":
             declared = {p.name for p in model.ports}
@@ -293,9 +287,9 @@ class _Builder:
         child_scope = Blackboard(parent=scope, remap=remap, autoremap=autoremap)
         for port, text in literals.items():
             child_scope.set_local(port, text)
-        root = self.node(tree.root, child_scope, Status.SUCCESS, stack + (tree_id,), depth + 1)
+        root = self.node(tree.root, child_scope, stack + (tree_id,), depth + 1)
         node = SubTree(name, root, tree_id=tree_id, blackboard=child_scope)
-        return self._finish(node, el, f"SubTree:{tree_id}", conditions, scope, skip)
+        return self._finish(node, el, f"SubTree:{tree_id}", conditions, scope)
 
 
 def build_tree(document: Document, *, registry: NodeRegistry | None = None, services: ServiceProvider | None = None,
@@ -325,7 +319,7 @@ def build_tree(document: Document, *, registry: NodeRegistry | None = None, serv
     scope = blackboard if blackboard is not None else Blackboard()
     builder = _Builder(document, registry, services, stub_unknown)
     tree = document.trees[chosen]
-    root = builder.node(tree.root, scope, Status.SUCCESS, (chosen,), 0)
+    root = builder.node(tree.root, scope, (chosen,), 0)
     if builder.errors:
         ordered = sorted(builder.errors, key=lambda e: (e.file != document.file, e.file, e.line))
         first = ordered[0]

@@ -1,25 +1,27 @@
-"""py_trees decorators for the BehaviorTree.CPP decorators that count, wait or remember.
+"""py_trees decorators with the tick of BehaviorTree.CPP's decorators (docs/bt_mapping.md).
 
-Inverter, ForceSuccess, ForceFailure and KeepRunningUntilFailure map straight onto py_trees'
-Inverter, FailureIsSuccess, SuccessIsFailure and SuccessIsRunning (built in `nodes.py`). The
-classes here read their ports when they start and take the executive's clock instead of
-``time.monotonic`` (py_trees' own Timeout reads the wall clock, which a simulated mission
-cannot use):
+Every decorator here is a `Decorator`: it ticks its child, reads what the child returned with
+`labdrone.bt.skipping.outcome` and maps it (`Decorator.result`); a skipped child skips the
+decorator too (BT.CPP passes SKIPPED up), except in KeepRunningUntilFailure, which answers
+RUNNING as BT.CPP's does. Halting a decorator halts its child only when the child is running.
 
+- `Inverter`, `ForceSuccess`, `ForceFailure`, `KeepRunningUntilFailure`;
 - `Repeat` (``num_cycles``, -1 = forever) and `Retry` (``num_attempts``, -1 = forever), both
-  a `_Counting` decorator (one counts successes, the other failures): one child run per tick
-  (BT.CPP loops within one tick when the child finishes at once; a non-blocking tick loop
-  should not, so this is an intended difference);
+  a `_Counting` decorator (one counts successes, the other failures): a run that started in
+  this tick and finished ends the tick (RUNNING, the next run starts on the next tick); a run
+  resumed from an earlier tick that finishes is followed at once by the next run, as BT.CPP's
+  loop does (with its wake-up signal, ``tickExactlyOnce``);
 - `Timeout` (``msec``): FAILURE, halting the child, once the time has passed;
-- `Delay` (``delay_msec``): RUNNING for that long, then the child's own status;
-- `RunOnce` (``then_skip``): runs the child to completion once; afterwards returns the
-  "skipped" status (see `conditions.skip_status`) or repeats the child's final status.
+- `Delay` (``delay_msec``): RUNNING for that long, then the child's own result;
+- `RunOnce` (``then_skip``): runs the child to completion once; afterwards skipped, or the
+  child's final status;
 - `Precondition` (``if``, ``else``): ticks the child while the script is true when it starts;
-  not re-checked while the child runs (as BT.CPP 4);
+  not re-checked while the child runs; ``else`` may be SKIPPED;
 - `SubTree`: marks a SubTree instance in the py_trees tree (its child has its own blackboard).
 
-A port that cannot be read while ticking (an entry never written, a wrong type) makes the node
-FAILURE with the reason as feedback (`fail_on_port_error`), as it does a leaf.
+The timers take the executive's clock instead of ``time.monotonic`` (py_trees' own Timeout
+reads the wall clock, which a simulated mission cannot use). A port that cannot be read while
+ticking makes the node FAILURE with the reason as feedback (`fail_on_port_error`), as a leaf.
 """
 
 from __future__ import annotations
@@ -35,19 +37,99 @@ from .base import SupportsNow, fail_on_port_error
 from .blackboard import Blackboard
 from .ports import PortValues
 from .script import ScriptError, compile_script
+from .skipping import SKIPPED, Outcome, mark_skipped, outcome
 
-__all__ = ["Repeat", "Retry", "Timeout", "Delay", "RunOnce", "Precondition", "SubTree"]
+__all__ = ["Decorator", "Inverter", "ForceSuccess", "ForceFailure", "KeepRunningUntilFailure", "Repeat", "Retry",
+           "Timeout", "Delay", "RunOnce", "Precondition", "SubTree"]
 
 
-class _Counting(py_trees.decorators.Decorator):
-    """One child run per tick, counting the runs that ended in ``COUNTED``.
+class Decorator(py_trees.decorators.Decorator):
+    """A decorator that maps its child's outcome (`result`), SKIPPED included.
+
+    ``tick`` initialises when the node starts, ticks the child and ends with ``result(child)``
+    (`end`): RUNNING, SKIPPED (`mark_skipped`), or SUCCESS/FAILURE (``stop``).
+    """
+
+    def __init__(self, name: str, child: Behaviour):
+        super().__init__(name=name, child=child)
+        self.skipped = False
+
+    def result(self, child: Outcome) -> Outcome:
+        """What the decorator returns for the child's outcome (default: the same)."""
+        return child
+
+    def tick(self) -> typing.Iterator[Behaviour]:
+        self.skipped = False
+        if self.status != Status.RUNNING:
+            self.initialise()
+        yield from self.decorated.tick()
+        self.end(self.result(outcome(self.decorated)))
+        yield self
+
+    def end(self, result: Outcome) -> None:
+        """Finish this tick with ``result``."""
+        if result is SKIPPED:
+            mark_skipped(self)
+        elif result == Status.RUNNING:
+            self.status = Status.RUNNING
+        else:
+            self.stop(result)
+
+    def update(self) -> Status:  # py_trees' abstract hook; `tick` does the work
+        return self.decorated.status
+
+    def stop(self, new_status: Status = Status.INVALID) -> None:
+        """``terminate``, then halt the child if it is running (BT.CPP ``haltChild``)."""
+        self.terminate(new_status)
+        if self.decorated.status == Status.RUNNING:
+            self.decorated.stop(Status.INVALID)
+        self.status = new_status
+        self.iterator = self.tick()
+
+
+class Inverter(Decorator):
+    """BT.CPP ``Inverter``: SUCCESS <-> FAILURE; RUNNING and SKIPPED unchanged."""
+
+    def result(self, child: Outcome) -> Outcome:
+        if child == Status.SUCCESS:
+            return Status.FAILURE
+        if child == Status.FAILURE:
+            return Status.SUCCESS
+        return child
+
+
+class ForceSuccess(Decorator):
+    """BT.CPP ``ForceSuccess``: a finished child gives SUCCESS; RUNNING and SKIPPED unchanged."""
+
+    def result(self, child: Outcome) -> Outcome:
+        return Status.SUCCESS if child in (Status.SUCCESS, Status.FAILURE) else child
+
+
+class ForceFailure(Decorator):
+    """BT.CPP ``ForceFailure``: a finished child gives FAILURE; RUNNING and SKIPPED unchanged."""
+
+    def result(self, child: Outcome) -> Outcome:
+        return Status.FAILURE if child in (Status.SUCCESS, Status.FAILURE) else child
+
+
+class KeepRunningUntilFailure(Decorator):
+    """BT.CPP ``KeepRunningUntilFailure``: FAILURE ends it; SUCCESS (the child restarts next
+    tick), RUNNING and SKIPPED give RUNNING."""
+
+    def result(self, child: Outcome) -> Outcome:
+        return Status.FAILURE if child == Status.FAILURE else Status.RUNNING
+
+
+class _Counting(Decorator):
+    """Runs of the child, counting the runs that ended in ``COUNTED``.
 
     The node finishes with ``COUNTED`` once ``LIMIT_PORT`` runs have ended so (-1: never), and
     with the other status as soon as a run ends in it; a limit of 0 finishes at once with
-    ``ZERO_STATUS`` without ticking the child (as BT.CPP). `Repeat` counts successes, `Retry`
-    failures; the subclasses give the port, the statuses and the wording of the feedback: the
-    ``*_MESSAGE`` templates are formatted with ``count`` (runs counted so far), ``next``
-    (``count + 1``) and ``total`` (the limit, or ``UNLIMITED`` for -1).
+    ``ZERO_STATUS`` without ticking the child (as BT.CPP). A run that started in this tick ends
+    the tick when it is counted (RUNNING); a run resumed from an earlier tick is followed by the
+    next run within the tick, as in BT.CPP. A skipped child skips the node. `Repeat` counts
+    successes, `Retry` failures; the ``*_MESSAGE`` templates are formatted with ``count`` (runs
+    counted so far), ``next`` (``count + 1``) and ``total`` (the limit, or ``UNLIMITED``).
     """
 
     LIMIT_PORT: typing.ClassVar[str] = ""
@@ -60,7 +142,7 @@ class _Counting(py_trees.decorators.Decorator):
     UNLIMITED: typing.ClassVar[str] = ""
 
     def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
-        super().__init__(name=name, child=child)
+        super().__init__(name, child)
         self.ports = ports
         self.limit = 0
         self.count = 0
@@ -70,25 +152,36 @@ class _Counting(py_trees.decorators.Decorator):
         self.count = 0
 
     def tick(self) -> typing.Iterator[Behaviour]:
-        if self.status != Status.RUNNING and self.ports.get(self.LIMIT_PORT) == 0:
-            self.feedback_message = self.ZERO_MESSAGE  # BT.CPP does not tick the child
-            self.stop(self.ZERO_STATUS)
-            yield self
-            return
-        yield from super().tick()
-
-    def update(self) -> Status:
-        status = self.decorated.status
-        if status in (Status.SUCCESS, Status.FAILURE) and status != self.COUNTED:
-            self.feedback_message = self._message(self.OTHER_MESSAGE)
-            return status
-        if status == self.COUNTED:
+        self.skipped = False
+        if self.status != Status.RUNNING:
+            self.initialise()
+            if self.limit == 0:
+                self.feedback_message = self.ZERO_MESSAGE  # BT.CPP does not tick the child
+                self.stop(self.ZERO_STATUS)
+                yield self
+                return
+        while True:
+            resumed = self.decorated.status == Status.RUNNING
+            yield from self.decorated.tick()
+            result = outcome(self.decorated)
+            if result is SKIPPED or result == Status.RUNNING:
+                self.feedback_message = self._message(self.PROGRESS_MESSAGE)
+                self.end(result)
+                break
+            if result != self.COUNTED:
+                self.feedback_message = self._message(self.OTHER_MESSAGE)
+                self.end(result)
+                break
             self.count += 1
             if 0 <= self.limit <= self.count:
                 self.feedback_message = self._message(self.DONE_MESSAGE)
-                return self.COUNTED
-        self.feedback_message = self._message(self.PROGRESS_MESSAGE)
-        return Status.RUNNING
+                self.end(self.COUNTED)
+                break
+            if not resumed:
+                self.feedback_message = self._message(self.PROGRESS_MESSAGE)
+                self.end(Status.RUNNING)
+                break
+        yield self
 
     def _message(self, template: str) -> str:
         total = self.UNLIMITED if self.limit < 0 else str(self.limit)
@@ -121,7 +214,7 @@ class Repeat(_Counting):
 @fail_on_port_error
 class Retry(_Counting):
     """BT.CPP ``RetryUntilSuccessful``: SUCCESS when the child succeeds; a failed child is run
-    again (next tick) until ``num_attempts`` runs have failed (-1: forever), then FAILURE."""
+    again until ``num_attempts`` runs have failed (-1: forever), then FAILURE."""
 
     LIMIT_PORT = "num_attempts"
     COUNTED = Status.FAILURE
@@ -142,12 +235,12 @@ class Retry(_Counting):
 
 
 @fail_on_port_error
-class Timeout(py_trees.decorators.Decorator):
+class Timeout(Decorator):
     """FAILURE (halting the child) once ``msec`` have passed since the node started and the
-    child is still running; otherwise the child's status."""
+    child is still running; otherwise the child's result."""
 
     def __init__(self, name: str, child: Behaviour, *, ports: PortValues, clock: SupportsNow):
-        super().__init__(name=name, child=child)
+        super().__init__(name, child)
         self.ports = ports
         self.clock = clock
         self.deadline = 0.0
@@ -158,27 +251,27 @@ class Timeout(py_trees.decorators.Decorator):
     def tick(self) -> typing.Iterator[Behaviour]:
         if self.status == Status.RUNNING and self.clock.now() >= self.deadline:
             # Time is up before the child is ticked again: halt it, do not give it one more tick.
+            self.skipped = False
             self.feedback_message = "timed out"
             self.stop(Status.FAILURE)
             yield self
             return
         yield from super().tick()
 
-    def update(self) -> Status:
-        status = self.decorated.status
-        if status == Status.RUNNING and self.clock.now() >= self.deadline:
+    def result(self, child: Outcome) -> Outcome:
+        if child == Status.RUNNING and self.clock.now() >= self.deadline:
             self.feedback_message = "timed out"
             return Status.FAILURE
-        return status
+        return child
 
 
 @fail_on_port_error
-class Delay(py_trees.decorators.Decorator):
+class Delay(Decorator):
     """RUNNING for ``delay_msec`` after the node starts, then ticks the child and returns its
-    status."""
+    result."""
 
     def __init__(self, name: str, child: Behaviour, *, ports: PortValues, clock: SupportsNow):
-        super().__init__(name=name, child=child)
+        super().__init__(name, child)
         self.ports = ports
         self.clock = clock
         self.t_release = 0.0
@@ -187,6 +280,7 @@ class Delay(py_trees.decorators.Decorator):
         self.t_release = self.clock.now() + self.ports.get("delay_msec")
 
     def tick(self) -> typing.Iterator[Behaviour]:
+        self.skipped = False
         if self.status != Status.RUNNING:
             self.initialise()
         if self.clock.now() < self.t_release:
@@ -195,58 +289,53 @@ class Delay(py_trees.decorators.Decorator):
             yield self
             return
         yield from self.decorated.tick()
-        new_status = self.decorated.status
-        if new_status != Status.RUNNING:
-            self.stop(new_status)
-        self.status = new_status
+        self.end(outcome(self.decorated))
         yield self
-
-    def update(self) -> Status:
-        return self.decorated.status
 
 
 @fail_on_port_error
-class RunOnce(py_trees.decorators.Decorator):
-    """Run the child to completion once; later ticks do not tick it and return ``skip`` (when
-    ``then_skip`` is true, BT.CPP's SKIPPED) or the child's final status."""
+class RunOnce(Decorator):
+    """Run the child to completion once; later ticks do not tick it and are skipped (when
+    ``then_skip`` is true) or return the child's final status."""
 
-    def __init__(self, name: str, child: Behaviour, *, ports: PortValues, skip: Status):
-        super().__init__(name=name, child=child)
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
+        super().__init__(name, child)
         self.ports = ports
-        self.skip = skip
         self.final_status: Status | None = None
 
     def tick(self) -> typing.Iterator[Behaviour]:
         if self.final_status is not None:
+            self.skipped = False
             self.feedback_message = "already ran"
             # read when used (a {key} may be written by the tree after it was built)
-            self.status = self.skip if self.ports.get("then_skip") else self.final_status
+            self.end(SKIPPED if self.ports.get("then_skip") else self.final_status)
             yield self
             return
         yield from super().tick()
 
-    def update(self) -> Status:
-        status = self.decorated.status
-        if status in (Status.SUCCESS, Status.FAILURE):
-            self.final_status = status
-        return status
+    def result(self, child: Outcome) -> Outcome:
+        if child in (Status.SUCCESS, Status.FAILURE):
+            self.final_status = typing.cast(Status, child)
+        return child
 
 
-class Precondition(py_trees.decorators.Decorator):
+class Precondition(Decorator):
     """BT.CPP ``Precondition``: when the node starts, tick the child if the script ``if`` is true,
-    else return ``else`` (FAILURE by default) without ticking it; a running child is not re-checked."""
+    else return ``else`` (FAILURE by default; SKIPPED skips the node) without ticking it; a
+    running child is not re-checked."""
 
-    _ELSE = MappingProxyType({"SUCCESS": Status.SUCCESS, "FAILURE": Status.FAILURE, "RUNNING": Status.RUNNING})
+    _ELSE: typing.ClassVar[typing.Mapping[str, Outcome]] = MappingProxyType(
+        {"SUCCESS": Status.SUCCESS, "FAILURE": Status.FAILURE, "RUNNING": Status.RUNNING, "SKIPPED": SKIPPED})
 
-    def __init__(self, name: str, child: Behaviour, *, ports: PortValues, skip: Status):
-        super().__init__(name=name, child=child)
+    def __init__(self, name: str, child: Behaviour, *, ports: PortValues):
+        super().__init__(name, child)
         self.condition = compile_script(ports.get("if"))
-        otherwise = ports.get("else")
-        self.otherwise = skip if otherwise == "SKIPPED" else self._ELSE[otherwise]
+        self.otherwise = self._ELSE[ports.get("else")]
         self.blackboard = ports.blackboard
 
     def tick(self) -> typing.Iterator[Behaviour]:
         if self.decorated.status != Status.RUNNING:
+            self.skipped = False
             try:
                 allowed = self.condition.test(self.blackboard)
             except ScriptError as exc:
@@ -256,25 +345,16 @@ class Precondition(py_trees.decorators.Decorator):
                 return
             if not allowed:
                 self.feedback_message = f"'{self.condition.source}' is false"
-                if self.otherwise == Status.RUNNING:
-                    self.status = Status.RUNNING
-                else:
-                    self.stop(self.otherwise)
+                self.end(self.otherwise)
                 yield self
                 return
         yield from super().tick()
 
-    def update(self) -> Status:
-        return self.decorated.status
 
-
-class SubTree(py_trees.decorators.Decorator):
-    """A SubTree instance: passes its child's status through; ``blackboard`` is the child's scope."""
+class SubTree(Decorator):
+    """A SubTree instance: passes its child's result through; ``blackboard`` is the child's scope."""
 
     def __init__(self, name: str, child: Behaviour, *, tree_id: str, blackboard: Blackboard):
-        super().__init__(name=name, child=child)
+        super().__init__(name, child)
         self.tree_id = tree_id
         self.blackboard = blackboard
-
-    def update(self) -> Status:
-        return self.decorated.status

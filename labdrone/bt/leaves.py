@@ -18,6 +18,7 @@ from .base import Leaf, SupportsNow
 from .blackboard import Blackboard
 from .ports import Binding, PortSpec, PortValues, Ref
 from .script import Script, ScriptError, compile_script
+from .script_values import assigned
 
 __all__ = ["AlwaysSuccess", "AlwaysFailure", "Sleep", "SetBlackboard", "UnsetBlackboard", "ScriptAction",
            "ScriptCondition", "PlaceholderLeaf", "PlaceholderDecorator", "PlaceholderControl", "BUILTIN_LEAVES"]
@@ -77,7 +78,11 @@ def _key_of(binding: Binding, port: str) -> str:
 
 
 class SetBlackboard(Leaf):
-    """Write ``value`` (a literal string, or a copy of ``{other_key}``) to the entry ``output_key``."""
+    """Write ``value`` (a literal string, or a copy of ``{other_key}``) to the entry ``output_key``.
+
+    A literal written to an existing entry is converted to the entry's type as a script
+    assignment would (``"5"`` into an integer entry stores 5; FAILURE if it cannot be); BT.CPP
+    leaves such an entry empty."""
 
     NODE_ID = "SetBlackboard"
     PORTS = (
@@ -96,7 +101,14 @@ class SetBlackboard(Leaf):
     def update(self) -> Status:
         bb = self.ports.blackboard
         if self.source_key is None:
-            bb.set(self.key, self.value)
+            value = self.value
+            if bb.contains(self.key):  # an existing entry keeps its type, as a script assignment
+                try:
+                    value = assigned(self.key, bb.get(self.key), value)
+                except ScriptError as exc:
+                    self.feedback_message = str(exc)
+                    return Status.FAILURE
+            bb.set(self.key, value)
         else:
             try:
                 bb.set(self.key, bb.get(self.source_key))

@@ -1,7 +1,7 @@
 """Declarations of the BehaviorTree.CPP v4 control nodes and decorators (docs/bt_mapping.md).
 
-Each maps onto a py_trees composite/decorator, or a small subclass in `controls.py` /
-`decorators.py` where the semantics differ.
+Each is a py_trees composite or decorator of `controls.py`, `parallel.py` or `decorators.py`
+with BT.CPP's tick (SKIPPED included, `skipping.py`).
 """
 
 from __future__ import annotations
@@ -9,11 +9,9 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-import py_trees
 from py_trees.behaviour import Behaviour
-from py_trees.common import Status
 
-from . import controls, decorators
+from . import controls, decorators, parallel
 from .ports import PortSpec, PortValues
 from .registry import NodeDecl
 
@@ -33,38 +31,33 @@ def _decorator(node_id: str, description: str, build: Any, *, ports: tuple[PortS
 Svc = Mapping[str, Any]
 
 
-def _sequence(memory: bool) -> Any:
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
-        return py_trees.composites.Sequence(name, memory=memory, children=children)
-    return build
-
-
-def _selector(memory: bool) -> Any:
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
-        return py_trees.composites.Selector(name, memory=memory, children=children)
+def _ordered(cls: Any, *, memory: bool) -> Any:
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
+        return cls(name, children, memory=memory)
     return build
 
 
 def _plain(cls: Any) -> Any:
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
         return cls(name, children)
     return build
 
 
 def _counted(cls: Any) -> Any:
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
+        parallel.check_thresholds(ports, cls.THRESHOLD_PORTS, len(children))
         return cls(name, children, ports)
     return build
 
 
 def _wrap(cls: Any) -> Any:
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
-        return cls(name=name, child=children[0])
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
+        return cls(name, children[0])
     return build
 
 
 def _ported(cls: Any, *, clock: bool = False) -> Any:
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
         if clock:
             return cls(name, children[0], ports=ports, clock=svc["clock"])
         return cls(name, children[0], ports=ports)
@@ -72,7 +65,7 @@ def _ported(cls: Any, *, clock: bool = False) -> Any:
 
 
 def _switch(n_cases: int) -> Any:
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
         return controls.Switch(name, children, ports, n_cases=n_cases)
     return build
 
@@ -85,35 +78,35 @@ def _switch_decl(n_cases: int) -> NodeDecl:
                     max_children=n_cases + 1)
 
 
-def _precondition(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
-    return decorators.Precondition(name, children[0], ports=ports, skip=skip)
+def _precondition(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
+    return decorators.Precondition(name, children[0], ports=ports)
 
 
-def _run_once(name: str, children: list[Behaviour], ports: PortValues, svc: Svc, skip: Status) -> Behaviour:
-    return decorators.RunOnce(name, children[0], ports=ports, skip=skip)
+def _run_once(name: str, children: list[Behaviour], ports: PortValues, svc: Svc) -> Behaviour:
+    return decorators.RunOnce(name, children[0], ports=ports)
 
 
 _COUNT = "int"
 
 BUILTIN_DECLS: tuple[NodeDecl, ...] = (
     _control("Sequence", "Ticks children in order; resumes at a RUNNING child; a FAILURE restarts it",
-             _sequence(True)),
+             _ordered(controls.Sequence, memory=True)),
     _control("SequenceWithMemory", "Like Sequence, but after a FAILURE resumes at the failed child",
              _plain(controls.SequenceWithMemory)),
     _control("ReactiveSequence", "Re-ticks every child from the first on every tick",
-             _sequence(False)),
+             _ordered(controls.Sequence, memory=False)),
     _control("Fallback", "Ticks children in order until one does not fail; resumes at a RUNNING child",
-             _selector(True)),
+             _ordered(controls.Selector, memory=True)),
     _control("ReactiveFallback", "Re-ticks every child from the first on every tick until one does not fail",
-             _selector(False)),
+             _ordered(controls.Selector, memory=False)),
     _control("Parallel", "Ticks all unfinished children; SUCCESS/FAILURE by counts",
-             _counted(controls.ParallelCounts),
+             _counted(parallel.ParallelCounts),
              ports=(PortSpec("success_count", _COUNT, default="-1",
                              description="children that must succeed (-1: all)"),
                     PortSpec("failure_count", _COUNT, default="1",
                              description="failures that make the node fail (-1: all)"))),
     _control("ParallelAll", "Runs every child to completion; FAILURE if max_failures of them failed",
-             _counted(controls.ParallelAll),
+             _counted(parallel.ParallelAll),
              ports=(PortSpec("max_failures", _COUNT, default="1",
                              description="failures that make the node fail (-1: all)"),)),
     _control("IfThenElse", "If the first child succeeds tick the second, else the third",
@@ -121,13 +114,13 @@ BUILTIN_DECLS: tuple[NodeDecl, ...] = (
     _control("WhileDoElse", "Re-checks the first child every tick: SUCCESS ticks the second, FAILURE the third",
              _plain(controls.WhileDoElse), min_children=2, max_children=3),
     *(_switch_decl(n) for n in range(2, 7)),
-    _decorator("Inverter", "SUCCESS <-> FAILURE; RUNNING unchanged", _wrap(py_trees.decorators.Inverter)),
+    _decorator("Inverter", "SUCCESS <-> FAILURE; RUNNING unchanged", _wrap(decorators.Inverter)),
     _decorator("ForceSuccess", "FAILURE becomes SUCCESS; RUNNING unchanged",
-               _wrap(py_trees.decorators.FailureIsSuccess)),
+               _wrap(decorators.ForceSuccess)),
     _decorator("ForceFailure", "SUCCESS becomes FAILURE; RUNNING unchanged",
-               _wrap(py_trees.decorators.SuccessIsFailure)),
+               _wrap(decorators.ForceFailure)),
     _decorator("KeepRunningUntilFailure", "SUCCESS becomes RUNNING (the child restarts); FAILURE ends it",
-               _wrap(py_trees.decorators.SuccessIsRunning)),
+               _wrap(decorators.KeepRunningUntilFailure)),
     _decorator("Repeat", "Runs the child num_cycles times while it succeeds (one run per tick)",
                _ported(decorators.Repeat),
                ports=(PortSpec("num_cycles", _COUNT, minimum=-1,

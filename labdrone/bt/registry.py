@@ -18,7 +18,6 @@ from types import MappingProxyType
 from typing import Any, Protocol
 
 from py_trees.behaviour import Behaviour
-from py_trees.common import Status
 
 from .base import Leaf
 from .ports import PortSpec, PortValues
@@ -71,9 +70,8 @@ class Services:
         return f"Services({', '.join(self.provided())})"
 
 
-# factory(name, children, ports, services, skip) -> Behaviour; ``skip`` is the status standing
-# for BT.CPP's SKIPPED under this node's parent (see conditions.skip_status).
-Factory = Callable[[str, list[Behaviour], PortValues, Mapping[str, Any], Status], Behaviour]
+# factory(name, children, ports, services) -> Behaviour
+Factory = Callable[[str, list[Behaviour], PortValues, Mapping[str, Any]], Behaviour]
 
 
 @dataclass(frozen=True)
@@ -123,8 +121,7 @@ class NodeDecl:
 def _leaf_factory(cls: type[Leaf]) -> Factory:
     services = cls.SERVICES
 
-    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Mapping[str, Any],
-              skip: Status) -> Behaviour:
+    def build(name: str, children: list[Behaviour], ports: PortValues, svc: Mapping[str, Any]) -> Behaviour:
         return cls(name, ports=ports, **{s: svc[s] for s in services})
     return build
 

@@ -1,70 +1,63 @@
-"""The BehaviorTree.CPP script language subset, parsed and compiled without ``eval``.
+"""BehaviorTree.CPP's script language, parsed and compiled to closures without ``eval``.
 
-Used by ``<Script code=...>``, ``<ScriptCondition code=...>`` and the pre/post-condition
-attributes (``_skipIf``, ``_successIf``, ``_failureIf``, ``_while``, ``_onSuccess``, ``_onFailure``,
-``_onHalted``, ``_post``). Grammar, lowest precedence first::
+Used by ``<Script code=...>``, ``<ScriptCondition code=...>``, ``<Precondition if=...>`` and the
+pre/post-condition attributes (``_skipIf``, ``_successIf``, ``_failureIf``, ``_while``,
+``_onSuccess``, ``_onFailure``, ``_onHalted``, ``_post``). The grammar is BT.CPP 4's
+(``scripting/operators.hpp``), lowest precedence first::
 
-    program    := statement (';' statement)* [';']
-    statement  := NAME ('=' | ':=' | '+=' | '-=' | '*=' | '/=') expression | expression
-    expression := or ['?' expression ':' expression]
-    or         := and (('||' | 'or') and)*
-    and        := comparison (('&&' | 'and') comparison)*
-    comparison := concat [('==' | '!=' | '<' | '<=' | '>' | '>=') concat]
-    concat     := sum ('..' sum)*
+    program    := statement (';' statement)*
+    statement  := NAME (':=' | '=' | '+=' | '-=' | '*=' | '/=') expression | expression
+    expression := logic ['?' expression ':' logic]
+    logic      := comparison (('&&' | '||') comparison)*          (one level, left to right)
+    comparison := operand (('==' | '!=' | '<' | '<=' | '>' | '>=') operand)*   (chained)
+    operand    := sum | concat | not
     sum        := product (('+' | '-') product)*
-    product    := unary (('*' | '/') unary)*
-    unary      := ('-' | '+' | '!' | 'not') unary | primary
+    product    := negation (('*' | '/') negation)*
+    negation   := '-' negation | primary
+    concat     := primary ('..' primary)*
+    not        := '!' not | primary
     primary    := NUMBER | 'STRING' | true | false | NAME | '(' expression ')'
 
-NAME is a blackboard entry of the node's scope (``@name``: the root scope). ``:=`` creates or
-overwrites an entry, ``=`` and the compound forms need it to exist (as in BT.CPP). Numbers are
-evaluated as IEEE doubles, as in BT.CPP: arithmetic is done in ``float``, and a result that is not
-finite (``1e308 * 10``, ``x := x * x`` repeated) is a `ScriptError`, never an unbounded Python int
-or an ``inf`` in the blackboard. A result of integer operands that is a whole number within
-±2**53 (where doubles are exact) is stored as an ``int``, the same value, so int-typed ports read
-it; literals and entries are read the same way. A string entry that spells a number is read as
-that number where a number is needed (entries written by ``SetBlackboard`` are strings, as in BT.CPP); ``'true'``/``'false'``
-likewise where a boolean is needed. Anything else — bitwise operators, function calls, member
-access, chained comparisons, enum literals — is rejected when the tree is loaded.
+As in BT.CPP, ``&&`` and ``||`` share one precedence (``a || b && c`` is ``(a || b) && c``),
+``a < b < c`` means ``a < b && b < c`` (evaluated left to right, stopping at the first false),
+and the arithmetic, ``!`` and ``..`` operators cannot be mixed without parentheses
+(``!a + 1``, ``1 + 2 .. 'x'`` are refused). Numbers: ``12``, ``0x1f``, ``1.5``, ``1e3``,
+``+1``; ``.5``, ``1.`` and a unary ``+`` before anything but a digit are refused, as are an
+integer literal beyond int64 and a trailing ``;``. NAME is a blackboard entry of the node's
+scope (``@name``: the root scope). ``:=`` creates an entry or assigns an existing one, ``=`` and
+the compound forms need it to exist. What each operator accepts and what an assignment stores
+are BT.CPP's rules, in `labdrone.bt.script_values`. Rejected when the tree is loaded, with
+the column: anything outside this grammar — bitwise operators, ``%``, function calls, member
+access, enum literals, nesting deeper than 32.
 """
 
 from __future__ import annotations
 
-import math
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
+from . import script_values as v
 from .blackboard import Blackboard
+from .script_values import ScriptError
 
 __all__ = ["ScriptError", "Script", "compile_script"]
 
-Value = bool | int | float | str
 Evaluator = Callable[[Blackboard], Any]
-
-
-class ScriptError(ValueError):
-    """A script that does not parse (``column`` is 1-based), or fails while it runs (``column`` 0)."""
-
-    def __init__(self, message: str, *, column: int = 0):
-        self.message = message
-        self.column = column
-        super().__init__(f"{message} (column {column})" if column else message)
-
 
 _TOKEN = re.compile(r"""
     (?P<ws>\s+)
-  | (?P<number>0[xX][0-9a-fA-F]+|(?:\d+\.\d*|\.\d+|\d+)(?:[eE][+-]?\d+)?)
+  | (?P<number>[+]?(?:0[xX][0-9a-fA-F]+|\d+\.\d+(?:[eE][+-]?\d+)?|\d+[eE][+-]?\d+|\d+))
   | (?P<string>'[^']*'|"[^"]*")
   | (?P<name>@?[A-Za-z_][A-Za-z0-9_]*)
   | (?P<op>:=|\+=|-=|\*=|/=|==|!=|<=|>=|&&|\|\||\.\.|[-+*/<>=!()?:;])
 """, re.VERBOSE)
 
-_KEYWORDS = {"and": "&&", "or": "||", "not": "!"}
 _ASSIGN = ("=", ":=", "+=", "-=", "*=", "/=")
 _COMPARE = ("==", "!=", "<", "<=", ">", ">=")
 _MAX_DEPTH = 32  # each level costs several Python frames when the compiled closures run
+_GROUP_NAMES = {"math": "arithmetic (+ - * /)", "not": "'!'", "concat": "'..'"}
 
 
 @dataclass(frozen=True)
@@ -86,128 +79,75 @@ def _tokenize(source: str) -> list[_Tok]:
                 hint = " (bitwise operators are not supported; use && || for logic)"
             elif ch in "'\"":
                 hint = " (unterminated string)"
+            elif ch == "." and source[pos + 1:pos + 2].isdigit():
+                hint = " (a number needs a digit before the point: 0.5)"
             raise ScriptError(f"unsupported character {ch!r}{hint}", column=pos + 1)
         kind = m.lastgroup or ""
         text = m.group()
+        if kind == "number" and m.end() < len(source) and (source[m.end()] == "." and
+                                                            source[m.end():m.end() + 2] != ".."
+                                                            or source[m.end()].isalnum() or source[m.end()] == "_"):
+            raise ScriptError(f"invalid suffix on the number {text!r}", column=m.end() + 1)
+        if kind == "number" and text[0] == "+" and tokens and _operand_ends(tokens[-1]):
+            # '1 +2' is a sum: the sign belongs to the literal only where an operand starts
+            tokens.append(_Tok("op", "+", pos + 1))
+            pos += 1
+            continue
         if kind != "ws":
-            if kind == "name" and text in _KEYWORDS:
-                kind, text = "op", _KEYWORDS[text]
             tokens.append(_Tok(kind, text, pos + 1))
         pos = m.end()
     tokens.append(_Tok("end", "", len(source) + 1))
     return tokens
 
 
-# --- value rules (run time) ----------------------------------------------------------------
-
-_EXACT = 2 ** 53  # every integer up to this magnitude is exact in a double
-
-
-def _double(x: float, what: str, *, integral: bool) -> int | float:
-    """A double result: ScriptError if not finite; an exact whole number of integer operands as int."""
-    if not math.isfinite(x):
-        raise ScriptError(f"{what}: the result is not a finite number ({x!r}); script numbers are doubles")
-    if integral and x.is_integer() and abs(x) <= _EXACT:
-        return int(x)
-    return x
-
-
-def _number(v: Any, what: str) -> int | float:
-    """``v`` as a script number: a finite double (an int within ±2**53 stays an int)."""
-    if isinstance(v, bool):
-        raise ScriptError(f"{what}: expected a number, got the boolean {v}")
-    if isinstance(v, int):
-        if abs(v) <= _EXACT:
-            return v
-        try:
-            return _double(float(v), what, integral=False)
-        except OverflowError:
-            raise ScriptError(f"{what}: {v} does not fit in a double") from None
-    if isinstance(v, float):
-        return _double(v, what, integral=False)
-    if isinstance(v, str):
-        text = v.strip()
-        try:
-            return _number(int(text, 10), what)
-        except ValueError:
-            pass
-        try:
-            value = float(text)
-        except ValueError:
-            pass
-        else:
-            return _double(value, what, integral=False)
-    raise ScriptError(f"{what}: expected a number, got {v!r}")
-
-
-def _truth(v: Any, what: str) -> bool:
-    if isinstance(v, bool):
-        return v
-    if isinstance(v, (int, float)):
-        return v != 0
-    if isinstance(v, str):
-        low = v.strip().lower()
-        if low in ("true", "1"):
-            return True
-        if low in ("false", "0"):
-            return False
-    raise ScriptError(f"{what}: expected a boolean, got {v!r}")
-
-
-def _compare(op: str, a: Any, b: Any) -> bool:
-    if not (isinstance(a, str) and isinstance(b, str)):  # two strings compare as text
-        if isinstance(a, bool) or isinstance(b, bool):
-            if op not in ("==", "!="):
-                raise ScriptError(f"'{op}' cannot order booleans ({a!r}, {b!r})")
-            a, b = _truth(a, op), _truth(b, op)
-        else:
-            a, b = _number(a, op), _number(b, op)
-    if op == "==":
-        return a == b
-    if op == "!=":
-        return a != b
-    if op == "<":
-        return a < b
-    if op == "<=":
-        return a <= b
-    if op == ">":
-        return a > b
-    return a >= b
-
-
-def _arith(op: str, a: Any, b: Any) -> int | float:
-    x, y = _number(a, op), _number(b, op)
-    integral = isinstance(x, int) and isinstance(y, int)
-    fx, fy = float(x), float(y)  # exact: |x|, |y| <= 2**53 or already doubles
-    if op == "+":
-        r = fx + fy
-    elif op == "-":
-        r = fx - fy
-    elif op == "*":
-        r = fx * fy
-    else:
-        if fy == 0.0:
-            raise ScriptError("division by zero")
-        r = fx / fy
-    return _double(r, f"'{op}'", integral=integral)
+def _operand_ends(tok: _Tok) -> bool:
+    return tok.kind in ("number", "string", "name") or (tok.kind == "op" and tok.text == ")")
 
 
 def _read(key: str) -> Evaluator:
     def read(bb: Blackboard) -> Any:
         try:
-            return bb.get(key)
+            value = bb.get(key)
         except KeyError:
             raise ScriptError(f"blackboard entry '{key}' has not been written") from None
+        if value is None:
+            raise ScriptError(f"blackboard entry '{key}' holds no value")
+        return value
     return read
 
 
-# --- parser --------------------------------------------------------------------------------
+def _binary(fn: Callable[[Any, Any], Any], a: Evaluator, b: Evaluator) -> Evaluator:
+    return lambda bb: fn(a(bb), b(bb))
+
+
+def _logic(op: str, a: Evaluator, b: Evaluator) -> Evaluator:
+    def logic(bb: Blackboard) -> bool:
+        x, y = a(bb), b(bb)  # both sides, as BT.CPP
+        if isinstance(x, str) or isinstance(y, str):
+            raise ScriptError(f"'{op}' needs numbers or booleans; got {x!r} and {y!r}")
+        lx, ly = v.truth(x, op), v.truth(y, op)
+        return (lx and ly) if op == "&&" else (lx or ly)
+    return logic
+
+
+def _chain(ops: list[str], operands: list[Evaluator]) -> Evaluator:
+    def chain(bb: Blackboard) -> bool:
+        left = operands[0](bb)
+        for op, operand in zip(ops, operands[1:]):
+            right = operand(bb)
+            if not v.compare(op, left, right):
+                return False
+            left = right
+        return True
+    return chain
+
 
 class _Parser:
     def __init__(self, source: str):
         self.tokens = _tokenize(source)
         self.i = 0
         self.depth = 0
+        self.groups: list[str | None] = [None]  # operator group used in each parenthesis level
 
     @property
     def tok(self) -> _Tok:
@@ -218,8 +158,11 @@ class _Parser:
         self.i += 1
         return tok
 
+    def at(self, *texts: str) -> bool:
+        return self.tok.kind == "op" and self.tok.text in texts
+
     def expect(self, text: str) -> None:
-        if self.tok.text != text or self.tok.kind != "op":
+        if not self.at(text):
             raise ScriptError(f"expected '{text}', got {self._describe(self.tok)}", column=self.tok.column)
         self.i += 1
 
@@ -227,164 +170,197 @@ class _Parser:
     def _describe(tok: _Tok) -> str:
         return "the end of the script" if tok.kind == "end" else f"'{tok.text}'"
 
-    def program(self) -> list[Evaluator]:
-        statements = []
-        while True:
-            if self.tok.kind == "end":
-                break
-            statements.append(self.statement())
-            if self.tok.kind == "op" and self.tok.text == ";":
-                self.i += 1
-                continue
-            if self.tok.kind != "end":
-                raise ScriptError(f"expected ';' or the end of the script, got {self._describe(self.tok)}",
-                                  column=self.tok.column)
-        if not statements:
-            raise ScriptError("empty script", column=1)
-        return statements
+    def group(self, name: str, tok: _Tok) -> None:
+        """Use an operator of ``name``'s group; BT.CPP refuses mixing groups without parentheses."""
+        used = self.groups[-1]
+        if used is None:
+            self.groups[-1] = name
+        elif used != name:
+            raise ScriptError(f"{_GROUP_NAMES[name]} cannot be mixed with {_GROUP_NAMES[used]} without parentheses",
+                              column=tok.column)
 
-    def statement(self) -> Evaluator:
-        nxt = self.tokens[self.i + 1]
-        if self.tok.kind == "name" and nxt.kind == "op" and nxt.text in _ASSIGN:
-            key = self.take().text
-            op = self.take().text
-            value = self.expression()
-            return self._assignment(key, op, value)
-        return self.expression()
-
-    @staticmethod
-    def _assignment(key: str, op: str, value: Evaluator) -> Evaluator:
-        if op == ":=":
-            def create(bb: Blackboard) -> Any:
-                v = value(bb)
-                bb.set(key, v)
-                return v
-            return create
-
-        def assign(bb: Blackboard) -> Any:
-            if not bb.contains(key):
-                raise ScriptError(f"'{key} {op} ...': entry '{key}' does not exist (create it with ':=')")
-            v = value(bb)
-            if op != "=":
-                v = _arith(op[0], bb.get(key), v)
-            bb.set(key, v)
-            return v
-        return assign
+    def nested(self, parse: Callable[[], Evaluator]) -> Evaluator:
+        self.groups.append(None)
+        inner = parse()
+        self.groups.pop()
+        return inner
 
     def nest(self) -> None:
         self.depth += 1
         if self.depth > _MAX_DEPTH:
             raise ScriptError(f"expression nested deeper than {_MAX_DEPTH} levels", column=self.tok.column)
 
+    def program(self) -> list[Evaluator]:
+        if self.tok.kind == "end":
+            raise ScriptError("empty script", column=1)
+        statements = [self.statement()]
+        while self.at(";"):
+            self.i += 1
+            if self.tok.kind == "end":
+                raise ScriptError("unexpected ';' at the end of the script", column=self.tokens[self.i - 1].column)
+            statements.append(self.statement())
+        if self.tok.kind != "end":
+            raise ScriptError(f"expected ';' or the end of the script, got {self._describe(self.tok)}",
+                              column=self.tok.column)
+        return statements
+
+    def statement(self) -> Evaluator:
+        self.groups = [None]
+        nxt = self.tokens[self.i + 1]
+        if self.tok.kind == "name" and nxt.kind == "op" and nxt.text in _ASSIGN:
+            key = Blackboard.check_key(self.take().text)
+            op = self.take().text
+            return self._assignment(key, op, self.expression())
+        return self.expression()
+
+    @staticmethod
+    def _assignment(key: str, op: str, value: Evaluator) -> Evaluator:
+        def assign(bb: Blackboard) -> Any:
+            exists = bb.contains(key)
+            if not exists and op != ":=":
+                raise ScriptError(f"'{key} {op} ...': entry '{key}' does not exist (create it with ':=')")
+            new = value(bb)
+            if not exists:
+                bb.set(key, new)
+                return new
+            old = bb.get(key)
+            if op not in (":=", "="):
+                if old is None:
+                    raise ScriptError(f"'{key} {op} ...': entry '{key}' holds no value")
+                if isinstance(new, str) or isinstance(old, str):
+                    if not (op == "+=" and isinstance(new, str) and isinstance(old, str)):
+                        raise ScriptError(f"'{op}' needs numbers (or two strings for +=); entry '{key}' holds "
+                                          f"{old!r}, the right side is {new!r}")
+                new = v.arith(op[0], old, new)
+            stored = v.assigned(key, old, new)
+            bb.set(key, stored)
+            return stored
+        return assign
+
     def expression(self) -> Evaluator:
         self.nest()
-        cond = self.logic_or()
+        cond = self.logic()
         self.depth -= 1
-        if self.tok.kind == "op" and self.tok.text == "?":
+        if self.at("?"):
             self.i += 1
-            then = self.expression()
+            then = self.nested(self.expression)
             self.expect(":")
-            other = self.expression()
-            return lambda bb: then(bb) if _truth(cond(bb), "?:") else other(bb)
+            self.nest()
+            other = self.logic()
+            self.depth -= 1
+            if self.at("?"):
+                raise ScriptError("?: cannot be chained; add parentheses", column=self.tok.column)
+            return lambda bb: then(bb) if v.ternary_truth(cond(bb)) else other(bb)
         return cond
 
-    def logic_or(self) -> Evaluator:
-        left = self.logic_and()
-        while self.tok.kind == "op" and self.tok.text == "||":
-            self.i += 1
-            right = self.logic_and()
-            left = (lambda a, b: lambda bb: _truth(a(bb), "||") or _truth(b(bb), "||"))(left, right)
-        return left
-
-    def logic_and(self) -> Evaluator:
+    def logic(self) -> Evaluator:
         left = self.comparison()
-        while self.tok.kind == "op" and self.tok.text == "&&":
-            self.i += 1
-            right = self.comparison()
-            left = (lambda a, b: lambda bb: _truth(a(bb), "&&") and _truth(b(bb), "&&"))(left, right)
+        while self.at("&&", "||"):
+            op = self.take().text
+            left = _logic(op, left, self.comparison())
         return left
 
     def comparison(self) -> Evaluator:
-        left = self.concat()
-        if self.tok.kind == "op" and self.tok.text in _COMPARE:
-            op = self.take().text
-            right = self.concat()
-            if self.tok.kind == "op" and self.tok.text in _COMPARE:
-                raise ScriptError("chained comparisons are not supported; combine them with &&",
-                                  column=self.tok.column)
-            return lambda bb: _compare(op, left(bb), right(bb))
+        first = self.operand()
+        ops: list[str] = []
+        operands = [first]
+        while self.at(*_COMPARE):
+            ops.append(self.take().text)
+            operands.append(self.operand())
+        if not ops:
+            return first
+        if len(ops) == 1:
+            op, right = ops[0], operands[1]
+            return lambda bb: v.compare(op, first(bb), right(bb))
+        return _chain(ops, operands)
+
+    def operand(self) -> Evaluator:
+        if self.at("!"):
+            return self.logical_not()
+        left = self.sum()
+        while self.at(".."):
+            self.group("concat", self.take())
+            left = _binary(v.concat, left, self.sum())
         return left
 
-    def concat(self) -> Evaluator:
-        left = self.sum()
-        while self.tok.kind == "op" and self.tok.text == "..":
-            self.i += 1
-            right = self.sum()
-            left = (lambda a, b: lambda bb: _text(a(bb)) + _text(b(bb)))(left, right)
-        return left
+    def logical_not(self) -> Evaluator:
+        self.group("not", self.take())
+        self.nest()
+        operand = self.logical_not() if self.at("!") else self.primary()
+        self.depth -= 1
+        if self.at("+", "-", "*", "/", ".."):
+            self.group("math" if self.tok.text != ".." else "concat", self.tok)
+        return lambda bb: v.logical_not(operand(bb))
 
     def sum(self) -> Evaluator:
         left = self.product()
-        while self.tok.kind == "op" and self.tok.text in ("+", "-"):
-            op = self.take().text
-            right = self.product()
-            left = (lambda o, a, b: lambda bb: _arith(o, a(bb), b(bb)))(op, left, right)
+        while self.at("+", "-"):
+            tok = self.take()
+            self.group("math", tok)
+            op = tok.text
+            left = (lambda o, a, b: lambda bb: v.arith(o, a(bb), b(bb)))(op, left, self.product())
         return left
 
     def product(self) -> Evaluator:
-        left = self.unary()
-        while self.tok.kind == "op" and self.tok.text in ("*", "/"):
-            op = self.take().text
-            right = self.unary()
-            left = (lambda o, a, b: lambda bb: _arith(o, a(bb), b(bb)))(op, left, right)
+        left = self.negation()
+        while self.at("*", "/"):
+            tok = self.take()
+            self.group("math", tok)
+            op = tok.text
+            left = (lambda o, a, b: lambda bb: v.arith(o, a(bb), b(bb)))(op, left, self.negation())
         return left
 
-    def unary(self) -> Evaluator:
-        if self.tok.kind == "op" and self.tok.text in ("-", "+", "!"):
-            op = self.take().text
+    def negation(self) -> Evaluator:
+        if self.at("-"):
+            self.group("math", self.take())
             self.nest()
-            operand = self.unary()
+            operand = self.negation()
             self.depth -= 1
-            if op == "!":
-                return lambda bb: not _truth(operand(bb), "!")
-            if op == "-":
-                return lambda bb: -_number(operand(bb), "unary -")
-            return lambda bb: _number(operand(bb), "unary +")
+            return lambda bb: v.negate(operand(bb))
+        if self.at("+"):
+            raise ScriptError("unary '+' is not supported (a sign belongs to a number: +1)", column=self.tok.column)
+        if self.at("!"):
+            self.group("not", self.tok)
         return self.primary()
 
     def primary(self) -> Evaluator:
         tok = self.take()
         if tok.kind == "number":
-            try:
-                literal = int(tok.text, 16) if tok.text[:2].lower() == "0x" else (
-                    float(tok.text) if any(c in tok.text for c in ".eE") else int(tok.text))
-                value: Value = _number(literal, f"number {tok.text}")
-            except ValueError as exc:  # more digits than int() accepts, or beyond a double (1e999)
-                raise ScriptError(f"bad number: {exc}", column=tok.column) from None
+            value = self._number(tok)
             return lambda bb: value
         if tok.kind == "string":
-            text = tok.text[1:-1]
-            return lambda bb: text
+            string = tok.text[1:-1]
+            return lambda bb: string
         if tok.kind == "name":
             if tok.text in ("true", "false"):
                 flag = tok.text == "true"
                 return lambda bb: flag
-            nxt = self.tok
-            if nxt.kind == "op" and nxt.text == "(":
-                raise ScriptError(f"function calls are not supported ('{tok.text}(')", column=nxt.column)
+            if self.at("("):
+                raise ScriptError(f"function calls are not supported ('{tok.text}(')", column=self.tok.column)
             Blackboard.check_key(tok.text)
             return _read(tok.text)
         if tok.kind == "op" and tok.text == "(":
-            inner = self.expression()
+            inner = self.nested(self.expression)
             self.expect(")")
             return inner
         raise ScriptError(f"expected a value, got {self._describe(tok)}", column=tok.column)
 
-
-def _text(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    return v if isinstance(v, str) else repr(v) if isinstance(v, float) else str(v)
+    @staticmethod
+    def _number(tok: _Tok) -> int | float:
+        text = tok.text.lstrip("+")
+        try:
+            if text[:2].lower() == "0x":
+                literal: int | float = int(text, 16)
+            elif any(c in text for c in ".eE"):
+                literal = float(text)
+                v.number(literal, f"number {tok.text}")
+            else:
+                literal = int(text)
+        except (ValueError, ScriptError) as exc:  # more digits than int() accepts, or beyond a double
+            raise ScriptError(f"bad number {tok.text!r}: {exc}", column=tok.column) from None
+        if isinstance(literal, int) and not v.INT64_MIN <= literal <= v.INT64_MAX:
+            raise ScriptError(f"bad number {tok.text!r}: integer literals must fit in int64", column=tok.column)
+        return literal
 
 
 @dataclass(frozen=True, eq=False)
@@ -402,8 +378,12 @@ class Script:
         return value
 
     def test(self, bb: Blackboard) -> bool:
-        """Execute and read the result as a boolean (conditions)."""
-        return _truth(self.run(bb), "condition")
+        """Execute and read the result as a boolean (conditions): a boolean, an integer 0 or 1,
+        or a double (non-zero is true); anything else is a ScriptError."""
+        value = self.run(bb)
+        if isinstance(value, str):
+            raise ScriptError(f"a condition must give a boolean; got the string {value!r}")
+        return v.condition_truth(value, "condition")
 
 
 def compile_script(source: str) -> Script:

@@ -20,6 +20,8 @@ from typing import Any, TextIO
 
 from py_trees.behaviour import Behaviour
 
+from labdrone.bt.skipping import outcome
+
 __all__ = ["node_paths", "FlightRecord"]
 
 
@@ -112,7 +114,7 @@ class FlightRecord:
         """Record every node whose status differs from the previous call."""
         last = self._last
         for i, (node, path) in enumerate(self.nodes):
-            status = node.status
+            status = outcome(node)  # SKIPPED shows as such (labdrone.bt.skipping)
             if status is not last[i]:
                 self._write({"t": t, "tick": tick, "path": path, "node": self._ids[i],
                              "old": last[i].name, "new": status.name, "feedback": node.feedback_message})

@@ -47,6 +47,7 @@ from py_trees.common import Status
 from labdrone.behaviours.registry import MissionServices
 from labdrone.bt.base import Leaf
 from labdrone.bt.ports import Literal
+from labdrone.bt.skipping import is_skipped
 from labdrone.drone.interface import SteppedDrone
 from labdrone.drone.types import ControlState, NavdataSample
 
@@ -346,6 +347,9 @@ class Runner:
                 break
             if self.root.status == Status.FAILURE:
                 reason = "failure"
+                break
+            if is_skipped(self.root):  # BT.CPP's tickWhileRunning returns SKIPPED too
+                reason = "skipped"
                 break
         return self._shutdown(t, reason, ticks, overruns)
 

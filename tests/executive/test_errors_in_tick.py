@@ -89,7 +89,7 @@ def test_every_registered_ported_control_and_decorator_is_guarded():
 
         bindings = {p.name: parse_binding(p, p.default if p.has_default else "1") for p in decl.ports}
         node = decl.factory(decl.node_id, children, PortValues(decl.port_map, bindings, Blackboard()),
-                            {s: services.get(s) for s in decl.services}, S)
+                            {s: services.get(s) for s in decl.services})
         assert getattr(type(node), "fails_on_port_error", False), decl.node_id
 
 

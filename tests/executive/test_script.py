@@ -1,4 +1,5 @@
-"""The script language: values against hand-computed oracles, and rejections with a column."""
+"""The script language: values against hand-computed oracles (each checked against BehaviorTree.CPP
+4, whose arithmetic gives doubles), and rejections with a column."""
 
 import pytest
 from hypothesis import given, settings
@@ -16,15 +17,22 @@ def run(code, **entries):
 
 
 @pytest.mark.parametrize("code, expected", [
-    ("1 + 2 * 3", 7),
-    ("(1 + 2) * 3", 9),
+    ("1 + 2 * 3", 7.0),
+    ("(1 + 2) * 3", 9.0),
     ("7 / 2", 3.5),
-    ("-3 + +1", -2),
-    ("0x10 + 1", 17),
+    ("-3 + +1", -2.0),
+    ("0x10 + 1", 17.0),
+    ("0x10", 16),
     ("2.5e1", 25.0),
     ("1 < 2 && 2 <= 2", True),
     ("1 > 2 || !(3 != 3)", True),
-    ("true and not false", True),
+    ("true && !false", True),
+    ("true || false && false", False),  # one precedence, left to right: (true || false) && false
+    ("1 < 2 < 3", True),
+    ("1 < 2 < 3 < 2", False),
+    ("true + 1", 2.0),
+    ("'3' + '4'", "34"),
+    ("'a' .. 1.5", "a1.500000"),
     ("3 == 3.0", True),
     ("'abc' == 'abc'", True),
     ("'a' .. 'b' .. 1", "ab1"),
@@ -32,24 +40,51 @@ def run(code, **entries):
     ("false || false ? 1 : 2", 2),
 ])
 def test_expressions_match_oracle(code, expected):
-    """Arithmetic, comparisons, logic, concatenation and ?: give the values C-like precedence gives."""
+    """Arithmetic, comparisons, logic, concatenation and ?: give BT.CPP's values and types."""
     value, _ = run(code)
     assert value == expected and type(value) is type(expected)
 
 
 def test_assignments_and_sequences():
-    """:= creates, = and compound forms update, ';' sequences run in order, last value returned."""
-    value, bb = run("a := 2; b := a * 10; a += 3; b -= a; b *= 2; b /= 4; a = 'x'")
-    assert bb.get("a") == "x"
-    assert bb.get("b") == pytest.approx((20 - 5) * 2 / 4)
-    assert value == "x"
+    """:= creates, = and compound forms update, ';' sequences run in order, last value returned;
+    an entry keeps its type (a stays an integer, b made by arithmetic is a double)."""
+    value, bb = run("a := 2; b := a * 10; a += 3; b -= a; b *= 2; b /= 4")
+    assert bb.get("a") == 5 and type(bb.get("a")) is int
+    assert bb.get("b") == (20 - 5) * 2 / 4 == value
+    with pytest.raises(ScriptError, match="not a number"):
+        compile_script("a = 'x'").run(bb)
+    assert bb.get("a") == 5
 
 
-def test_string_entries_read_as_numbers_and_booleans():
-    """Entries written as strings (SetBlackboard) are used as numbers/booleans where needed."""
-    assert run("n + 1", n="41")[0] == 42
-    assert run("ok && 1 < 2", ok="true")[0] is True
+def test_entries_keep_their_type():
+    """BT.CPP's typing: an integer entry refuses a fraction and a string that is not a number, a
+    string entry refuses a number, a double entry takes any number; a number string is read."""
+    def fails(code, fragment):
+        with pytest.raises(ScriptError, match=fragment):
+            run(code)
+
+    fails("a := 0; a := 1 / 2", "holds an integer")
+    fails("a := 0; a += 0.5", "holds an integer")
+    fails("a := 5; a := 'abc'", "not a number")
+    fails("a := 'abc'; a := 5", "holds a string")
+    fails("a := 0; a := 1e19", "int64")
+    assert run("a := 0; a := 2.0")[1].get("a") == 2 and type(run("a := 0; a := 2.0")[1].get("a")) is int
+    assert run("a := 0; a := 1 > 0")[1].get("a") == 1
+    assert run("a := 1.5; a := 2")[1].get("a") == 2.0
+    assert run("a := 5; a := '7'")[1].get("a") == 7
+    assert run("a := 's'; a += 'x'")[1].get("a") == "sx"
+
+
+def test_string_entries_are_numbers_in_comparisons_only():
+    """Entries written as strings (SetBlackboard, --set) compare with numbers, 'true'/'false' as
+    1/0; arithmetic and logic refuse them, as in BT.CPP."""
     assert run("level > 0.5", level="0.75")[0] is True
+    assert run("n == 41", n="41")[0] is True
+    assert run("ok == true", ok="true")[0] is True
+    with pytest.raises(ScriptError, match="needs two numbers"):
+        run("n + 1", n="41")
+    with pytest.raises(ScriptError, match="needs numbers or booleans"):
+        run("ok && 1 < 2", ok="true")
 
 
 def test_root_scope_reference():
@@ -66,7 +101,18 @@ def test_root_scope_reference():
     ("a | b", 3),
     ("x ^ 2", 3),
     ("foo(1)", 4),
-    ("a < b < c", 7),
+    (".5", 1),
+    ("+a", 1),
+    ("+ 1", 1),
+    ("1.", 2),
+    ("1a", 2),
+    ("1;", 2),
+    ("!a + 1", 4),
+    ("1 + 2 .. 'x'", 7),
+    ("1 ? 2 : 3 ? 4 : 5", 11),
+    ("a and b", 3),
+    ("a := b := 1", 8),
+    ("9223372036854775808", 1),
     ("1 +", 4),
     ("(1 + 2", 7),
     ("a.b", 2),
@@ -87,9 +133,12 @@ def test_unsupported_syntax_is_rejected_with_column(code, column):
     ("missing + 1", {}, "has not been written"),
     ("x = 1", {}, "does not exist"),
     ("1 / 0", {}, "division by zero"),
-    ("'a' + 1", {}, "expected a number"),
-    ("true < false", {}, "cannot order"),
-    ("s && true", {"s": "maybe"}, "expected a boolean"),
+    ("'a' + 1", {}, "needs two numbers"),
+    ("1 .. 2", {}, "needs a string"),
+    ("s && true", {"s": "maybe"}, "needs numbers or booleans"),
+    ("2 && true", {}, "not a boolean"),
+    ("x || true", {}, "has not been written"),  # both sides are evaluated
+    ("-'x'", {}, "expected a number"),
 ])
 def test_runtime_errors_are_script_errors(code, entries, fragment):
     """Type errors, missing entries and division by zero raise ScriptError, nothing else."""
@@ -112,36 +161,38 @@ def test_huge_numbers_are_script_errors():
 
 
 def test_squaring_loop_ends_in_script_error_not_an_unbounded_int():
-    """x := x * x from 2: exact ints while a double holds them exactly (up to 2**53), then doubles,
-    then a ScriptError at the double overflow (2**1024) — never a Python bigint."""
+    """x := x * x from the integer 2: the entry stays an integer while the square fits in int64,
+    then the assignment is a ScriptError (BT.CPP refuses it too) — never a Python bigint."""
     bb = Blackboard()
     bb.set("x", 2)
     square = compile_script("x := x * x")
     seen = []
-    with pytest.raises(ScriptError, match="not a finite number"):
+    with pytest.raises(ScriptError, match="int64"):
         for _ in range(12):  # 2**4096 at most if the result were a Python int
             square.run(bb)
             seen.append(bb.get("x"))
-    assert seen[:5] == [4, 16, 256, 65536, 4294967296] and all(type(v) is int for v in seen[:5])
-    assert type(seen[5]) is float and seen[5] == 2.0 ** 64  # beyond 2**53: a double
-    assert len(seen) == 9 and seen[-1] == 2.0 ** 512  # 2**1024 overflows: the 10th squaring fails
-    assert bb.get("x") == 2.0 ** 512  # the failed assignment left the entry as it was
+    assert seen == [4, 16, 256, 65536, 4294967296] and all(type(v) is int for v in seen)
+    assert bb.get("x") == 2 ** 32  # the failed assignment left the entry as it was
 
 
 def test_numbers_are_doubles_as_in_btcpp():
-    """Arithmetic in IEEE double: 0.1 + 0.2, integer division giving a fraction, exact whole results
-    of integers stay ints, an int entry above 2**53 is read as the nearest double, inf/NaN refused."""
+    """Arithmetic in IEEE double: 0.1 + 0.2, 6 / 3 is the double 2.0, an integer of 2**53 or more
+    is refused by arithmetic (BT.CPP: loss of precision), inf/NaN refused, == within float epsilon."""
     def value(code, **entries):
         return run(code, **entries)[0]
 
     assert value("0.1 + 0.2") == 0.30000000000000004
-    assert value("7 / 2") == 3.5 and value("6 / 3") == 2 and type(value("6 / 3")) is int
-    assert value("9007199254740993 + 0") == 9007199254740992.0  # 2**53 + 1 rounds to a double
-    assert value("x + 0", x=2**60 + 1) == float(2**60)
+    assert value("7 / 2") == 3.5 and value("6 / 3") == 2 and type(value("6 / 3")) is float
+    assert value("9007199254740991 + 0") == 9007199254740991.0
+    assert value("2 == 2.0000001") is True and value("1 != 1.00000001") is False
+    with pytest.raises(ScriptError, match="too large"):
+        value("9007199254740992 + 0")
+    with pytest.raises(ScriptError, match="too large"):
+        value("x + 0", x=2**60 + 1)
     with pytest.raises(ScriptError, match="not a finite number"):
         value("x > 1", x=float("inf"))
     with pytest.raises(ScriptError, match="not a finite number"):
-        value("x + 1", x="nan")
+        value("1e308 * 10")
 
 
 def test_deep_nesting_is_bounded():

@@ -5,6 +5,7 @@ import pytest
 from py_trees.common import Status
 
 from labdrone.bt.errors import TreeError
+from labdrone.bt.skipping import is_skipped
 
 S, F, R, I = Status.SUCCESS, Status.FAILURE, Status.RUNNING, Status.INVALID
 
@@ -59,7 +60,10 @@ def test_parallel_counts(build, helpers):
     assert helpers.tick(t) == S and c.halts == 1
     t = build('<Parallel success_count="-1"><Scripted name="a" plan="S"/><Scripted name="b" plan="RF"/></Parallel>')
     assert helpers.tick(t) == R and helpers.tick(t) == F
-    t = build('<Parallel success_count="3"><AlwaysSuccess/><AlwaysSuccess/></Parallel>')
+    with pytest.raises(TreeError, match="can never be met by 2 children"):  # BT.CPP throws when ticked
+        build('<Parallel success_count="3"><AlwaysSuccess/><AlwaysSuccess/></Parallel>')
+    t = build('<Parallel success_count="{n}"><AlwaysSuccess/><AlwaysSuccess/></Parallel>')
+    t.blackboard.set("n", 3)
     assert helpers.tick(t) == F and "can never be met by 2 children" in t.root.feedback_message
     # decided after the first child: BT.CPP does not tick the rest
     t = build('<Parallel success_count="1"><AlwaysSuccess/><Scripted name="late" plan="R"/></Parallel>')
@@ -134,8 +138,13 @@ def test_timeout_delay_sleep_use_the_executive_clock(build, helpers, services):
 
 
 def test_run_once(build, helpers):
-    """RunOnce ticks its child to completion once, then skips (SUCCESS in a Sequence) or repeats."""
+    """RunOnce ticks its child to completion once, then is skipped (and so is a Sequence of it
+    alone, as in BT.CPP) or repeats the child's status."""
     t = build('<Sequence><RunOnce><Scripted name="x" plan="F"/></RunOnce></Sequence>')
+    assert helpers.tick(t) == F and helpers.find(t, "x").ticks == 1
+    helpers.tick(t)
+    assert is_skipped(t.root) and helpers.find(t, "x").ticks == 1
+    t = build('<Sequence><RunOnce><Scripted name="x" plan="F"/></RunOnce><AlwaysSuccess/></Sequence>')
     assert helpers.tick(t) == F and helpers.tick(t) == S and helpers.find(t, "x").ticks == 1
     t = build('<Fallback><RunOnce then_skip="false"><Scripted name="x" plan="F"/></RunOnce>'
               '<AlwaysSuccess/></Fallback>')
@@ -150,7 +159,8 @@ def test_subtree_remapping_forms(build, helpers):
         <SubTree ID="Child" v="{speed}" c="7" same="{=}" out="{result}"/>
         <SubTree ID="Child2" _autoremap="true"/>
       </Sequence></BehaviorTree>
-      <BehaviorTree ID="Child"><Script code="out := v * c + @top; private := 1; same := 5"/></BehaviorTree>
+      <BehaviorTree ID="Child"><Script code="out := c == 7 ? v * 7 + @top : 0; private := 1; same := 5"/>
+      </BehaviorTree>
       <BehaviorTree ID="Child2"><Script code="speed += 10; auto := 1"/></BehaviorTree>
     </root>'''
     t = build(doc)
