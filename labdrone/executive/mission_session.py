@@ -101,7 +101,7 @@ def attach_mission(services: MissionServices, *, lab: Any, simulated: bool,
         source = open_student_source(setup.student, clock=services.clock, width=cam.width, height=cam.height)
         service = StudentService(source, StudentStateEstimator(lab), clock=services.clock, threaded=not simulated)
         context.student = StudentFeed(service, context)
-        services = dataclasses.replace(services, estimator=context.estimator, autopilot=context.autopilot,
+    services = dataclasses.replace(services, estimator=context.estimator, autopilot=context.autopilot,
                                    telemetry=bridge, mission=context)
     return services, context
 
