@@ -1,4 +1,5 @@
-"""Cost of the autopilot: one control step, a landmark setpoint, the loop analysis, a closed-loop run.
+"""Cost of the autopilot: one control step, a landmark setpoint, the loop analysis, the delay sweep of
+every flown loop (``labdrone tune --check``), a closed-loop run.
 
 Run: ``python benchmarks/bench_autopilot.py`` (readable medians) or ``--json`` (one JSON object,
 figure -> value). The control step is what the 30 Hz tick pays; its budget is 33 ms, so the figure
@@ -18,7 +19,9 @@ import numpy as np
 
 from labdrone.autopilot import Autopilot, Setpoint, fronto_parallel_camera_to_object, landmark_setpoint
 from labdrone.autopilot.closed_loop import simulate_closed_loop
-from labdrone.autopilot.loop_analysis import analyse_gains
+from labdrone.autopilot.gains import flown_gain_sets
+from labdrone.autopilot.loop_analysis import analyse_gains, firmware_scaled_params, sweep_delays
+from labdrone.autopilot.tune_command import flown_loop_margins
 from labdrone.geometry import FRONT_CAMERA_TO_BODY_ROTATION, camera_to_body, make_transform
 from labdrone.estimation.state import StateEstimate
 
@@ -66,6 +69,9 @@ def main() -> int:
     landmark_us = _median_us(lambda: landmark_setpoint(panel, standoff, front), repeat=15, number=500)
 
     analysis_ms = _median_us(lambda: analyse_gains(), repeat=3, number=1) / 1e3
+    plant, delays = firmware_scaled_params(), sweep_delays(0.2)
+    sweep_ms = _median_us(lambda: flown_loop_margins(flown_gain_sets(), delays_s=delays, params=plant),
+                          repeat=3, number=1) / 1e3
 
     def closed_loop() -> None:
         a = Autopilot()
@@ -80,6 +86,7 @@ def main() -> int:
         "control_step_fraction_of_30hz_tick": step_us * 1e-6 * 30.0,
         "landmark_setpoint_us": landmark_us,
         "analyse_four_axes_ms": analysis_ms,
+        "flown_loops_delay_sweep_ms": sweep_ms,
         "closed_loop_20s_run_s": run_s,
         "closed_loop_speedup_vs_real_time": 20.0 / run_s,
     }
@@ -91,6 +98,7 @@ def main() -> int:
               f"({figures['control_step_fraction_of_30hz_tick'] * 100:.3f} % of a 30 Hz tick)")
         print(f"  landmark_setpoint:                     {landmark_us:8.1f} us")
         print(f"  loop analysis of the four axes:        {analysis_ms:8.1f} ms")
+        print(f"  flown loops over 0-200 ms (21 delays): {sweep_ms:8.1f} ms")
         print(f"  closed-loop run, 20 s at 30 Hz:        {run_s * 1e3:8.1f} ms  "
               f"({figures['closed_loop_speedup_vs_real_time']:.0f}x real time)")
     return 0

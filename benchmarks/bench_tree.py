@@ -13,7 +13,17 @@ Figures (medians over repeated, interleaved batches, same process):
   ``ported_tick_ratio``;
 - ``load_xml_ms``: reading and building the 60-node XML file;
 - ``runner_cycle_ms``: one cycle of the `Runner` (simulated clock, flight record scanning all 60
-  nodes) around the XML tree: what the executive itself adds per tick.
+  nodes) around the XML tree: what the executive itself adds per tick;
+- the Groot2 monitor (`GrootServer`, ``labdrone run --groot``) on that cycle, batches interleaved:
+  ``groot_off_cycle_ms`` (no server), ``groot_on_cycle_ms`` (server, no client),
+  ``groot_polled_cycle_ms`` (a client process asking for the statuses at 100 Hz, ten times btview's
+  default rate; ``groot_polls`` requests in all), ``groot_overhead`` and ``groot_polled_overhead`` (median over neighbouring batches of on / off - 1,
+  goal <= 0.05);
+  and the parts: ``groot_hook_us`` (the after-tick hook when no status changed: the tick's cost;
+  ``groot_hook_share`` = that / the cycle without server, the steadiest figure on a loaded machine),
+  ``groot_hook_changed_us`` (every node changed: the hand-over), ``groot_apply_us`` (the server
+  thread turning one changed probe into the status buffer), ``groot_reply_us`` (one ``S`` request
+  answered, loopback round trip included).
 
 The trees are memory-less (Reactive*) so every node is ticked on every tick, and return SUCCESS
 each time. Run: ``python benchmarks/bench_tree.py [--json]``.
@@ -150,7 +160,7 @@ def ported_direct(navdata: NavdataCache) -> py_trees.behaviour.Behaviour:
         battery(sub_bb, "level"), AlwaysSuccess("AlwaysSuccess", ports=_ports(AlwaysSuccess.PORTS, sub_bb))]),
         tree_id="Check", blackboard=sub_bb)
     pre = Precondition("Precondition", AlwaysSuccess("AlwaysSuccess", ports=_ports(AlwaysSuccess.PORTS, root_bb)),
-                       ports=_ports(precondition_ports, root_bb, **{"if": "armed", "else": "FAILURE"}), skip=Status.SUCCESS)
+                       ports=_ports(precondition_ports, root_bb, **{"if": "armed", "else": "FAILURE"}))
     fallback = py_trees.composites.Selector("ReactiveFallback", memory=False, children=[
         AlwaysFailure("AlwaysFailure", ports=_ports(AlwaysFailure.PORTS, root_bb)), battery(root_bb, "min_battery")])
     return py_trees.composites.Sequence("ReactiveSequence", memory=False, children=[
@@ -168,6 +178,129 @@ def per_tick_ms(root: py_trees.behaviour.Behaviour, *, ticks: int, batches: int)
             root.tick_once()
         samples.append((time.perf_counter() - t0) / ticks * 1e3)
     return statistics.median(samples)
+
+
+def _cycle_ms(root: py_trees.behaviour.Behaviour, *, ticks: int, after_tick: list) -> float:
+    """One `Runner` cycle (ms) around ``root`` with the flight record and the given after-tick hooks."""
+    forever = py_trees.decorators.SuccessIsRunning("forever", root)  # keep the runner going
+    record = FlightRecord(forever, keep=False)  # no drone: no navdata wait, no failsafe landing
+    runner = Runner(forever, services=MissionServices(clock=SimClock()), max_time=(ticks - 1) / 30.0,
+                    record=record, after_tick=after_tick)
+    t0 = time.perf_counter()
+    result = runner.run()
+    elapsed = (time.perf_counter() - t0) / result.ticks * 1e3
+    forever.children.clear()
+    root.parent = None
+    return elapsed
+
+
+# The client of the "polled" figures: another process, as Groot2 or btview would be. It asks for
+# the statuses at 100 Hz while its stdin says "go", pauses on "stop", ends on "quit".
+_POLLER = r"""
+import select, sys, time, zmq
+sock = zmq.Context().socket(zmq.REQ)
+sock.connect(sys.argv[1])
+header, polling = bytes((2, ord("S"), 0, 0, 0, 0)), False
+while True:
+    if select.select([sys.stdin], [], [], 0 if polling else None)[0]:
+        line = sys.stdin.readline().strip()
+        if line in ("", "quit"):
+            break
+        polling = line == "go"
+        print("ok", flush=True)
+        continue
+    sock.send(header)
+    sock.recv_multipart()
+    time.sleep(0.01)
+"""
+
+
+def groot_figures(loaded, registry: NodeRegistry, *, ticks: int, batches: int) -> dict:
+    """The Groot2 monitor's cost per tick: server off / on / polled, and its parts (see the module doc)."""
+    import subprocess
+
+    import zmq
+
+    from labdrone.bt.groot_protocol import StatusBook, StatusProbe
+    from labdrone.executive.groot_server import GrootServer
+
+    server = GrootServer(loaded, registry=registry, port=0).start()
+    poller = subprocess.Popen([sys.executable, "-c", _POLLER, server.endpoint], stdin=subprocess.PIPE,
+                              stdout=subprocess.PIPE, text=True)
+
+    def tell(word: str) -> None:
+        poller.stdin.write(word + "\n")
+        poller.stdin.flush()
+        poller.stdout.readline()  # "ok": the poller has switched
+
+    off, on, polled = [], [], []
+    try:
+        for _ in range(3 * batches):  # a ~5 % difference needs many short interleaved batches here
+            off.append(_cycle_ms(loaded.root, ticks=ticks, after_tick=[]))
+            on.append(_cycle_ms(loaded.root, ticks=ticks, after_tick=[server.after_tick]))
+            tell("go")
+            polled.append(_cycle_ms(loaded.root, ticks=ticks, after_tick=[server.after_tick]))
+            tell("stop")
+        requests_polled = server.requests
+        n_hook = 20000
+        t0 = time.perf_counter()
+        for _ in range(n_hook):
+            server.after_tick(0.0)  # nothing ticked: nothing changed
+        hook_us = (time.perf_counter() - t0) / n_hook * 1e6
+        ctx = zmq.Context()
+        sock = ctx.socket(zmq.REQ)
+        sock.connect(server.endpoint)
+        replies_us = []
+        for _ in range(200):
+            t0 = time.perf_counter()
+            sock.send(bytes((2, ord("S"), 0, 0, 0, 0)))
+            sock.recv_multipart()
+            replies_us.append((time.perf_counter() - t0) * 1e6)
+        ctx.destroy(linger=0)
+    finally:
+        poller.communicate("quit\n", timeout=10)
+        server.stop(linger_s=0.0)
+    # every node changing on every tick: the hand-over (tick thread; no client watching, as when
+    # nobody has asked yet: a client polling at 10 Hz keeps the slot to a few entries) and the
+    # encoding (server thread)
+    idle_server = GrootServer(loaded, registry=registry)
+    nodes = idle_server.tree.nodes
+    flips = (Status.SUCCESS, Status.RUNNING)
+    n_flip = 1000
+    t_hook = 0.0
+    for k in range(n_flip):
+        for node in nodes:
+            node.status = flips[k % 2]
+        t0 = time.perf_counter()
+        idle_server.after_tick(k / 30.0)
+        t_hook += time.perf_counter() - t0
+    probe, book = StatusProbe(nodes), StatusBook(idle_server.tree.uids)
+    captured = []
+    for k in range(n_flip):
+        for node in nodes:
+            node.status = flips[k % 2]
+        captured.append(probe.capture())
+    t0 = time.perf_counter()
+    for k, one in enumerate(captured):
+        book.apply(k / 30.0, one)
+    apply_us = (time.perf_counter() - t0) / n_flip * 1e6
+    for node in nodes:
+        node.status = Status.INVALID
+    off_ms, on_ms, polled_ms = (statistics.median(x) for x in (off, on, polled))
+    return {
+        "groot_off_cycle_ms": off_ms,
+        "groot_on_cycle_ms": on_ms,
+        "groot_polled_cycle_ms": polled_ms,
+        # ratios of neighbouring batches first: they share the machine's load of the moment
+        "groot_overhead": statistics.median(b / a for a, b in zip(off, on)) - 1.0,
+        "groot_polled_overhead": statistics.median(c / a for a, c in zip(off, polled)) - 1.0,
+        "groot_hook_us": hook_us,
+        "groot_hook_share": hook_us / (off_ms * 1e3),
+        "groot_hook_changed_us": t_hook / n_flip * 1e6,
+        "groot_apply_us": apply_us,
+        "groot_reply_us": statistics.median(replies_us),
+        "groot_polls": requests_polled,
+    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -225,6 +358,7 @@ def main(argv: list[str] | None = None) -> int:
         cycles.append((time.perf_counter() - t0) / result.ticks * 1e3)
         forever.children.clear()
         loaded.root.parent = None
+    figures_groot = groot_figures(loaded, registry, ticks=args.ticks, batches=args.batches)
     figures = {
         "nodes": n,
         "tick_xml_ms": statistics.median(xml_ms),
@@ -236,6 +370,7 @@ def main(argv: list[str] | None = None) -> int:
         "ported_tick_ratio": statistics.median(pxml_ms) / statistics.median(pdirect_ms),
         "load_xml_ms": statistics.median(loads),
         "runner_cycle_ms": statistics.median(cycles),
+        **figures_groot,
     }
     if args.json:
         print(json.dumps(figures))
@@ -250,6 +385,17 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  ratio XML / by hand    : {figures['ported_tick_ratio']:.3f}  (target <= 1.3)")
         print(f"  XML load + build       : {figures['load_xml_ms']:.3f} ms (median of 30)")
         print(f"  runner cycle (tick + record of 60 nodes): {figures['runner_cycle_ms']:.4f} ms (median)")
+        print("Groot2 monitor on the runner cycle (interleaved batches: medians; % from neighbouring pairs)")
+        print(f"  no server              : {figures['groot_off_cycle_ms']:.4f} ms")
+        print(f"  server, no client      : {figures['groot_on_cycle_ms']:.4f} ms  "
+              f"({figures['groot_overhead'] * 100:+.1f} %, goal <= +5 %)")
+        print(f"  server, polled at 100 Hz: {figures['groot_polled_cycle_ms']:.4f} ms  "
+              f"({figures['groot_polled_overhead'] * 100:+.1f} %, {figures['groot_polls']} requests)")
+        print(f"  after-tick hook        : {figures['groot_hook_us']:.2f} us unchanged "
+              f"({figures['groot_hook_share'] * 100:.1f} % of the cycle), "
+              f"{figures['groot_hook_changed_us']:.2f} us every node changed")
+        print(f"  server thread          : {figures['groot_apply_us']:.1f} us a changed probe, "
+              f"{figures['groot_reply_us']:.0f} us an S request (round trip)")
     return 0
 
 

@@ -7,7 +7,7 @@ without its unwrapped-yaw fault. Import ``labdrone.autopilot.loop_analysis`` (py
 
 from labdrone.autopilot.closed_loop import ClosedLoopRun, simulate_closed_loop, step_figures
 from labdrone.autopilot.controller import LOST_SOURCES, Autopilot, AutopilotStatus
-from labdrone.autopilot.gains import AXES, PARAMETER_TABLE, AutopilotGains, AxisGains
+from labdrone.autopilot.gains import AXES, PARAMETER_TABLE, AutopilotGains, AxisGains, flown_gain_sets, precision_gains
 from labdrone.autopilot.pid import PidAxis, PidTerms
 from labdrone.autopilot.reached import ReachCriteria, ReachMonitor
 from labdrone.autopilot.setpoint import (
@@ -32,8 +32,10 @@ __all__ = [
     "ReachCriteria",
     "ReachMonitor",
     "Setpoint",
+    "flown_gain_sets",
     "fronto_parallel_camera_to_object",
     "landmark_setpoint",
+    "precision_gains",
     "simulate_closed_loop",
     "step_figures",
 ]

@@ -5,10 +5,14 @@ normalised command per unit of error (m or rad), per unit of measured rate (m/s 
 D term and per unit of integrated error (m s or rad s) for the I term. The x and y loops act on the
 error rotated into the body frame (forward, left), so their gains are body-axis gains.
 
-``AutopilotGains()`` holds the shipped, tuned defaults; ``AutopilotGains.tum_reference()`` the
-tum_ardrone defaults (``cfg/AutopilotParams.cfg``, reference/tum-ardrone.md) converted to these
-units, kept for comparison. The tuning and its margins are in ``loop_analysis`` and
-``docs/tuning.md``; ``tests/autopilot/test_margins.py`` holds the shipped gains to them.
+``AutopilotGains()`` holds the shipped, tuned travel gains; `precision_gains` the set the mission
+holds a landmark-relative view with (the inspection, the pad), scheduled on the link's command
+delay (`PRECISION_SCHEDULE`); `flown_gain_sets` both, with the in-flight factors each flies at:
+what ``labdrone tune --check`` analyses at every delay from 0 to 200 ms.
+``AutopilotGains.tum_reference()`` is the tum_ardrone defaults (``cfg/AutopilotParams.cfg``,
+reference/tum-ardrone.md) converted to these units, kept for comparison. The tuning and its
+margins are in ``loop_analysis`` and ``docs/tuning.md``; ``tests/autopilot/test_margins.py`` holds
+the flown gains to them.
 """
 
 from __future__ import annotations
@@ -20,7 +24,8 @@ from typing import Mapping
 
 from labdrone.autopilot.checks import check_at_least, check_finite
 
-__all__ = ["AxisGains", "AutopilotGains", "AXES", "PARAMETER_TABLE", "check_axis"]
+__all__ = ["AxisGains", "AutopilotGains", "AXES", "PARAMETER_TABLE", "PRECISION_SCHEDULE", "check_axis",
+           "precision_gains", "flown_gain_sets"]
 
 AXES: tuple[str, ...] = ("x", "y", "z", "yaw")
 
@@ -243,3 +248,77 @@ class AutopilotGains:
                           output_min=-1.0, output_max=1.0, integral_zone=100.0),
         )
 
+
+
+# The precision holds' gains by the command delay the mission declares (the delay its estimator
+# compensates): (largest delay (s) the set is flown at, (kp, ki, kd) on x and y). Each set keeps
+# PM >= 45 deg and GM >= 6 dB on the lab's plant up to its delay and beyond (see precision_gains).
+PRECISION_SCHEDULE: tuple[tuple[float, tuple[float, float, float]], ...] = (
+    (0.10, (1.0, 0.05, 0.9)),
+    (0.20, (0.7, 0.05, 0.85)),
+)
+
+
+def precision_gains(travel: AutopilotGains | None = None, *, delay_s: float = 0.1) -> AutopilotGains:
+    """The horizontal loops stiffened for holding a view of a landmark (the inspection, the pad),
+    for a link whose command delay is ``delay_s`` (s; the delay the mission declares and its
+    estimator compensates, ``EstimatorConfig.control_delay_s``; default tum's 100 ms).
+
+    Holding within centimetres is a disturbance-rejection problem: a gust of 0.05 m/s (the lab's
+    default, 2 s time constant) pushes with drag * 0.05 = 0.02 m/s^2, which the loop can only
+    answer with a tilt, i.e. a standing error of (0.02 / g) / (euler_angle_max * kp). With the
+    travel gains (kp 0.35) that is 3 cm per standard deviation of the gust, so 2-sigma gusts push
+    the drone past the 5 cm of a centred inspection, in slow circles around the stand-off point.
+
+    x and y get the first set of `PRECISION_SCHEDULE` whose delay is at least ``delay_s``; the
+    integral zone and limits, z, yaw and the factors stay those of ``travel`` (default
+    `AutopilotGains()`). The D term sets the crossover (kd times the tilt gain, about 1.8-2 rad/s);
+    kp is as high as the phase left at that crossover allows, and each 100 ms of delay costs 11 deg
+    of it. On the plant the lab's drone flies -- tilt per unit command from
+    ``control:euler_angle_max`` (0.21 rad, 12 deg; ``loop_analysis.firmware_scaled_params``), not
+    tum's fitted 24 deg -- with the command delay plus half a 30 Hz period (PM, GM):
+
+    ====================  ================  ================  ================  ===============
+    set (kp, ki, kd)      0 ms              100 ms            200 ms            PM >= 45 up to
+    ====================  ================  ================  ================  ===============
+    1.0, 0.05, 0.9        58.9 deg 29.4 dB  47.4 deg 13.0 dB  35.9 deg 7.9 dB   120 ms
+    0.7, 0.05, 0.85       66.7 deg 30.2 dB  56.3 deg 14.1 dB  46.0 deg 9.1 dB   205 ms
+    ====================  ================  ================  ================  ===============
+
+    So up to 100 ms (tum's default and the simulator's link) the stiffer set flies, with 20 ms of
+    headroom for the link's jitter; up to 200 ms the softer one, whose linear gust response is
+    1.1 cm RMS instead of 0.9 cm (in the simulator campaign its hold was looser: centred 89-96 %
+    instead of 97-100 % on the seeds where the stiffer set was tightest). Beyond 200 ms no set
+    is given: ``ValueError``. On tum's 24 deg plant (twice the tilt) the sets keep PM 31 and
+    39 deg at 100 ms: stable, ringing. ki stays small: a larger integral removes a standing 2 cm
+    offset but winds up on the approach and oscillates.
+    """
+    travel = AutopilotGains() if travel is None else travel
+    d = check_at_least("precision_gains: delay_s", delay_s, 0.0)
+    chosen = next((kpid for upto, kpid in PRECISION_SCHEDULE if d <= upto + 1e-9), None)
+    if chosen is None:
+        raise ValueError(f"precision_gains: no gain set keeps 45 deg of phase margin at a command delay of "
+                         f"{d * 1e3:.0f} ms; expected <= {PRECISION_SCHEDULE[-1][0] * 1e3:.0f} ms")
+    kp, ki, kd = chosen
+
+    def stiff(axis: AxisGains) -> AxisGains:
+        return replace(axis, kp=kp, ki=ki, kd=kd)
+
+    return replace(travel, x=stiff(travel.x), y=stiff(travel.y))
+
+
+def flown_gain_sets(travel: AutopilotGains | None = None, *,
+                    delay_s: float) -> dict[str, tuple[AutopilotGains, tuple[float, ...]]]:
+    """Every gain set the mission flies at a command delay of ``delay_s`` (s), by name, with the
+    in-flight factors it flies at.
+
+    ``"travel"``: ``travel`` (default `AutopilotGains()`) at 1, ``lost_factor`` (localisation
+    lost), ``min_scale_factor`` (a poor map scale) and their product (both; `Autopilot.gain_factor`).
+    ``"precision"``: `precision_gains` of it for ``delay_s``, flown on metric homography poses (no
+    scale factor) at 1 and ``lost_factor``.
+    """
+    travel = AutopilotGains() if travel is None else travel
+    lost = travel.lost_factor
+    factors = sorted({1.0, lost, travel.min_scale_factor, lost * travel.min_scale_factor}, reverse=True)
+    return {"travel": (travel, tuple(factors)),
+            "precision": (precision_gains(travel, delay_s=delay_s), (1.0, lost))}

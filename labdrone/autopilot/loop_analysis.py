@@ -50,6 +50,9 @@ __all__ = [
     "exact_margins",
     "analyse_axis",
     "analyse_gains",
+    "DelayMargins",
+    "margins_over_delays",
+    "sweep_delays",
 ]
 
 DEFAULT_DELAY_S = 0.1  # tum's default control delay (reference/tum-ardrone.md)
@@ -125,7 +128,8 @@ def _pade(delay_s: float, order: int) -> tuple[NDArray[np.float64], NDArray[np.f
 
 
 def _controller(gains: AxisGains, factor: float) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Numerator and denominator of ``factor * (kp + ki/s + kd s)`` (improper; only used in L)."""
+    """Numerator and denominator of ``factor * (kp + ki/s + kd s)`` (improper; only used in L): the
+    in-flight factor scales P, D and the integral's rate (`PidAxis`)."""
     kp, ki, kd = factor * gains.kp, factor * gains.ki, factor * gains.kd
     if ki > 0.0:
         return np.array([kd, kp, ki]), np.array([1.0, 0.0])
@@ -285,7 +289,8 @@ def analyse_axis(
 ) -> LoopAnalysis:
     """Margins and unit-step figures of one axis at a command delay (s) and control rate (Hz).
 
-    ``factor`` scales the loop as the in-flight gain reduction does (e.g. 0.75 when lost).
+    ``factor`` scales the loop as the in-flight gain reduction does (e.g. 0.75 when lost; P, D
+    and the integral's rate, `PidAxis`).
     Rise time is 10-90 %, settling to within 2 %, overshoot in % of the step; ``step=False``
     skips the step response (its figures are then nan), e.g. for delay sweeps.
     """
@@ -354,3 +359,58 @@ def analyse_gains(
                            pade_order=pade_order, factor=factor, step=step)
         for axis in AXES
     }
+
+
+_SWEEP_W = np.logspace(-3.0, 3.0, 12001)  # 0.05 % steps in w: margins within 0.05 deg / 0.05 dB of the dense grid
+
+
+@dataclass(frozen=True)
+class DelayMargins:
+    """One loop at one command delay: exact-delay margins (`exact_margins`) and closed-loop
+    stability (poles of the Padé model), at ``delay_s`` plus half a control period."""
+
+    delay_s: float
+    stable: bool
+    phase_margin_deg: float
+    gain_margin_db: float
+    crossover_rad_s: float
+
+
+def sweep_delays(max_delay_s: float, *, step_s: float = 0.01) -> tuple[float, ...]:
+    """0, ``step_s``, ... up to and including ``max_delay_s`` (s)."""
+    max_delay_s = check_nonnegative("sweep_delays: max_delay_s", max_delay_s)
+    step_s = check_positive("sweep_delays: step_s", step_s)
+    n = int(math.floor(max_delay_s / step_s + 1e-9))
+    delays = [round(i * step_s, 9) for i in range(n + 1)]
+    if max_delay_s - delays[-1] > 1e-9:
+        delays.append(max_delay_s)
+    return tuple(delays)
+
+
+def margins_over_delays(
+    axis: str,
+    gains: AutopilotGains,
+    *,
+    delays_s: tuple[float, ...],
+    rate_hz: float | None = DEFAULT_RATE_HZ,
+    params: PredictionParams = PredictionParams(),
+    pade_order: int = 4,
+    factor: float = 1.0,
+) -> tuple[DelayMargins, ...]:
+    """`DelayMargins` of one axis' loop at each command delay of ``delays_s`` (s): the delay sweep
+    ``labdrone tune --check`` runs. Faster than `analyse_axis` per delay (no step response, no
+    python-control margins), so a whole mission's loops sweep 0-200 ms in about a second."""
+    check_axis(axis)
+    plant = axis_plant(axis, params)
+    g = gains.axis(axis)
+    out = []
+    for delay_s in delays_s:
+        tau = effective_delay(delay_s, rate_hz)
+        num_l, den_l, _ = loop_polynomials(plant, g, delay_s=tau, pade_order=pade_order, factor=factor)
+        n = max(len(den_l), len(num_l))
+        den_cl = np.pad(den_l, (n - len(den_l), 0)) + np.pad(num_l, (n - len(num_l), 0))
+        stable = bool(np.all(np.roots(np.trim_zeros(den_cl, "f")).real < 0.0))
+        m = exact_margins(plant, g, delay_s=tau, factor=factor, w=_SWEEP_W)
+        out.append(DelayMargins(delay_s=float(delay_s), stable=stable, phase_margin_deg=float(m["phase_margin_deg"]),
+                                gain_margin_db=float(m["gain_margin_db"]), crossover_rad_s=float(m["crossover_rad_s"])))
+    return tuple(out)

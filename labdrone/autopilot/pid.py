@@ -2,13 +2,17 @@
 
 ``u = factor * (kp e - kd v) + ki I``, clipped to ``[output_min, output_max]``, where ``e`` is the
 error (setpoint minus estimate), ``v`` the estimated rate of the controlled quantity (velocity,
-yaw rate) and ``I`` the integral of ``e``. The D term on ``-v`` equals ``kd de/dt`` for a fixed
+yaw rate) and ``I`` the integral of ``factor * e``. The D term on ``-v`` equals ``kd de/dt`` for a fixed
 setpoint without the derivative kick of a setpoint change, and without differentiating a noisy
 pose (tum_ardrone ``DroneController::calcControl``).
 
-The gain ``factor`` (lost localisation, map-scale error) scales P and D only, not the integral:
-``I`` holds the steady bias the loop has learnt (a draught, a trim error), which does not shrink
-because the pose got worse; scaling it would make the output jump each time the factor changes.
+The gain ``factor`` (lost localisation, map-scale error) scales P and D and the rate at which the
+integral grows, not the integral already learnt: ``I`` holds the steady bias (a draught, a trim
+error), which does not shrink because the pose got worse, and scaling it would make the output
+jump each time the factor changes. Integrating ``factor * e`` makes the loop at any factor
+``factor * (kp + ki/s + kd s)`` (`loop_analysis`): at x0.375 an unscaled integral rate would have
+put its zero beside the lowered crossover and cost the travel x/y loop 16 deg of phase (PM 42 deg
+with no delay instead of 58 deg).
 
 Anti-windup (tum's ``i_term_increase`` plus conditional integration):
 
@@ -85,7 +89,7 @@ class PidAxis:
 
     @property
     def integral(self) -> float:
-        """The integrated error ``I`` (m s or rad s)."""
+        """The integrated error ``I`` (m s or rad s), each step weighted by its gain factor."""
         return self._integral
 
     def set_gains(self, gains: AxisGains, *, unwind_rate: float | None = None) -> None:
@@ -106,11 +110,11 @@ class PidAxis:
         self._crossed = False
         self.last = PidTerms(0.0, 0.0, 0.0, 0.0, False)
 
-    def _integrate(self, error: float, dt: float) -> None:
+    def _integrate(self, error: float, dt: float, factor: float) -> None:
         g = self.gains
         if g.ki <= 0.0 or dt <= 0.0 or dt > self.max_dt or abs(error) >= g.integral_zone:
             return
-        inc = error * dt
+        inc = factor * error * dt
         if self._integral > 0.0 and error < 0.0:
             self._integral = max(0.0, self._integral + self.unwind_rate * inc)
         elif self._integral < 0.0 and error > 0.0:
@@ -143,7 +147,8 @@ class PidAxis:
         dt : float
             Time since the previous update (s); 0 on the first one.
         factor : float
-            Gain factor in (0, 1] (lost localisation, map-scale error) on the P and D terms.
+            Gain factor in (0, 1] (lost localisation, map-scale error) on the P and D terms and on
+            the integral's growth.
         """
         e = check_finite("PidAxis.update: error", error)
         v = check_finite("PidAxis.update: rate", rate)
@@ -152,7 +157,7 @@ class PidAxis:
             self._integral = 0.0
         self._last_error = e
         before = self._integral
-        self._integrate(e, dt)
+        self._integrate(e, dt, factor)
         terms = self._output(e, v, factor)
         if terms.saturated and abs(self._integral) > abs(before) and self._integral * terms.output > 0.0:
             # conditional integration: never wind further into a saturated output

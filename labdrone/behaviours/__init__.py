@@ -1,7 +1,8 @@
 """labdrone.behaviours: the drone's py_trees leaves, built on `labdrone.bt`.
 
 The leaves are grouped by mission concern (`flight`, `conditions`; the inspection mission's
-`localisation`, `mapless` (no world source: the real drone), `navigation`, `inspection`, `landing`, `failsafe`, which act through the
+`localisation`, `mapless` (no world source: the real drone), `navigation`, `inspection`, `landing`, `failsafe`,
+`teacher` (the teacher call and the interventions, thesis §4.7), which act through the
 ``mission`` service, `labdrone.executive.mission.MissionContext`). `LEAVES` lists every leaf class;
 `drone_registry` is BT.CPP's built-in nodes plus these, and `MissionServices` what they are built
 with.
@@ -20,6 +21,8 @@ from .mission_leaf import FlightLeaf, MissionLeaf
 from .navdata import NavdataCache
 from .navigation import FlyTo, GoHome
 from .registry import SERVICE_NAMES, MissionServices, drone_registry
+from .teacher import (FindTeacherFace, FlyToTeacher, HoldOnTeacher, InterventionRequested, StartTeacherCall,
+                      StudentNeedsHelp, TeacherCallAllowed)
 
 __all__ = [
     "LEAVES",
@@ -57,6 +60,13 @@ __all__ = [
     "CommandRequested",
     "SetFailsafe",
     "MotorsOff",
+    "StudentNeedsHelp",
+    "InterventionRequested",
+    "TeacherCallAllowed",
+    "StartTeacherCall",
+    "FlyToTeacher",
+    "FindTeacherFace",
+    "HoldOnTeacher",
 ]
 
 LEAVES: tuple[type[Leaf], ...] = (
@@ -65,4 +75,6 @@ LEAVES: tuple[type[Leaf], ...] = (
     SearchInstrument, LocaliseInstrument, ApproachInstrument, InspectInstrument, TrackingGood,
     FindPad, AlignOverPad, GroundLinkAlive, CommandRequested, SetFailsafe, MotorsOff,
     HasMapSource, DeadReckoningBounded, PadFix, PlaceInstrument, LeaveInstrument,
+    StudentNeedsHelp, InterventionRequested, TeacherCallAllowed, StartTeacherCall, FlyToTeacher, FindTeacherFace,
+    HoldOnTeacher,
 )

@@ -243,6 +243,11 @@ class InspectInstrument(FlightLeaf):
     instrument within ``tolerance`` m of the optical axis and ``max_angle`` of square on count,
     judged from the tracker's own pose (what the student sees), not from the filter. FAILURE if
     it is out of the tracker's sight for ``lost_timeout`` s, or not done after ``timeout`` s.
+
+    Halted while it runs (a teacher call pre-empts the mission, trees/teacher_call.xml), it keeps
+    the centred time seen so far on the root blackboard (``inspect_centred_s_<instrument>``); the
+    next inspection of that instrument starts from it, so a resumed inspection only adds what is
+    missing. Ending (SUCCESS or FAILURE) forgets it.
     """
 
     NODE_ID = "InspectInstrument"
@@ -273,7 +278,13 @@ class InspectInstrument(FlightLeaf):
         self.timeout = p.get("timeout") or 2.0 * self.duration + 30.0
         self.t0 = m.now()
         self.t_seen = self.t_last = self.t0
+        root = self.ports.blackboard.root
+        key = self._progress_key()
         self.centred_s = 0.0
+        if root.contains(key):  # an inspection of it was pre-empted: resume it
+            self.centred_s = float(root.get(key))
+            root.unset(key)
+            m.note("inspect_resume", instrument=self.instrument, centred_s=self.centred_s)
         self.view = fronto_parallel_camera_to_object(p.get("standoff"))
         landmark = m.landmarks.get(self.instrument)
         self.setpoint = None if landmark is None else _standoff_setpoint(m, landmark, p.get("standoff"))
@@ -282,11 +293,16 @@ class InspectInstrument(FlightLeaf):
             m.set_target(self.setpoint, precise=True)
             m.note("inspect_start", instrument=self.instrument, standoff=p.get("standoff"))
 
+    def _progress_key(self) -> str:
+        return f"inspect_centred_s_{self.instrument}"
+
     def terminate(self, new_status: Status) -> None:
         if getattr(self, "setpoint", None) is not None:
             self.mission.note("inspect_end", instrument=self.instrument, status=new_status.name,
                               centred_s=self.centred_s)
             self.setpoint = None  # py_trees may stop a finished node again when its parent halts
+            if new_status == Status.INVALID and self.status == Status.RUNNING:
+                self.ports.blackboard.root.set(self._progress_key(), self.centred_s)  # pre-empted: resume later
         super().terminate(new_status)
 
     def centring(self, camera_to_object: np.ndarray) -> tuple[float, float]:

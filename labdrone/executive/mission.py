@@ -10,10 +10,14 @@ to the mission leaves as the ``mission`` service. It owns
 - the landmarks (``name -> object_to_world``): the pad from the lab description (the world origin
   is its centre by convention), instruments once localised by the mission;
 - the `SourceSwitch` (world far, homography near) and the stage log, ground commands, failsafe;
-- the localisation mode: with a map source (the simulator's SLAM sensor) the world source
-  carries the pose between landmarks; without one (the real AR.Drone 2.0, or ``[sim.slam]
-  enabled = false``) the EKF flies on navdata odometry alone between landmark fixes (the pad, the
-  instrument), for at most ``[mission] max_dead_reckoning_s`` (`MissionContext.dead_reckoning_s`);
+- the localisation mode: with a map source the world source carries the pose between landmarks;
+  without one (the real AR.Drone 2.0 in a lab without marker boards, or ``[sim.slam] enabled =
+  false``) the EKF flies on navdata odometry alone between landmark fixes (the pad, the
+  instrument), for at most ``[mission] max_dead_reckoning_s`` (`MissionContext.dead_reckoning_s`).
+  The map source is the lab's marker boards when it has any (``[[markers]]``: the
+  `MarkerWorldSource` reads every frame the mission takes, metric poses in the world frame fed as
+  the "world" source at their capture time; the SLAM sensor's poses, if any, are then drained
+  unused: one world source at a time), else the simulator's SLAM sensor model;
 - the per-tick rows of the flight record (`MissionLog`).
 
 The runner calls `MissionContext.before_tick` (after it drained the navdata, before the tree
@@ -23,7 +27,6 @@ Ground truth is never read here: it belongs to `labdrone.executive.mission_recor
 
 from __future__ import annotations
 
-import dataclasses
 import math
 import sys
 from collections.abc import Callable
@@ -33,50 +36,43 @@ from typing import Any, TextIO
 import numpy as np
 from numpy.typing import NDArray
 
-from labdrone.autopilot import Autopilot, AutopilotGains, AxisGains, Setpoint
+from labdrone.autopilot import Autopilot, Setpoint, precision_gains
 from labdrone.drone.types import CameraId, Command, ControlState, Frame
 from labdrone.estimation import Estimator, StateEstimate
 from labdrone.estimation.history import PoseHistory
 from labdrone.estimation.params import PredictionParams
+from labdrone.estimation.scale import MapScaleEstimator
 from labdrone.geometry import matrix_to_euler, pose_to_transform
 from labdrone.perception import (CameraModel, PlanarTracker, TrackerParams, TrackResult, TrackStatus,
                                  template_from_config)
+from labdrone.perception.markers_source import MarkerWorldSource
 
 from .source_switch import WORLD, SourceSwitch
 
-__all__ = ["PAD", "precision_gains", "MissionOptions", "PerceptionRequest", "TrackView", "MissionLog", "MissionContext"]
+__all__ = ["PAD", "precision_gains", "MetricMapScale", "MissionOptions", "PerceptionRequest", "TrackView", "MissionLog", "MissionContext"]
 
 PAD = "pad"
+_IDENTITY = np.eye(4)
+_IDENTITY.setflags(write=False)
 _FLYING = (ControlState.HOVERING, ControlState.FLYING)
 _STAGE_IDS = {"IDLE": 0, "INITIALISE": 1, "DETECT": 2, "INSPECT": 3, "GO_HOME": 4, "FIND_PAD": 5, "LAND": 6,
               "TEACHER_CALL": 7, "FAILSAFE": 8, "EMERGENCY": 9}
 STAGES: tuple[str, ...] = tuple(_STAGE_IDS)
 
 
-def precision_gains(travel: AutopilotGains) -> AutopilotGains:
-    """The horizontal loops stiffened for holding a view of a landmark (the inspection, the pad).
+class MetricMapScale(MapScaleEstimator):
+    """The map scale of a metric world source (the marker boards, surveyed in the world frame):
+    one map unit per metre by construction, good from the start, so the scale manoeuvre of stage 1
+    (``InitialiseLocalisation``) ends as soon as the source first corrects the filter. The
+    estimator is built with ``known_map_scale=1.0`` besides: nothing feeds this estimator."""
 
-    Holding within centimetres is a disturbance-rejection problem: a gust of 0.05 m/s (the lab's
-    default, 2 s time constant) pushes with drag * 0.05 = 0.02 m/s^2, which the loop can only
-    answer with a tilt, i.e. a standing error of (0.02 / g) / (euler_angle_max * kp). With the
-    travel gains (kp 0.35) that is 3 cm per standard deviation of the gust, so 2-sigma gusts push
-    the drone past the 5 cm of a centred inspection, in slow circles around the stand-off point.
+    def reset(self) -> None:
+        super().reset()
+        self.accuracy = 0.0
 
-    kp 1.0, ki 0.05, kd 0.9 (integral zone and limits kept). Analysed on the plant the drone flies
-    -- the tilt per unit command set by the lab's ``control:euler_angle_max`` (0.21 rad, 12 deg;
-    ``loop_analysis.firmware_scaled_params``), not tum's fitted 24 deg, which is twice it --
-    ``loop_analysis.analyse_axis`` gives PM 47 deg, GM 13.0 dB at the 100 ms command delay
-    (36 deg, 7.9 dB at 200 ms), 5 % overshoot, crossover 2.0 rad/s. On tum's 24 deg plant (a drone
-    configured with twice the tilt) the same gains keep PM 31 deg, GM 7 dB: stable, ringing.
-    Used only for holds of a few centimetres around a target localised by the homography;
-    ``benchmarks/campaign.py`` measures them (success count, centred share per seed). ki stays
-    small: a larger integral removes a standing 2 cm offset but winds up on the approach and
-    oscillates.
-    """
-    def stiff(axis: AxisGains) -> AxisGains:
-        return dataclasses.replace(axis, kp=1.0, ki=0.05, kd=0.9)
-
-    return dataclasses.replace(travel, x=stiff(travel.x), y=stiff(travel.y))
+    @property
+    def good(self) -> bool:
+        return True
 
 
 @dataclass(frozen=True)
@@ -178,13 +174,17 @@ class MissionContext:
         self.instrument = options.instrument  # the one asked for (a ground command may change it)
         self.camera_to_body = {CameraId.FRONT: lab.front_camera.camera_to_body,
                                CameraId.BOTTOM: lab.bottom_camera.camera_to_body}
+        self.markers = MarkerWorldSource.from_lab(lab, simulated=options.simulated)
+        """The marker-board world source (None: the lab has no boards)."""
+        metric = {} if self.markers is None else {"known_map_scale": 1.0, "map_scale": MetricMapScale()}
         self.estimator = estimator if estimator is not None else Estimator(
             params=PredictionParams.for_firmware(lab.firmware),
             front_camera_to_body=self.camera_to_body[CameraId.FRONT],
-            bottom_camera_to_body=self.camera_to_body[CameraId.BOTTOM])
+            bottom_camera_to_body=self.camera_to_body[CameraId.BOTTOM], **metric)
         self.autopilot = autopilot if autopilot is not None else Autopilot()
         self.travel_gains = self.autopilot.gains
-        self.precision_gains = precision_gains(self.travel_gains)
+        # scheduled on the command delay this mission declares (the one its estimator compensates)
+        self.precision_gains = precision_gains(self.travel_gains, delay_s=self.estimator.config.control_delay_s)
         self.bridge = bridge
         self.blackboard: Any = None  # the root blackboard, set by the run before the first tick
         self.switch = SourceSwitch()
@@ -203,8 +203,8 @@ class MissionContext:
         self._last_progress = -math.inf
         self._localised = False
         self._lost_since = math.inf
-        self._has_world_source = (callable(getattr(drone, "poll_visual_poses", None))
-                                  and bool(getattr(drone, "has_world_source", True)))
+        self._has_world_source = self.markers is not None or (
+            callable(getattr(drone, "poll_visual_poses", None)) and bool(getattr(drone, "has_world_source", True)))
         self.max_dead_reckoning_s = float(lab.mission.max_dead_reckoning_s)
         self._fix_t = math.nan  # the last landmark fix, or the last tick on the ground before the first (s)
         self._models: dict[CameraId, CameraModel] = {}
@@ -213,6 +213,7 @@ class MissionContext:
         # NAMED_VALUE_FLOAT values other services publish with the mission's (the student's state)
         self.named_values: dict[str, float] = {}
         self.student: Any = None  # the student-state feed (executive.student.StudentFeed) or None
+        self.teacher: Any = None  # the teacher call (executive.teacher.TeacherService) or None
         """Called with every camera frame taken from the drone and the tracker's answer on it
         (e.g. `labdrone.executive.video_feed.VideoFeed`); frames are taken only while a tracker
         runs or a listener is registered."""
@@ -320,9 +321,10 @@ class MissionContext:
 
     @property
     def has_map_source(self) -> bool:
-        """Whether a world (map) source can localise the drone between landmarks: the simulator's
-        SLAM sensor model. False on the real AR.Drone 2.0 (no PTAM) and with ``[sim.slam] enabled
-        = false``: the mission then flies on navdata odometry between landmark fixes."""
+        """Whether a world (map) source can localise the drone between landmarks: the lab's marker
+        boards, or the simulator's SLAM sensor model. False on the real AR.Drone 2.0 (no PTAM) in
+        a lab without boards and with ``[sim.slam] enabled = false`` and no boards: the mission
+        then flies on navdata odometry between landmark fixes."""
         return self._has_world_source
 
     def dead_reckoning_s(self, t: float) -> float:
@@ -349,17 +351,28 @@ class MissionContext:
     def before_tick(self, t: float) -> None:
         """1. this tick's navdata into the estimator; 2. the asked-for tracker on the newest frame
         (object poses to the estimator when the switch says so); 3. the world source's poses
-        (when the switch says so); 4. ground commands onto the blackboard."""
+        (when the switch says so): the marker boards' fix of that frame, or the SLAM sensor's;
+        4. ground commands onto the blackboard."""
         est = self.estimator
         for sample in self.navdata.this_tick:
             est.add_navdata(sample)
         newest = est.state()
         self.history.add(newest.t, newest.x)
-        frame = self.drone.latest_frame() if self.request is not None or self.frame_listeners else None
-        self._perceive(t, frame)
+        face = self.teacher is not None and self.teacher.perceiving  # the teacher call tracks the face
+        wanted = self.request is not None or self.frame_listeners or self.markers is not None or face
+        frame = self.drone.latest_frame() if wanted else None
+        if face:
+            self.teacher.perceive(t, frame)
+        else:
+            self._perceive(t, frame)
         if frame is not None and self.frame_listeners:
             self._hand_out(frame)
-        if self._has_world_source:
+        if self.markers is not None:
+            if frame is not None:
+                self._localise_on_markers(frame)
+            if callable(getattr(self.drone, "poll_visual_poses", None)):
+                self.drone.poll_visual_poses()  # one world source at a time: the boards
+        elif self._has_world_source:
             world = self.switch.feeds(WORLD)
             for pose in self.drone.poll_visual_poses():
                 if world:
@@ -376,6 +389,18 @@ class MissionContext:
         if self.bridge is not None:
             for command in self.bridge.poll_commands():
                 self._ground_command(command)
+        if self.teacher is not None:
+            self.teacher.before_tick(t)  # the interventions (on the student's state of the last tick)
+
+    def _localise_on_markers(self, frame: Frame) -> None:
+        """The boards' fix of ``frame`` to the estimator as the metric "world" source at the
+        frame's capture time (an object pose whose object is the world: no map alignment, no
+        scale), when the switch feeds the world source."""
+        fix = self.markers.localise(frame, prior_body_to_world=self.history.body_to_world(frame.t_capture),
+                                    body_rate_rad_s=self.history.body_rate(frame.t_capture))
+        if fix is not None and fix.found and self.switch.feeds(WORLD):
+            self.estimator.add_object_pose(fix.t_capture, fix.camera_to_world, _IDENTITY, fix.covariance,
+                                           camera=frame.camera.value, source=WORLD)
 
     def _hand_out(self, frame: Frame) -> None:
         """``frame`` and the tracker's answer on it (None if no tracker ran on it) to the frame
@@ -490,7 +515,9 @@ class MissionContext:
             if ap.target is not None and localised:
                 est = self.estimator
                 state = est.predict(t + est.config.control_delay_s)
-                if self._has_world_source and self.switch.feeds(WORLD):  # up to scale: gains follow its accuracy
+                if self.markers is not None:  # marker boards, homographies: metric
+                    command = ap.update(state, t, metric=True)
+                elif self._has_world_source and self.switch.feeds(WORLD):  # up to scale: gains follow its accuracy
                     command = ap.update(state, t, scale_error=est.map_scale.accuracy)
                 elif self._has_world_source:  # instrument / pad homography poses are metric (template size)
                     command = ap.update(state, t, metric=True)
@@ -503,6 +530,8 @@ class MissionContext:
         if self.bridge is not None:
             self.bridge.publish(self._snapshot(t))
         self._record(t, command)
+        if self.teacher is not None:
+            self.teacher.after_tick(t)
         self._progress(t)
 
     def _record(self, t: float, command: Command | None) -> None:

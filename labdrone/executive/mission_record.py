@@ -2,8 +2,10 @@
 
 `summarise` turns a finished run into a `MissionSummary`: stage durations, the inspection and how
 long the instrument was held centred, tracking losses, and — when the drone is simulated — the
-ground-truth figures (landing error on the pad, true centring). This module is the one place
-that reads the simulator's ground truth (``drone.truth``); behaviours and the pipeline never do.
+ground-truth figures (landing error on the pad, true centring); against the AR.Drone emulator its
+simulator's truth, read over the emulator-only side channel (`labdrone.drone.ardrone2.truth_channel`).
+This module is the one place that reads ground truth (``drone.truth``); behaviours and the
+pipeline never do.
 
 `write_record` fills a record directory: ``mission.npz``/``mission.csv`` (per-tick estimator
 state, source, stage, tracker, command, target), ``truth.npz`` (simulator), ``mission.json``
@@ -82,13 +84,19 @@ def settle(drone: Any, t: float, *, limit_s: float = 20.0) -> float:
     return t
 
 
-def _inspection_interval(log: MissionLog) -> tuple[float, float, str, float] | None:
-    start = next((e for e in log.events if e[1] == "inspect_start"), None)
-    if start is None:
-        return None
-    end = next((e for e in log.events if e[1] == "inspect_end" and e[0] >= start[0]), None)
-    t_end = end[0] if end is not None else (log.rows[-1][0] if log.rows else start[0])
-    return start[0], t_end, start[2]["instrument"], float(start[2]["standoff"])
+def _inspection_intervals(log: MissionLog) -> list[tuple[float, float, str, float]]:
+    """(start, end, instrument, stand-off) of the first inspection and of its resumptions after a
+    pre-emption (a teacher call halts it: ``inspect_end`` INVALID, then ``inspect_resume``)."""
+    out = []
+    for k, start in enumerate(e for e in log.events if e[1] == "inspect_start"):
+        if k > 0 and not any(e[1] == "inspect_resume" and e[0] == start[0] for e in log.events):
+            break  # another inspection, not this one resumed
+        end = next((e for e in log.events if e[1] == "inspect_end" and e[0] >= start[0]), None)
+        t_end = end[0] if end is not None else (log.rows[-1][0] if log.rows else start[0])
+        out.append((start[0], t_end, start[2]["instrument"], float(start[2]["standoff"])))
+        if end is None or end[2].get("status") != "INVALID":
+            break
+    return out
 
 
 def _centring(context: MissionContext, truth: Any, t0: float, t1: float, instrument: str, standoff: float):
@@ -113,8 +121,9 @@ def _centring(context: MissionContext, truth: Any, t0: float, t1: float, instrum
     return np.array(dist), np.array(ang), np.array(off), dt
 
 
-def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: float) -> MissionSummary:
-    """The summary of a finished run (see the module docstring)."""
+def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: float, truth: Any = None) -> MissionSummary:
+    """The summary of a finished run (see the module docstring). ``truth``: a ground truth on the
+    run's clock other than the drone's own (the AR.Drone emulator's, `ardrone2.truth_channel`)."""
     log = context.log
     t_start = context.stage_log[0][0]
     stages = []
@@ -129,13 +138,15 @@ def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: floa
         outcome=outcome, reason=reason, failsafe=context.failsafe, duration_s=float(t_end - t_start), stages=stages,
         tracking_losses=context.track_losses, source_switches=len(context.switch.events),
         battery_end=math.nan if latest is None else float(latest.battery))
-    interval = _inspection_interval(log)
-    if interval is not None:
-        fields["inspection_s"] = float(interval[1] - interval[0])
-    truth = getattr(context.drone, "truth", None)
+    intervals = _inspection_intervals(log)
+    if intervals:
+        fields["inspection_s"] = float(sum(i[1] - i[0] for i in intervals))
+    truth = truth if truth is not None else getattr(context.drone, "truth", None)
     if truth is not None and len(truth) > 0:
-        if interval is not None:
-            dist, ang, off, dt = _centring(context, truth, *interval)
+        if intervals:
+            parts = [_centring(context, truth, *i) for i in intervals]
+            dist, ang, off = (np.concatenate([p[j] for p in parts]) for j in range(3))
+            dt = max(p[3] for p in parts)
             if dist.size:
                 ok = (dist <= CENTRED_M) & (ang <= CENTRED_DEG)
                 fields.update(centred_fraction=float(ok.mean()), centred_s=float(ok.sum() * dt),
@@ -175,8 +186,10 @@ def _draw_outline(image: np.ndarray, corners: np.ndarray | None) -> np.ndarray:
     return out
 
 
-def write_record(directory: str | Path, context: MissionContext, summary: MissionSummary) -> Path:
-    """Write the mission's part of the flight record into ``directory`` (see the module docstring)."""
+def write_record(directory: str | Path, context: MissionContext, summary: MissionSummary, *,
+                 truth: Any = None) -> Path:
+    """Write the mission's part of the flight record into ``directory`` (see the module docstring;
+    ``truth`` as in `summarise`)."""
     d = Path(directory)
     d.mkdir(parents=True, exist_ok=True)
     log = context.log
@@ -191,7 +204,7 @@ def write_record(directory: str | Path, context: MissionContext, summary: Missio
         w = csv.writer(f)
         w.writerow(cols)
         w.writerows(rows)
-    truth = getattr(context.drone, "truth", None)
+    truth = truth if truth is not None else getattr(context.drone, "truth", None)
     if truth is not None and len(truth) > 0:
         np.savez_compressed(d / "truth.npz", **truth.as_arrays())
     est = context.estimator
@@ -211,4 +224,7 @@ def write_record(directory: str | Path, context: MissionContext, summary: Missio
     snaps.mkdir(exist_ok=True)
     for t, target, image, corners in log.snapshots:
         cv2.imwrite(str(snaps / f"{t:07.2f}_{target}.png"), _draw_outline(image, corners))
+    from .teacher_record import write_teacher_record
+
+    write_teacher_record(d, context, truth)  # the teacher call's rows and figures (teacher.*)
     return d

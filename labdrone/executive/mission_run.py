@@ -4,6 +4,7 @@ without the CLI, returning the run result, the summary and the live session obje
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
@@ -60,8 +61,7 @@ def fly_mission(tree_path: str, *, seed: int = 0, drone: str = "sim", lab_path: 
     setup = setup or MissionSetup()
     if record is not None:
         os.makedirs(record, exist_ok=True)
-        setup = MissionSetup(instrument=setup.instrument, inspect_s=setup.inspect_s, mavlink_url=setup.mavlink_url,
-                             tlog_path=os.path.join(record, "telemetry.tlog"), quiet=setup.quiet)
+        setup = dataclasses.replace(setup, tlog_path=os.path.join(record, "telemetry.tlog"))
     session = open_session(drone, seed=seed, lab_path=lab_path, mission=setup)
     services = session.services
     mission = services.mission

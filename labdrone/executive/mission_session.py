@@ -42,6 +42,9 @@ class MissionSetup:
     student : str or None
         The student's webcam source (`labdrone.executive.student.open_student_source`: a video
         file, a synthetic-student script, ``camera:N``); None: the student is not watched.
+    web : str or None
+        ``[HOST:]PORT`` of the web page (`labdrone.executive.web`); the bridge then runs (the
+        page's controls take its command path), on the lab's endpoint if no URL.
     """
 
     instrument: str | None = None
@@ -51,6 +54,7 @@ class MissionSetup:
     quiet: bool = True
     video: tuple[str, ...] = ()
     student: str | None = None
+    web: str | None = None
 
 
 def check_instrument(lab: Any, name: object, *, where: str) -> str:
@@ -79,13 +83,14 @@ def attach_mission(services: MissionServices, *, lab: Any, simulated: bool,
                              simulated=simulated,
                              progress=progress_stream(setup.quiet))
     bridge = None
-    if setup.mavlink_url is not None or setup.tlog_path is not None:
-        from labdrone.telemetry import BridgeOptions, MavlinkBridge
+    if setup.mavlink_url is not None or setup.tlog_path is not None or setup.web is not None:
+        from labdrone.telemetry import BridgeOptions, MavlinkBridge, StagePolicy
 
         bridge = MavlinkBridge(services.clock, options=BridgeOptions(
             url=setup.mavlink_url or lab.mavlink.endpoint, source_system=lab.mavlink.system_id,
             source_component=lab.mavlink.component_id, tlog_path=setup.tlog_path,
-            instrument_count=len(lab.instruments), ground_timeout_s=lab.failsafe.ground_link_timeout_s))
+            instrument_count=len(lab.instruments), ground_timeout_s=lab.failsafe.ground_link_timeout_s),
+            policy=StagePolicy(teacher_present=lab.teacher.present))
     context = MissionContext(lab=lab, drone=services.drone, clock=services.clock, navdata=services.navdata,
                              options=options, bridge=bridge)
     video = video_options(list(setup.video), simulated=simulated)
@@ -118,4 +123,6 @@ def mission_entries(context: MissionContext) -> dict[str, Any]:
         "battery_return": lab.failsafe.battery_return_fraction,
         "navdata_timeout_s": 3.0,
         "localisation_lost_s": lab.failsafe.localisation_lost_s,
+        "teacher_standoff_m": lab.mission.teacher_standoff_m,
+        "teacher_call_s": lab.mission.teacher_call_s,
     }

@@ -8,7 +8,12 @@ Reads what ``labdrone run --record RECORD`` wrote (``mission.npz``, ``mission.js
 - ``path.png``: the XY path seen from above, estimate and truth, landmarks and the pad (Fig. 3.32);
 - ``commands.png``: the four normalised control commands with the stage bands;
 - ``tracking.png``: tracker status and score, the source in charge (hand-overs);
+- ``teacher.png``: a teacher call's face servo, distance, centring and face yaw against time
+  (`labdrone.executive.teacher_report`; when the record has a call);
 - ``summary.md``: the mission summary as a table (also printed).
+
+``--web [HOST:]PORT`` instead serves the mission's web page replaying the record (video, stages,
+tree; `labdrone.executive.web.replay`) until Ctrl-C, on loopback.
 
 Matplotlib's Agg backend: no display needed.
 """
@@ -34,6 +39,9 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``labdrone report``."""
     parser.add_argument("record", help="flight record directory (labdrone run --record DIR)")
     parser.add_argument("--out", metavar="DIR", help="where the PNGs go (default: the record directory)")
+    parser.add_argument("--web", metavar="[HOST:]PORT",
+                        help="serve the web page replaying the record (camera, stages, tree) on loopback PORT "
+                             "instead of writing the plots; Ctrl-C stops it")
 
 
 def _stage_bands(ax: Any, stage_log: list, t_end: float) -> None:
@@ -181,7 +189,15 @@ def make_report(record: str | Path, out: str | Path | None = None) -> list[Path]
     fig.savefig(written[-1], dpi=110)
     plt.close(fig)
 
+    from .teacher_report import plot_teacher_call, teacher_rows
+
+    teacher_png = plot_teacher_call(record, out)
+    if teacher_png is not None:
+        written.append(teacher_png)
     table = summary_table(meta["summary"])
+    extra = teacher_rows(record)
+    if extra:
+        table += "\n" + "\n".join(f"| {a} | {b} |" for a, b in extra)
     written.append(out / "summary.md")
     written[-1].write_text("# Mission summary\n\n" + table + "\n", encoding="utf-8")
     return written
@@ -190,6 +206,15 @@ def make_report(record: str | Path, out: str | Path | None = None) -> list[Path]
 def run(args: argparse.Namespace) -> int:
     """Write the report; exit 0, or 2 when the record is missing or unreadable."""
     record = Path(args.record)
+    if getattr(args, "web", None):
+        from .web.replay import RecordError, serve_record
+
+        try:
+            serve_record(record, args.web)
+        except (RecordError, ValueError, OSError) as exc:
+            print(f"labdrone report: {exc}", file=sys.stderr)
+            return 2
+        return 0
     if not (record / "mission.npz").exists() or not (record / "mission.json").exists():
         print(f"labdrone report: {record} is not a mission flight record (no mission.npz / mission.json; "
               "write one with labdrone run TREE --record DIR)", file=sys.stderr)

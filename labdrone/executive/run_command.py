@@ -12,6 +12,7 @@ import os
 import signal
 import sys
 from types import FrameType
+from typing import Any
 
 from labdrone.behaviours.registry import drone_registry
 from labdrone.bt.blackboard import Blackboard
@@ -19,6 +20,7 @@ from labdrone.bt.builder import load_tree
 from labdrone.bt.errors import TreeError
 from labdrone.bt.registry import NodeRegistry
 from labdrone.config_reader import LabConfigError
+from labdrone.drone.types import ControlState
 
 from .errors_cli import report_tree_error
 from .mission_record import format_summary, settle, summarise, write_record
@@ -51,6 +53,26 @@ def _entry(text: str) -> tuple[str, str]:
     return key.strip(), value
 
 
+def _web_address(text: str) -> str:
+    from .web.live import parse_web_address
+
+    try:
+        parse_web_address(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _groot_port(text: str) -> int:
+    try:
+        port = int(text)
+    except ValueError:
+        port = -1
+    if not 0 <= port <= 65534:
+        raise argparse.ArgumentTypeError(f"expected a port 1..65534 (PORT + 1 is used too) or 0 (any); got {text!r}")
+    return port
+
+
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``labdrone run``."""
     parser.add_argument("tree", help="BehaviorTree.CPP v4 XML file")
@@ -79,24 +101,35 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="watch the student: a webcam video file, a synthetic-student script (.toml, e.g. "
                              "trees/students/confused.toml) or camera:N; the state goes to the blackboard "
                              "(student_state, student_masses), MAVLink (st_* values, STATUSTEXT) and the record")
+    parser.add_argument("--web", metavar="[HOST:]PORT", type=_web_address,
+                        help="serve the student's page (live camera, stages, tree, controls; one student in "
+                             "control at a time, session tokens: labdrone.executive.web) on PORT, on loopback "
+                             "unless the lab's [web] host says otherwise")
+    parser.add_argument("--groot", nargs="?", const=1667, type=_groot_port, metavar="PORT",
+                        help="serve the Groot2 live monitor (BehaviorTree.CPP's protocol: Groot2, btview) on PORT "
+                             "and PORT+1 (default 1667; 0: any free pair), read-only: no breakpoints")
+    parser.add_argument("--groot-host", default="127.0.0.1", metavar="ADDRESS",
+                        help="address the Groot2 monitor listens on (default 127.0.0.1; 0.0.0.0: every interface)")
     parser.add_argument("--quiet", action="store_true", help="print only the final lines")
     pace = parser.add_mutually_exclusive_group()
     pace.add_argument("--realtime", dest="realtime", action="store_true", default=None,
-                      help="pace the simulator to the wall clock (the default with --mavlink: a ground "
-                           "station's heartbeats, link timeout and stream rates are in real seconds)")
+                      help="pace the simulator to the wall clock (the default with --mavlink, --web or --groot: a "
+                           "ground station's heartbeats, link timeout and stream rates, a student's video, a "
+                           "monitor's view are in real seconds)")
     pace.add_argument("--fast", dest="realtime", action="store_false",
-                      help="simulate as fast as possible (the default without --mavlink)")
+                      help="simulate as fast as possible (the default without --mavlink, --web and --groot)")
 
 
 def run(args: argparse.Namespace) -> int:
     """Fly the tree; exit status 0 success, 1 mission failed or stopped by max-time, 2 bad input, 130 signal."""
     setup = MissionSetup(instrument=args.instrument, inspect_s=args.inspect_s, mavlink_url=args.mavlink,
                          tlog_path=os.path.join(args.record, "telemetry.tlog") if args.record else None,
-                         quiet=args.quiet, video=tuple(args.video), student=args.student)
+                         quiet=args.quiet, video=tuple(args.video), student=args.student, web=args.web)
     try:
         if args.record:
             os.makedirs(args.record, exist_ok=True)
-        realtime = args.mavlink is not None if args.realtime is None else args.realtime
+        watched = args.mavlink is not None or args.web is not None or args.groot is not None
+        realtime = watched if args.realtime is None else args.realtime
         session = open_session(args.drone, seed=args.seed, lab_path=args.lab, mission=setup, realtime=realtime)
     except LabConfigError:
         raise  # reported by the CLI with the file and the key
@@ -104,6 +137,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"labdrone run: {exc}", file=sys.stderr)
         return 2
     services = session.services
+    groot = None
     try:
         try:
             blackboard = Blackboard()
@@ -125,6 +159,24 @@ def run(args: argparse.Namespace) -> int:
             return 2
         for warning in tree.document.warnings:
             print(f"warning: {warning}", file=sys.stderr)
+        if args.web is not None:
+            from .web import WebUnavailable, attach_web
+
+            try:
+                attach_web(args.web, session=session, tree=tree, registry=drone_registry(), record=args.record)
+            except WebUnavailable as exc:
+                print(f"labdrone run: {exc}", file=sys.stderr)
+                return 2
+        if args.groot is not None:
+            from .groot_server import GrootServer, GrootUnavailable
+
+            try:
+                groot = GrootServer(tree, registry=drone_registry(), port=args.groot, host=args.groot_host).start()
+            except (GrootUnavailable, ValueError) as exc:  # ValueError: a tree the monitor cannot number
+                print(f"labdrone run: --groot: {exc}", file=sys.stderr)
+                return 2
+            session.after_tick.append(groot.after_tick)
+            print(f"groot2: {groot.endpoint} (publisher {groot.port + 1})", flush=True)
         stream = None
         if args.record:
             stream = open(os.path.join(args.record, "flight_record.jsonl"), "w", encoding="utf-8")
@@ -142,10 +194,13 @@ def run(args: argparse.Namespace) -> int:
         if mission is not None and mission.stage != "IDLE":
             t_end = settle(services.drone, result.t_end) if session.simulated else result.t_end
             outcome = "completed" if result.ok else ("interrupted" if result.reason.startswith("stopped") else "failed")
-            summary = summarise(mission, outcome=outcome, reason=result.reason, t_end=t_end)
+            truth = _emulator_truth(services.clock) if args.drone == "ardrone" else None
+            summary = summarise(mission, outcome=outcome, reason=result.reason, t_end=t_end, truth=truth)
             if args.record:
-                write_record(args.record, mission, summary)
+                write_record(args.record, mission, summary, truth=truth)
     finally:
+        if groot is not None:
+            groot.stop()
         session.close()
     for problem in record.sink_errors:
         print(f"warning: {problem}", file=sys.stderr)
@@ -159,6 +214,30 @@ def run(args: argparse.Namespace) -> int:
     if result.reason.startswith("stopped"):
         return 130
     return 0 if result.ok else 1
+
+
+def _emulator_truth(clock: Any, *, land_wait_s: float = 10.0) -> Any:
+    """The AR.Drone emulator's ground truth (its side channel, `ardrone2.truth_channel`) once it
+    reports the drone down (at most ``land_wait_s`` s), or None: a real drone has no such channel."""
+    from labdrone.drone.ardrone2.truth_channel import fetch_truth, truth_address_from_environment
+
+    try:
+        address = truth_address_from_environment()
+    except ValueError as exc:
+        print(f"warning: {exc}", file=sys.stderr)
+        return None
+    if address is None:
+        return None
+    end = clock.now() + land_wait_s
+    while True:
+        try:
+            truth = fetch_truth(address, now=clock.now)
+        except OSError:
+            return None
+        down = len(truth) > 0 and truth.control_states[-1] in (ControlState.LANDED, ControlState.DEFAULT)
+        if down or clock.now() >= end:
+            return truth
+        clock.sleep_until(clock.now() + 0.2)
 
 
 def _run_with_signals(runner: Runner):  # type: ignore[no-untyped-def]

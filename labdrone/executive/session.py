@@ -89,6 +89,9 @@ class Session:
         student = getattr(mission, "student", None)
         if student is not None:
             student.service.close()
+        teacher = getattr(mission, "teacher", None)
+        if teacher is not None:
+            teacher.close()
         if self.services.telemetry is not None:
             self.services.telemetry.close()
         if self.services.drone is not None:
@@ -134,10 +137,12 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
     from labdrone.lab import LabConfigError
 
     from .mission_session import MissionSetup, attach_mission
+    from .teacher import attach_teacher
 
     try:
         services, context = attach_mission(services, lab=lab, simulated=choice.simulated,
                                            setup=mission if mission is not None else MissionSetup())
+        attach_teacher(context)  # the interventions and the teacher call (thesis §4.7): MissionContext.teacher
     except (ValueError, LabConfigError, OSError) as exc:
         drone.close()
         raise DroneUnavailable(f"mission services: {exc}") from None

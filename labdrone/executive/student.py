@@ -95,7 +95,8 @@ class VideoFileSource:
     """The frames of a video file, decoded by PyAV; time = presentation time (s from the start).
 
     A file PyAV cannot open is a `StudentSourceError`. A stream that breaks off (a truncated file)
-    ends the iteration; ``decode_error`` then says where and why.
+    ends the iteration; ``decode_error`` then says where and why, also when FFmpeg ends it quietly
+    more than a frame and a half before the duration the container declares.
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -119,6 +120,7 @@ class VideoFileSource:
         import av
 
         t0: float | None = None
+        t = 0.0
         n = 0
         try:
             for frame in self._container.decode(self._stream):
@@ -128,6 +130,15 @@ class VideoFileSource:
                 yield StudentFrame(frame.to_ndarray(format="bgr24"), t - t0)
         except (av.error.FFmpegError, EOFError, ValueError) as exc:
             self.decode_error = f"{self.path}: decoding stopped after {n} frames ({exc})"
+            return
+        # FFmpeg ends a cut stream quietly at its last whole frame; the container's header still
+        # says how long it was (Matroska writes it, an MP4 cut before its index does not open)
+        duration_s = self._container.duration / 1e6 if self._container.duration else math.nan
+        period_s = 1.0 / float(self._stream.average_rate or 15)
+        elapsed_s = t - (t0 or 0.0)
+        if n and elapsed_s + 1.5 * period_s < duration_s:
+            self.decode_error = (f"{self.path}: the video ends after {n} frames at {elapsed_s:.2f} s of "
+                                 f"its {duration_s:.2f} s: the file is truncated or damaged")
 
     def close(self) -> None:
         self._container.close()

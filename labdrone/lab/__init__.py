@@ -39,7 +39,9 @@ from labdrone.geometry import (
     make_transform,
 )
 from labdrone.lab.affect import AffectConfig, parse_affect
+from labdrone.lab.interventions import InterventionsConfig, parse_interventions
 from labdrone.lab.student import StudentConfig, WebcamConfig, parse_student
+from labdrone.lab.web import WebConfig, parse_web
 
 if TYPE_CHECKING:
     from labdrone.drone.sim.config import SimConfig
@@ -219,17 +221,60 @@ class PadConfig:
 
 @dataclass(frozen=True)
 class TeacherConfig:
-    """The teacher at a desk: a face photograph on a vertical plane (head and shoulders)."""
+    """The teacher at a desk: where the teacher's face is (the teacher call's prior, thesis §4.7.2)
+    and, for the simulator, a face photograph on a vertical plane (head and shoulders).
+
+    ``center_m``/``facing_deg`` place the picture (the yaw of its outward normal, as the
+    instruments'); ``path`` (optional) moves and turns it over time (keyframes, linear in between,
+    the first held before it): the teacher walking and turning the head. ``face_px`` (u, v) is the
+    head origin of `labdrone.perception.faces.model` (the midpoint of the outer eye corners) in
+    the picture's pixels; the planar portrait's head frame is the picture's plane frame moved
+    there (x to the subject's left, y down, z into the picture): its "head pose" is the plane's.
+    ``present = false``: no teacher in the lab today (a teacher call is refused).
+    """
 
     image: Path
     width_m: float
     height_m: float
     center_m: tuple[float, float, float]
     facing_deg: float
+    face_px: tuple[float, float] | None = None
+    present: bool = True
+    path: tuple[PoseKeyframe, ...] = ()
 
-    def plane_to_world(self) -> NDArray[np.float64]:
-        """``plane_to_world`` (4, 4) of the picture; see the module docstring."""
-        return plane_axes_to_world(np.array(self.center_m, dtype=float), math.radians(self.facing_deg))
+    def plane_to_world(self, t: float = 0.0) -> NDArray[np.float64]:
+        """``plane_to_world`` (4, 4) of the picture at time ``t`` (s); see the module docstring."""
+        c, facing = _interpolate_pose(self.path, self.center_m, self.facing_deg, t)
+        return plane_axes_to_world(c, facing)
+
+    def face_offset_m(self, image_width_px: int, image_height_px: int) -> NDArray[np.float64]:
+        """(3,) the head origin in the plane frame (m) for a picture of that many pixels: the
+        ``face_px`` pixel centre on the plane (the plane's centre without ``face_px``)."""
+        if self.face_px is None:
+            return np.zeros(3)
+        u, v = self.face_px
+        return np.array([(u + 0.5) * self.width_m / image_width_px - 0.5 * self.width_m,
+                         (v + 0.5) * self.height_m / image_height_px - 0.5 * self.height_m, 0.0])
+
+    def face_to_world(self, t: float = 0.0, *, image_size_px: tuple[int, int] | None = None) -> NDArray[np.float64]:
+        """``head_to_world`` (4, 4) of the portrait's face at ``t`` (s): the plane frame moved to
+        `face_offset_m`; ``image_size_px`` (width, height) of the picture (default: read from
+        ``image``)."""
+        if image_size_px is None:
+            image_size_px = _image_size(self.image)
+        p2w = self.plane_to_world(t)
+        out = p2w.copy()
+        out[:3, 3] = p2w[:3, 3] + p2w[:3, :3] @ self.face_offset_m(*image_size_px)
+        return out
+
+
+def _image_size(path: Path) -> tuple[int, int]:
+    """(width, height) px of a PNG (from its IHDR chunk; no image library needed here)."""
+    with open(path, "rb") as f:
+        head = f.read(24)
+    if len(head) < 24 or head[:8] != b"\x89PNG\r\n\x1a\n":
+        raise LabConfigError(f"{path}: expected a PNG image (teacher.image)")
+    return int.from_bytes(head[16:20], "big"), int.from_bytes(head[20:24], "big")
 
 
 @dataclass(frozen=True)
@@ -346,6 +391,8 @@ class LabConfig:
     markers: tuple = ()  # the [[markers]] boards: labdrone.lab.markers.MarkerBoardConfig
     affect: AffectConfig = field(default_factory=AffectConfig)  # [affect]: student affect, thesis §4.6
     student: StudentConfig = field(default_factory=StudentConfig)  # [student]: the student's webcam
+    interventions: InterventionsConfig = field(default_factory=InterventionsConfig)  # [interventions]: thesis §4.7
+    web: WebConfig = field(default_factory=WebConfig)  # [web]: the student's page, access rule (thesis §1.4.4)
 
     def camera(self, name: str) -> CameraConfig:
         """The camera named "front" or "bottom"."""
@@ -430,6 +477,8 @@ def parse_lab(data: dict[str, Any], *, file: Path) -> LabConfig:
             f"DESIGN.md 'Frames and units'; move the room and everything in it instead); got {list(pad.center_m)}"
         )
     _check_inside(file, "teacher.center_m", teacher.center_m, room)
+    for j, k in enumerate(teacher.path):
+        _check_inside(file, f"teacher.path[{j}].center_m", k.center_m, room)
     cams = top.table("cameras")
     front = _parse_camera(cams.table("front"), "front")
     bottom = _parse_camera(cams.table("bottom"), "bottom")
@@ -443,12 +492,14 @@ def parse_lab(data: dict[str, Any], *, file: Path) -> LabConfig:
     markers = parse_markers(top.tables("markers"), room=room)
     affect = parse_affect(top.table("affect", required=False))
     student = parse_student(top.table("student", required=False))
+    interventions = parse_interventions(top.table("interventions", required=False))
+    web = parse_web(top.table("web", required=False))
     top.finish()
     return LabConfig(
         name=name, source=file, room=room, benches=benches, instruments=instruments, pad=pad,
         teacher=teacher, front_camera=front, bottom_camera=bottom, home=home, mission=mission,
         failsafe=failsafe, mavlink=mavlink, firmware=firmware, sim=sim, markers=markers,
-        affect=affect, student=student,
+        affect=affect, student=student, interventions=interventions, web=web,
     )
 
 
@@ -551,12 +602,18 @@ def _parse_pad(r: TableReader) -> PadConfig:
 
 
 def _parse_teacher(r: TableReader) -> TeacherConfig:
+    face = r.vec("face_px", 2, lo=0.0) if r.has("face_px") else None
     t = TeacherConfig(
         image=r.path("image"), width_m=r.float("width_m", lo=0.1, hi=2.0),
         height_m=r.float("height_m", lo=0.1, hi=2.0), center_m=r.vec("center_m", 3),  # type: ignore[arg-type]
         facing_deg=r.float("facing_deg", lo=-360.0, hi=360.0),
+        face_px=face, present=r.bool("present", True), path=_parse_keyframes(r),  # type: ignore[arg-type]
     )
     r.finish()
+    if face is not None:
+        w, h = _image_size(t.image)
+        if not (face[0] < w and face[1] < h):
+            raise r.error("face_px", f"a pixel inside the {w}x{h} teacher image", list(face))
     return t
 
 

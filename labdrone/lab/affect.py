@@ -116,9 +116,19 @@ class AffectConfig:
       evidence (None: γ; a float after construction).
     - ``psi_min_deg`` / ``psi_max_deg``: Ψ_min, Ψ_max of eq. 4.12. Head yaw within 15° is the
       screen (a 24" screen at 60 cm spans about ±24° of gaze, of which the head turns about two
-      thirds); 45° is looking clearly away.
-    - ``theta_max_deg`` / ``theta_thresh_deg``: Θ_max and Θ_Thresh of eq. 4.14-4.16. A head
-      raised more than 5° above the camera axis starts the looking-up evidence; 30° saturates it.
+      thirds); 30°, fifteen degrees past the screen's edge, is fully looking away.
+    - ``theta_max_deg`` / ``theta_thresh_deg``: Θ_max and Θ_Thresh of eq. 4.14-4.16, against the
+      neutral head (the face pipeline's zero of pitch is the head looking at the screen). A head
+      raised more than 5° starts the looking-up evidence; 15° (above the screen's top edge,
+      where the webcam sits) saturates it.
+
+      Both saturations lie where a frontal-face detector still sees the face. Under Yager's rule
+      the yaw and the pitch evidence each put their "facing" mass into conflict with the other's
+      "bored", so bored/distracted is decided only when both are nearly saturated: with Ψ_max 45°
+      and Θ_max 30° that took a head turned 40° and raised 25° at once, where dlib loses the face
+      (on the synthetic student: found in 100 % of the frames at 25° of yaw and 20° up, in
+      0-68 % at 30° and 20-25° up), so a student still in view could not be called bored. When
+      the head is also turned, the measured pitch is 2-5° less "up" than the truth.
     - ``vt_max_m_s`` / ``vr_max_deg_s``: V_t max, V_r max of eq. 4.17 for the window-mean speeds.
       A seated student's head drifts at a few cm/s; a mean of 10 cm/s or 30°/s over the window
       is a head that "keeps moving".
@@ -154,8 +164,8 @@ class AffectConfig:
     au4_gamma: float | None = None
     smile_gamma: float | None = None
     psi_min_deg: float = 15.0
-    psi_max_deg: float = 45.0
-    theta_max_deg: float = 30.0
+    psi_max_deg: float = 30.0
+    theta_max_deg: float = 15.0
     theta_thresh_deg: float = -5.0
     vt_max_m_s: float = 0.10
     vr_max_deg_s: float = 30.0

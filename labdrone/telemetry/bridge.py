@@ -13,6 +13,13 @@ The executive calls, once per tick and on the tick thread:
 - ``set_tree_commands(kinds)``: the command kinds the loaded tree reads, for the policy's
   UNSUPPORTED answers.
 
+Other command sources in the process (the web page, `labdrone.executive.web`) use the same path:
+``inject(msg)`` (any thread) hands a pymavlink message to the bridge's input as if it had arrived
+on the link -- handled on the tick thread like the rest, recorded in the tlog -- and
+``add_ack_listener(f)`` has ``f(command_ack, reason)`` called with every COMMAND_ACK the bridge
+sends (on the tick thread; ``reason`` is the refusal or failure text the STATUSTEXT also gives,
+"" otherwise).
+
 Commands never act here: see `labdrone.telemetry.commands` for the ACK design.
 """
 
@@ -48,9 +55,9 @@ from labdrone.telemetry.link import Link, LinkStats, parse_endpoint
 from labdrone.telemetry.params import ParameterStore, ParamSpec, ParamType
 from labdrone.telemetry.snapshot import DEFAULT_STAGES, STANDARD_MODES, LabOrigin, VehicleSnapshot, check_stage_map
 from labdrone.telemetry.streams import DEFAULT_RATES_HZ, MSG, StreamEncoder, StreamSchedule, check_rates
-from labdrone.telemetry.tlog import TlogWriter
+from labdrone.telemetry.tlog import FlightTime, TlogWriter
 
-__all__ = ["Clock", "BridgeOptions", "MavlinkBridge", "Severity", "BRIDGE_PARAMS"]
+__all__ = ["Clock", "BridgeOptions", "MavlinkBridge", "Severity", "BRIDGE_PARAMS", "AckListener"]
 
 M = mavlink2
 _MSG_NAME = {v: k for k, v in MSG.items()}
@@ -81,6 +88,10 @@ class Clock(Protocol):
 
     def now(self) -> float:
         """Current time (s)."""
+
+
+AckListener = Callable[[mavlink2.MAVLink_message, str], None]
+"""``f(command_ack, reason)``: told of every COMMAND_ACK the bridge sends (`MavlinkBridge.add_ack_listener`)."""
 
 
 @dataclass(frozen=True)
@@ -143,15 +154,15 @@ class MavlinkBridge:
     Parameters
     ----------
     clock : Clock
-        ``clock.now()`` in s; every schedule, timeout and timestamp (except the tlog's and the
-        signing's wall-clock stamps) uses it.
+        ``clock.now()`` in s; every schedule, timeout and timestamp uses it (the tlog's stamps
+        too, as UNIX times anchored when the bridge starts: `FlightTime`), except the signing's.
     options : BridgeOptions
     params : ParameterStore or None
         The tunables to serve; the bridge adds `BRIDGE_PARAMS` if absent and freezes the store.
     policy : CommandPolicy or None
         Whether the mission takes a command now; `StagePolicy` by default.
     wall_time : callable () -> float
-        UNIX time for the tlog and signing timestamps.
+        UNIX time for the signing timestamps and the tlog's anchor.
     """
 
     def __init__(
@@ -181,7 +192,8 @@ class MavlinkBridge:
         self.params.freeze()
         self._policy: CommandPolicy = policy if policy is not None else StagePolicy()
         endpoint = parse_endpoint(options.url, allow_remote=options.allow_remote)
-        self._tlog = TlogWriter(options.tlog_path, wall_time=wall_time) if options.tlog_path else None
+        self._tlog = (TlogWriter(options.tlog_path, wall_time=FlightTime(clock, wall_time=wall_time))
+                      if options.tlog_path else None)
         self.link = Link(
             endpoint,
             source_system=options.source_system,
@@ -207,6 +219,9 @@ class MavlinkBridge:
         self._in_tick = False  # inside publish/poll_commands: one flush at the end
         self._params_seen = -1
         self._estimate_bad = False
+        # messages from other sources in the process (`inject`): deque appends are atomic
+        self._injected: deque[mavlink2.MAVLink_message] = deque(maxlen=256)
+        self._ack_listeners: list[AckListener] = []
 
     # -- helpers ----------------------------------------------------------------------------
     def _param(self, name: str, default: float) -> float:
@@ -221,8 +236,15 @@ class MavlinkBridge:
     def _send(self, msg: mavlink2.MAVLink_message) -> None:
         self.link.send(msg)
 
-    def _ack(self, command: int, result: MavResult, source: tuple[int, int], progress: int = 0) -> None:
-        self._send(self.link.mav.command_ack_encode(command, int(result), progress, 0, source[0], source[1]))
+    def _ack(self, command: int, result: MavResult, source: tuple[int, int], progress: int = 0,
+             reason: str = "") -> None:
+        msg = self.link.mav.command_ack_encode(command, int(result), progress, 0, source[0], source[1])
+        self._send(msg)
+        for listener in list(self._ack_listeners):
+            try:
+                listener(msg, reason)
+            except Exception:  # noqa: BLE001 - a listener's fault must not reach the flight loop
+                self._ack_listeners.remove(listener)
 
     def _prev_estimate(self, cur: StateEstimate, *, min_dt: float = 0.09) -> StateEstimate | None:
         # Differencing over ~0.1 s (three 30 Hz ticks, whose sum may round just below 0.1) keeps
@@ -233,6 +255,21 @@ class MavlinkBridge:
         return None
 
     # -- public API -------------------------------------------------------------------------
+    def inject(self, msg: mavlink2.MAVLink_message) -> None:
+        """Hand ``msg`` to the bridge's input as if it had arrived on the link (thread-safe).
+
+        ``msg`` is a packed pymavlink message (its header gives the source system/component the
+        ACK goes back to). It is handled on the tick thread at the next ``publish`` or
+        ``poll_commands``, by the same code and policy as the link's input, and recorded in the
+        tlog. At most 256 wait; beyond that the oldest are dropped.
+        """
+        self._injected.append(msg)
+
+    def add_ack_listener(self, listener: AckListener) -> None:
+        """Call ``listener(command_ack, reason)`` for every COMMAND_ACK sent from now on, on the
+        tick thread; one that raises is dropped."""
+        self._ack_listeners.append(listener)
+
     def status_text(self, severity: int, text: str) -> None:
         """Send a STATUSTEXT now (severity 0-7, `Severity`); long texts go out in chunks."""
         if not 0 <= int(severity) <= 7:
@@ -275,7 +312,7 @@ class MavlinkBridge:
     def _publish(self, snapshot: VehicleSnapshot, now: float) -> None:
         # Most ticks: no input, no change, no pending command, nothing due. Each step looks first
         # whether it has anything to do (the cost of a tick is the code it touches).
-        if self.link.has_input:
+        if self.link.has_input or self._injected:
             self._service(now)
         self._announce(self._snapshot, snapshot, now)
         self._snapshot = snapshot
@@ -295,7 +332,7 @@ class MavlinkBridge:
 
     def _service_pending_input(self) -> None:
         """Handle what has arrived on the link (commands, heartbeats) before a queue is read."""
-        if self.link.has_input:
+        if self.link.has_input or self._injected:
             self._in_tick = True
             try:
                 self._service(self._clock.now())
@@ -417,11 +454,18 @@ class MavlinkBridge:
             del self._pending[cid]
             self._retry.update_ack(cid, result)
             # progress is only meaningful with IN_PROGRESS (else it is result_param1): 0.
-            self._ack(p.command.mav_cmd, result, p.command.source)
+            self._ack(p.command.mav_cmd, result, p.command.source,
+                      reason="not carried out (timeout)" if result is MavResult.FAILED else "")
 
     # -- input ------------------------------------------------------------------------------
     def _service(self, now: float) -> None:
         for msg in self.link.receive():
+            self._handle(msg, now)
+        injected = self._injected
+        while injected:
+            msg = injected.popleft()
+            if self._tlog is not None:
+                self._tlog.write(msg.get_msgbuf())
             self._handle(msg, now)
 
     def _for_us(self, msg: mavlink2.MAVLink_message) -> bool:
@@ -499,11 +543,11 @@ class MavlinkBridge:
         try:
             decoded = decode_command(command, params, stages=self._stages, instrument_count=self.options.instrument_count)
         except DecodeError as exc:
-            self._ack(command, exc.result, source)
+            self._ack(command, exc.result, source, reason=str(exc))
             self.status_text(Severity.WARNING, f"Command refused: {exc}")
             return exc.result, 0
         if decoded is None:
-            self._ack(command, MavResult.UNSUPPORTED, source)
+            self._ack(command, MavResult.UNSUPPORTED, source, reason=f"command {command} is not implemented")
             return MavResult.UNSUPPORTED, 0
         kind, args = decoded
         cmd = GroundCommand(kind, MappingProxyType(args), now, self._next_id, int(command), source)
@@ -522,7 +566,7 @@ class MavlinkBridge:
         if result not in (MavResult.DENIED, MavResult.TEMPORARILY_REJECTED, MavResult.UNSUPPORTED):
             raise ValueError("CommandPolicy.verdict: expected ACCEPTED/IN_PROGRESS/DENIED/TEMPORARILY_REJECTED/"
                              f"UNSUPPORTED; got {result!r}")
-        self._ack(command, result, source)
+        self._ack(command, result, source, reason=verdict.reason)
         word = {MavResult.DENIED: "denied", MavResult.UNSUPPORTED: "not supported"}.get(result, "not now")
         self.status_text(Severity.NOTICE, f"{kind.value} {word}: {verdict.reason}")
         return result, 0

@@ -305,9 +305,14 @@ class StagePolicy:
     tree_kinds : iterable of CommandKind or str, or None
         Command kinds the loaded tree reads; None: not known (then only the teacher call, which
         no behaviour implements unless a tree reads it, is UNSUPPORTED).
+    teacher_present : bool
+        A teacher is in the lab (the lab description's ``[teacher] present``); without one a
+        teacher call (USER_2 param1 = 1) is DENIED with that reason.
     """
 
-    def __init__(self, *, tree_kinds: "Iterable[CommandKind | str] | None" = None) -> None:
+    def __init__(self, *, tree_kinds: "Iterable[CommandKind | str] | None" = None,
+                 teacher_present: bool = True) -> None:
+        self.teacher_present = bool(teacher_present)
         self.tree_kinds: frozenset[CommandKind] | None = None
         if tree_kinds is not None:
             self.set_tree_kinds(tree_kinds)
@@ -353,6 +358,12 @@ class StagePolicy:
             return Verdict(MavResult.TEMPORARILY_REJECTED, "vehicle not ready (no state yet)")
         stage = snapshot.stage.name
         on_ground = snapshot.landed is LandedState.ON_GROUND
+        if k is CommandKind.CALL_TEACHER and (stage in _NO_REQUEST or snapshot.failsafe):
+            # the failsafe's own return home runs in the GO_HOME.. stages: the snapshot says which
+            why = snapshot.failsafe or stage
+            return Verdict(MavResult.DENIED, f"failsafe {why}: the failsafe has priority over a teacher call")
+        if k is CommandKind.CALL_TEACHER and not self.teacher_present:
+            return Verdict(MavResult.DENIED, "no teacher in the lab")
         if stage in _NO_REQUEST and k not in (CommandKind.DISARM, CommandKind.LAND):
             return Verdict(MavResult.DENIED, f"in {stage}")
         if k is CommandKind.ARM:

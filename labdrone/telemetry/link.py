@@ -132,9 +132,9 @@ class Link:
     signing_key : bytes or None
         32-byte key: outgoing frames are signed and unsigned incoming frames refused.
     tlog : TlogWriter or None
-        Records every valid frame sent and received.
+        Records every valid frame sent and received, stamped by its own clock.
     wall_time : callable () -> float
-        UNIX time (s), for signing timestamps and the tlog only.
+        UNIX time (s), for signing timestamps only.
     max_datagram_bytes : int
         Larger datagrams are dropped (and counted) without parsing.
     queue_size : int
@@ -288,7 +288,6 @@ class Link:
             pass
 
     def _hand_over(self, msgs: list, peer: tuple[str, int] | None) -> None:
-        now = self._wall_time()
         for m in msgs:
             if isinstance(m, mavlink2.MAVLink_bad_data):
                 reason = str(getattr(m, "reason", ""))
@@ -300,7 +299,7 @@ class Link:
                 self._counters.add("rx_unknown")
                 continue
             if self._tlog is not None:
-                self._tlog.write(m.get_msgbuf(), unix_time=now)
+                self._tlog.write(m.get_msgbuf())  # stamped by the tlog's clock, as sent packets are
             if len(self._inbox) == self._inbox.maxlen:
                 self._counters.add("rx_queue_dropped")
             self._inbox.append(m)

@@ -7,13 +7,15 @@
      the mission not done. Root blackboard entries (written by `labdrone run` from the lab
      description, the CLI and ground commands): instrument, inspect_s, standoff_m,
      return_altitude_m, pad_search_altitude_m, battery_return, navdata_timeout_s,
-     localisation_lost_s. One tree for both drones: mission/localisation.xml chooses by
-     HasMapSource between the map's initialisation and guard and the map-less ones (pad fix,
+     localisation_lost_s, teacher_standoff_m, teacher_call_s. A teacher call (teacher_call.xml)
+     pre-empts the stages while it runs, under the same guards; the stages then resume. One tree
+     for both drones: mission/localisation.xml chooses by HasMapSource between the map's initialisation and guard and the map-less ones (pad fix,
      bounded dead reckoning on navdata odometry). -->
 <root BTCPP_format="4" main_tree_to_execute="InspectInstrument">
   <include path="mission/stages.xml"/>
   <include path="mission/failsafe.xml"/>
   <include path="mission/localisation.xml"/>
+  <include path="teacher_call.xml"/>
 
   <BehaviorTree ID="InspectInstrument">
     <Sequence name="inspection_mission">
@@ -34,7 +36,10 @@
           <GroundLinkAlive name="ground_link"/>
           <Inverter name="no_return_request"><CommandRequested kind="return_home"/></Inverter>
           <Inverter name="no_land_request"><CommandRequested kind="land"/></Inverter>
-          <SubTree ID="SixStages"/>
+          <ReactiveFallback name="teacher_call_or_stages">
+            <SubTree ID="TeacherCall"/>
+            <SubTree ID="SixStages"/>
+          </ReactiveFallback>
         </ReactiveSequence>
         <Sequence name="failsafe">
           <Script code="failsafe_latched := true"/>

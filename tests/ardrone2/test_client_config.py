@@ -9,10 +9,10 @@ from labdrone.lab import default_lab_path, load_lab
 
 
 def test_defaults_are_the_drone_address_and_ports():
-    """192.168.1.1, AT 5556, navdata 5554, video 5555, 30 ms AT period, demo navdata."""
+    """192.168.1.1, AT 5556, navdata 5554, video 5555, 30 ms AT period, full (200 Hz) navdata."""
     link = ArDroneLink()
     assert (link.host, link.at_port, link.navdata_port, link.video_port) == ("192.168.1.1", 5556, 5554, 5555)
-    assert link.at_period_s == 0.03 and link.navdata_demo
+    assert link.at_period_s == 0.03 and not link.navdata_demo
 
 
 def test_environment_moves_host_and_ports():

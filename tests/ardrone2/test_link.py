@@ -39,7 +39,8 @@ def pair(lab):
     emu = ArDroneEmulator(lab, ports=EmulatorPorts("127.0.0.1", 0, 0, 0), seed=11).start()
     p = emu.ports
     client = ArDroneClient(clock=WallClock(), lab=lab, session_id=0x5EED,
-                           link=ArDroneLink(host="127.0.0.1", at_port=p.at, navdata_port=p.navdata, video_port=p.video))
+                           link=ArDroneLink(host="127.0.0.1", at_port=p.at, navdata_port=p.navdata, video_port=p.video,
+                                            navdata_demo=True))  # the ~15 Hz demo mode these tests count
     try:
         yield emu, client
     finally:

@@ -45,8 +45,8 @@ def test_overrides_and_bad_input(capsys):
 
 
 def test_simulated_steps_in_json(capsys):
-    """--simulate adds the controller's own steps: the 1 m x goto overshoots < 2 % and completes."""
-    assert main(["--json", "--simulate"]) == 0
+    """--simulate adds the controller's own steps: on tum's model the 1 m x goto overshoots < 2 % and completes."""
+    assert main(["--json", "--simulate", "--plant", "model"]) == 0
     steps = json.loads(capsys.readouterr().out)["axes"]["x"]["simulated_steps"]
     goto = next(s for s in steps if s["step"] == 1.0)
     assert goto["overshoot_pct"] < 2.0 and goto["reached_s"] < 6.0

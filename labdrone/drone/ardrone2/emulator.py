@@ -27,7 +27,9 @@ What it honours, as the firmware does (reference/ardrone2-protocol.md):
   COM_LOST and lands.
 
 The FTP server of TCP 5551 serves ``version.txt`` (``firmware_version``), read-only
-(`ftp_responder.FtpResponder`).
+(`ftp_responder.FtpResponder`). Beyond the drone, emulator only: the simulator's ground truth
+(`truth_arrays`) on TCP ``port_base + 4`` (`truth_channel.TruthServer`, opened by `main`), which
+``labdrone run --drone ardrone`` reads for its centring and landing figures.
 
 Not emulated: the configuration file on TCP 5559 (AT*CTRL=4 is accepted and ignored), the
 control port 5559, tag detection, magnetometer calibration (AT*CALIB is counted only).
@@ -41,6 +43,7 @@ from __future__ import annotations
 import argparse
 import collections
 import dataclasses
+import signal
 import socket
 import threading
 import time
@@ -56,6 +59,7 @@ from labdrone.lab import LabConfig
 from . import at, navdata, navdata_options, video
 from .errors import ProtocolError
 from .ftp_responder import FtpResponder
+from .truth_channel import TRUTH_PORT_OFFSET, TruthServer
 
 __all__ = ["EmulatorPorts", "EmulatorSnapshot", "ArDroneEmulator", "main"]
 
@@ -270,6 +274,13 @@ class ArDroneEmulator:
             return EmulatorSnapshot(t=self.sim.t, position=s.position.copy(), velocity=s.velocity.copy(),
                                     yaw=s.yaw, control_state=self.sim.firmware.control_state,
                                     command=self.sim.firmware.command, com_lost=self._com_lost)
+
+    def truth_arrays(self) -> tuple[float, NDArray[np.float64], NDArray[np.float64], NDArray[np.int8]]:
+        """(emulator time s, t (N,), states (N, 10), control-state codes (N,)): copies of the
+        simulator's ground truth, what `truth_channel.TruthServer` serves."""
+        with self._lock:
+            truth = self.sim.truth
+            return self.now(), truth.t.copy(), truth.states.copy(), truth.control_state_codes.copy()
 
     def recorded_samples(self) -> list[tuple[int, NavdataSample]]:
         """(navdata sequence, the simulator's sample it encoded) of the latest packets sent."""
@@ -554,8 +565,12 @@ class ArDroneEmulator:
                         self._video_conn = None
 
 
+def _interrupt(signum: int, frame: object) -> None:
+    raise KeyboardInterrupt
+
+
 def main(argv: list[str] | None = None) -> int:
-    """Command line: serve the emulator until interrupted."""
+    """Command line: serve the emulator until interrupted (SIGINT or SIGTERM)."""
     from labdrone.lab import default_lab_path, load_lab
 
     parser = argparse.ArgumentParser(prog="python -m labdrone.drone.ardrone2.emulator",
@@ -565,13 +580,21 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--host", default="127.0.0.1", help="address to listen on")
     parser.add_argument("--lab", default=None, help="lab description (default: the shipped trees/lab.toml)")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--truth-port", type=int, default=None,
+                        help="TCP port of the ground-truth side channel (emulator only; default port base + "
+                             f"{TRUTH_PORT_OFFSET}; 0: none)")
     args = parser.parse_args(argv)
     lab = load_lab(args.lab if args.lab is not None else default_lab_path())
     emulator = ArDroneEmulator(lab, ports=EmulatorPorts.from_base(args.port_base, host=args.host), seed=args.seed)
+    signal.signal(signal.SIGTERM, _interrupt)  # a supervisor's stop ends it like Ctrl-C: sockets closed
+    truth_port = args.port_base + TRUTH_PORT_OFFSET if args.truth_port is None else args.truth_port
+    truth = TruthServer(emulator.truth_arrays, emulator.now, host=args.host, port=truth_port) if truth_port else None
     with emulator:
+        if truth is not None:
+            truth.start()
         p = emulator.ports
         print(f"AR.Drone 2.0 emulator on {p.host}: AT udp {p.at}, navdata udp {p.navdata}, video tcp {p.video}, "
-              f"ftp tcp {p.ftp}", flush=True)
+              f"ftp tcp {p.ftp}" + (f", ground truth tcp {truth.port} (emulator only)" if truth else ""), flush=True)
         try:
             while True:
                 time.sleep(1.0)
@@ -581,6 +604,9 @@ def main(argv: list[str] | None = None) -> int:
                       f"frames {emulator.video_frames_sent}", flush=True)
         except KeyboardInterrupt:
             pass
+        finally:
+            if truth is not None:
+                truth.close()
     return 0
 
 

@@ -15,6 +15,8 @@ Polygons are clipped against a near plane in front of the camera first, so plane
 the camera are drawn correctly. Minified textures are sampled from an image pyramid (the level
 from the homography's local scale) to avoid aliasing. Images are grayscale, pinhole unless the
 camera asks for its plumb-bob distortion (then ``render`` applies it with a fixed remap).
+The teacher's head, a textured 3D face mesh on the portrait (`labdrone.drone.sim.teacher_head`),
+is painted after the planes, before the distortion.
 """
 
 from __future__ import annotations
@@ -28,6 +30,7 @@ from numpy.typing import NDArray
 from labdrone.geometry import invert_transform
 from labdrone.lab import CameraConfig, LabConfig
 
+from .teacher_head import teacher_head
 from .world import Plane, Scene
 
 __all__ = ["Renderer"]
@@ -107,6 +110,8 @@ class Renderer:
         self._room_first = sorted(range(n), key=lambda i: not self._planes[i].room)
         # live textures by (plane, t): a frame's SLAM thumbnail and its later development share them
         self._live: dict[tuple[str, float], list[NDArray[np.uint8]]] = {}
+        # the teacher's textured 3D head over the portrait (drone.sim.teacher_head), drawn last
+        self.teacher_head = teacher_head(lab) if "teacher" in {p.name for p in self._planes} else None
 
     def _set_geometry(self, i: int, t: float) -> None:
         plane = self._planes[i]
@@ -195,6 +200,8 @@ class Renderer:
                 uvw = clipped @ k.T
                 poly = uvw[:, :2] / uvw[:, 2:3]
             self._draw(image, i, poly, projection, t)
+        if self.teacher_head is not None:
+            self.teacher_head.draw(image, k, world_to_camera, t)
         if distort if distort is not None else cam.render_distortion:
             mx, my = self._distortion_maps(cam)
             image = cv2.remap(image, mx, my, cv2.INTER_LINEAR, borderMode=cv2.BORDER_REPLICATE)

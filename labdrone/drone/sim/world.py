@@ -11,7 +11,10 @@ schedule, so a plane's geometry is asked for at a time ``t`` (s).
 Plane names: the instrument names, ``"pad"``, ``"teacher"``, ``"floor"``, ``"ceiling"``,
 ``"wall_front"`` (x = x_max, seen when flying along +x from home), ``"wall_left"`` (y = y_max),
 ``"wall_back"`` (x = x_min), ``"wall_right"`` (y = y_min), and for each bench
-``"<bench>_top"``, ``"<bench>_side_px"``/``_nx``/``_py``/``_ny`` (its faces along its own axes).
+``"<bench>_top"``, ``"<bench>_side_px"``/``_nx``/``_py``/``_ny`` (its faces along its own axes),
+and ``"marker_<board>"`` for each marker board of the lab (``[[markers]]``: the printed sheet of
+`labdrone.lab.markers.MarkerBoardConfig.image`, its markers exactly where the lab description puts
+them).
 
 The oscilloscope's screen shows a live trace (`draw_trace`), redrawn for the time asked.
 """
@@ -29,7 +32,9 @@ from numpy.typing import NDArray
 from labdrone.geometry import make_transform
 from labdrone.lab import LabConfig, plane_axes_to_world
 
-__all__ = ["Plane", "EdgeSupport", "Scene", "draw_trace"]
+__all__ = ["Plane", "EdgeSupport", "Scene", "draw_trace", "MARKER_PLANE_PREFIX"]
+
+MARKER_PLANE_PREFIX = "marker_"
 
 Image = NDArray[np.uint8]
 
@@ -199,12 +204,19 @@ class Scene:
         pad = lab.pad
         planes.append(Plane("pad", _load_gray(pad.template), pad.size_m, pad.size_m, _static(pad.plane_to_world())))
         teacher = lab.teacher
-        planes.append(Plane("teacher", _load_gray(teacher.image), teacher.width_m, teacher.height_m,
-                            _static(teacher.plane_to_world())))
+        if teacher.present:  # the portrait, moving and turning along its path
+            planes.append(Plane("teacher", _load_gray(teacher.image), teacher.width_m, teacher.height_m,
+                                teacher.plane_to_world, moving=bool(teacher.path)))
         for inst in lab.instruments:
             planes.append(Plane(inst.name, _load_gray(inst.template), inst.width_m, inst.height_m,
                                 inst.plane_to_world, screen_px=inst.screen_px if inst.kind == "oscilloscope" else None,
                                 moving=bool(inst.path)))
+        for board in lab.markers:
+            # the printed sheet (grid and white margin), centred on the grid: labdrone.lab.markers
+            texel = board.texel_m()
+            sheet = board.image(texel_m=texel)
+            planes.append(Plane(f"{MARKER_PLANE_PREFIX}{board.name}", sheet, sheet.shape[1] * texel,
+                                sheet.shape[0] * texel, _static(board.board_to_world())))
         self.planes: tuple[Plane, ...] = tuple(planes)
         self._by_name = {p.name: p for p in planes}
         self._floor_contrast, self._contrast_cell_m = self._contrast_map(floor, x1 - x0, y1 - y0)

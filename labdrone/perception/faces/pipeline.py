@@ -14,6 +14,8 @@ noise are computed. Until then ``baseline_ready`` is False and the AU4 and smile
 nan scores; pose and head speed are given from the first frame. From the frame after, yaw and pitch
 are those of the adapted model, relative to the neutral head (they may step there by the neutral
 head's apparent attitude, e.g. 18 degrees of pitch for the astronaut), and the head speed restarts.
+AU4 and the smile are scored only while the head is within ``CueParams.max_yaw_deg`` of facing
+the camera (dlib's landmarks on a turned face read a smile that is not there).
 
 Tracking runs the detector near the face every third frame by default (``detect_every=3``; the
 thesis ran it every frame), which keeps the median frame under 5 ms of CPU here: dlib's landmarks
@@ -76,6 +78,14 @@ class CueParams:
         Window of the head speed regression (s); a speed needs poses spanning 60 % of it (nan
         before). The slope noise falls as the window to the -3/2: on a still real face (integer
         landmarks at 0.9 m) 0.3 s gives up to 0.11 rad/s of jitter, 0.5 s up to 0.04 rad/s.
+    max_yaw_deg : float
+        AU4 and smile are scored only while the head's |yaw| is at most this (degrees; beyond,
+        the frame gives no score, as without a face). The frontalisation is exact for the model's
+        points, but dlib's landmarks on a turned face are not: on the synthetic student held at
+        +20 to +30 degrees of yaw they read a smile of 0.03-0.13 inter-ocular distances (the onset
+        threshold is 0.04) where its true landmarks read -0.01; within 10 degrees, at most 0.014.
+        15 degrees is also the head yaw of a student still looking at the screen (`AffectConfig`'s
+        psi_min_deg), where the smile and the lowered brow are the evidence of §4.6.2.
     """
 
     au4_on_min: float = 0.025
@@ -85,9 +95,10 @@ class CueParams:
     min_duration_s: float = 0.15
     window_s: float = 0.2
     speed_window_s: float = 0.5
+    max_yaw_deg: float = 15.0
 
     def __post_init__(self) -> None:
-        for key in ("au4_on_min", "smile_on_min", "k_sigma", "window_s", "speed_window_s"):
+        for key in ("au4_on_min", "smile_on_min", "k_sigma", "window_s", "speed_window_s", "max_yaw_deg"):
             if not getattr(self, key) > 0.0:
                 raise ValueError(f"CueParams.{key} must be positive; got {getattr(self, key)!r}")
         if not 0.0 < self.off_fraction < 1.0:
@@ -288,7 +299,11 @@ class FacePipeline:
             reasons.append(f"no plausible pose: {self.estimator.last_failure}")
         v_t, v_r = self.motion.update(t, pose)
         measures = None
-        if pose is not None:
+        max_yaw = math.radians(self.params.cues.max_yaw_deg)
+        if pose is not None and self.baseline is not None and abs(pose.yaw) > max_yaw:
+            reasons.append(f"no cues: head yaw {math.degrees(pose.yaw):+.0f} deg beyond "
+                           f"+-{self.params.cues.max_yaw_deg:g} deg")
+        elif pose is not None:
             try:
                 measures = expression_measures(frontalise(ideal, pose, self.camera))
             except ValueError as exc:

@@ -3,25 +3,33 @@
      the failsafe. Parameters come from the root blackboard ({@key}). -->
 <root BTCPP_format="4">
   <BehaviorTree ID="SixStages">
-    <Sequence name="six_stages">
+    <!-- Resumable: a teacher call (teacher_call.xml) halts the stages and later ticks them again.
+         The steps already done are not repeated (SequenceWithMemory keeps its place over a halt);
+         the step that was running restarts cleanly from its first child, stage marker included:
+         the search and the placement of the instrument, the approach, then the inspection, which
+         keeps the time it has already seen the instrument centred (InspectInstrument). -->
+    <SequenceWithMemory name="six_stages">
       <!-- 1. take off and initialise the localisation: the scale manoeuvre with a map source,
            the pad fix without (mission/localisation.xml) -->
-      <SetStage stage="INITIALISE"/>
-      <TakeOff timeout="8"/>
-      <SubTree ID="StartLocalisation"/>
-      <!-- 2. find the instrument, place it in the world -->
-      <SetStage stage="DETECT"/>
-      <SearchInstrument instrument="{@instrument}" distance="2.8" sweep_deg="60" step_deg="20"/>
-      <SubTree ID="PlaceInstrumentLandmark"/>
-      <ApproachInstrument instrument="{@instrument}" standoff="{@standoff_m}" tolerance="0.04" hold="1.0"/>
-      <!-- 3. inspect: hold it centred -->
-      <SetStage stage="INSPECT"/>
-      <InspectInstrument instrument="{@instrument}" standoff="{@standoff_m}" duration="{@inspect_s}"/>
+      <Sequence name="initialise">
+        <SetStage stage="INITIALISE"/>
+        <TakeOff timeout="8"/>
+        <SubTree ID="StartLocalisation"/>
+      </Sequence>
+      <!-- 2. find the instrument, place it in the world; 3. inspect: hold it centred -->
+      <Sequence name="detect_and_inspect">
+        <SetStage stage="DETECT"/>
+        <SearchInstrument instrument="{@instrument}" distance="2.8" sweep_deg="60" step_deg="20"/>
+        <SubTree ID="PlaceInstrumentLandmark"/>
+        <ApproachInstrument instrument="{@instrument}" standoff="{@standoff_m}" tolerance="0.04" hold="1.0"/>
+        <SetStage stage="INSPECT"/>
+        <InspectInstrument instrument="{@instrument}" standoff="{@standoff_m}" duration="{@inspect_s}"/>
+      </Sequence>
       <!-- 4.-6. home, pad, land; without a map source first back away from the instrument while
            its homography localises (mission/localisation.xml) -->
       <SubTree ID="DepartInstrument"/>
       <SubTree ID="ReturnAndLand"/>
-    </Sequence>
+    </SequenceWithMemory>
   </BehaviorTree>
 
   <BehaviorTree ID="ReturnAndLand">
