@@ -229,7 +229,7 @@ class MavlinkBridge:
 
     def _link_quality(self) -> tuple[int, int]:
         st = self.link.stats()
-        bad = st.rx_bad + st.rx_truncated + st.rx_oversized
+        bad = st.rx_bad + st.rx_truncated + st.rx_oversized + st.rx_not_mavlink + st.rx_over_budget
         total = bad + st.rx_packets
         return (int(round(10000.0 * bad / total)) if total else 0), bad
 

@@ -10,7 +10,12 @@ send to every peer heard), ``tcpin:HOST:PORT`` (listen; every accepted client). 
 to a non-loopback address is refused unless ``allow_remote=True``.
 
 Robustness: each UDP datagram is parsed on its own, so garbage, truncated frames or oversized
-datagrams cost only themselves; every such event is counted in `LinkStats`.
+datagrams cost only themselves; every such event is counted in `LinkStats`. A datagram that does
+not start with a MAVLink magic byte is refused before the parser sees it (a ground station puts a
+frame at the start of every datagram). Parsing is budgeted per peer (`PeerBudget`): a peer that
+sends more datagrams than any ground station does has the excess dropped unparsed, so a flood
+costs the reader thread a ``recvfrom`` per datagram, not a parse, and cannot starve the tick
+thread of the interpreter; the other peers keep their own budgets.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from pymavlink.dialects.v20 import development as mavlink2
 from labdrone.telemetry.framing import Framer
 from labdrone.telemetry.tlog import TlogWriter
 
-__all__ = ["Endpoint", "LinkStats", "Link", "parse_endpoint", "load_signing_key", "SIGNING_EPOCH"]
+__all__ = ["Endpoint", "LinkStats", "Link", "PeerBudget", "parse_endpoint", "load_signing_key", "SIGNING_EPOCH"]
 
 SIGNING_EPOCH = 1420070400  # 2015-01-01 UTC: MAVLink 2 signing timestamps count 10 µs from it
 
@@ -108,8 +113,63 @@ class LinkStats:
     rx_unknown: int = 0  # well-formed frames of message ids we do not know
     rx_unsigned_refused: int = 0  # unsigned (or badly signed) frames refused in signed mode
     rx_queue_dropped: int = 0  # messages dropped because the tick thread fell behind
+    rx_not_mavlink: int = 0  # datagrams not starting with a MAVLink magic byte, dropped unparsed
+    rx_over_budget: int = 0  # datagrams over their peer's parse budget, dropped unparsed
     tx_packets: int = 0  # MAVLink frames sent
     tx_errors: int = 0  # datagrams/segments the OS refused (no peer listening, buffer full)
+
+
+class PeerBudget:
+    """Token buckets of datagrams per UDP peer: ``rate`` per second sustained, ``burst`` at once.
+
+    A ground station sends ~1 heartbeat/s, a few commands, and bursts of parameter requests when
+    it connects (QGroundControl, MAVProxy: tens to a few hundred); the default 500/s with a burst
+    of 1000 leaves it an order of magnitude of margin, while a flood of 20 000/s from one peer
+    costs the parser 500/s (the ~30 % of its datagrams that are valid still arrive by the hundred
+    per second). At most ``max_peers`` peers are tracked: the one heard longest ago is forgotten
+    (it starts again with a full bucket), so a flood from spoofed ports cannot grow the table;
+    such a flood meets the shared bucket instead (``total_rate``, bursts of twice that), which
+    bounds the parse work whatever the number of peers, at the price of the ground station's
+    datagrams then competing with the flood's.
+    """
+
+    def __init__(self, *, rate: float = 500.0, burst: float = 1000.0, total_rate: float = 2000.0,
+                 max_peers: int = 64, clock: Callable[[], float] = time.monotonic) -> None:
+        if not (rate > 0.0 and burst >= 1.0 and total_rate >= rate and max_peers >= 1):
+            raise ValueError("PeerBudget: expected rate > 0, burst >= 1, total_rate >= rate, max_peers >= 1; "
+                             f"got {rate}, {burst}, {total_rate}, {max_peers}")
+        self.rate, self.burst, self.max_peers = float(rate), float(burst), int(max_peers)
+        self.total_rate = float(total_rate)
+        self._clock = clock
+        self._buckets: dict[object, list[float]] = {}  # peer -> [tokens, time of the last refill]; insertion = LRU
+        self._total = [2.0 * self.total_rate, clock()]
+
+    @staticmethod
+    def _refill(bucket: list[float], now: float, rate: float, cap: float) -> None:
+        bucket[0] = min(cap, bucket[0] + (now - bucket[1]) * rate)
+        bucket[1] = now
+
+    def take(self, peer: object) -> bool:
+        """True if ``peer`` may have one more datagram parsed now (and counts it)."""
+        now = self._clock()
+        bucket = self._buckets.pop(peer, None)  # re-inserted below: the newest peer goes last
+        if bucket is None:
+            if len(self._buckets) >= self.max_peers:
+                del self._buckets[next(iter(self._buckets))]
+            bucket = [self.burst, now]
+        else:
+            self._refill(bucket, now, self.rate, self.burst)
+        self._buckets[peer] = bucket
+        total = self._total
+        self._refill(total, now, self.total_rate, 2.0 * self.total_rate)
+        if bucket[0] < 1.0 or total[0] < 1.0:
+            return False
+        bucket[0] -= 1.0
+        total[0] -= 1.0
+        return True
+
+
+_MAGICS = (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2)
 
 
 class _Counters:
@@ -139,6 +199,8 @@ class Link:
         Larger datagrams are dropped (and counted) without parsing.
     queue_size : int
         Bound of the hand-over queue; the oldest messages are dropped when full.
+    budget : PeerBudget or None
+        Parse budget of each UDP peer (default `PeerBudget()`: 500 datagrams/s, bursts of 1000).
     """
 
     def __init__(
@@ -152,6 +214,7 @@ class Link:
         wall_time: Callable[[], float] = time.time,
         max_datagram_bytes: int = 4096,
         queue_size: int = 2000,
+        budget: PeerBudget | None = None,
     ) -> None:
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"Link.signing_key: expected 32 bytes; got {len(signing_key)}")
@@ -159,6 +222,7 @@ class Link:
         self._tlog = tlog
         self._wall_time = wall_time
         self._max_datagram = int(max_datagram_bytes)
+        self._budget = budget if budget is not None else PeerBudget()
         self._signed = signing_key is not None
         self._counters = _Counters()
         # deque append/popleft are atomic: the hand-over needs no lock, and an empty check is cheap
@@ -314,6 +378,12 @@ class Link:
         if len(data) > self._max_datagram:
             self._counters.add("rx_oversized")
             return
+        if not data or data[0] not in _MAGICS:
+            self._counters.add("rx_not_mavlink")
+            return
+        if not self._budget.take(peer):
+            self._counters.add("rx_over_budget")
+            return
         parser = self._udp_parser
         msgs = parser.parse_buffer(data) or []
         if parser.buf_len() > 0:
@@ -374,7 +444,11 @@ class Link:
 
     def _service(self, sock: socket.socket) -> None:
         if sock is self._udp:
-            for _ in range(64):  # drain a burst, then let select() look again
+            # Drain a burst, then let select() look again. Each recvfrom releases the interpreter
+            # lock, so a flood costs the tick thread lock hand-overs however few datagrams are
+            # parsed. It is not paused to batch them: the kernel would then drop the ground
+            # station's heartbeats with the flood (6 of 10 lost in a 10 s flood with a 5 ms pause).
+            for _ in range(64):
                 try:
                     data, peer = sock.recvfrom(65536)
                 except (BlockingIOError, InterruptedError):

@@ -114,7 +114,8 @@ class Harness:
     def rx_count(self) -> int:
         """Every receive event the bridge counted: valid, refused, or broken."""
         st = self.bridge.stats()
-        return st.rx_packets + st.rx_unsigned_refused + st.rx_bad + st.rx_truncated + st.rx_oversized + st.rx_unknown
+        return (st.rx_packets + st.rx_unsigned_refused + st.rx_bad + st.rx_truncated + st.rx_oversized + st.rx_unknown
+                + st.rx_not_mavlink + st.rx_over_budget)
 
     def command(self, command: int, *params: float, confirmation: int = 0, target: int = 1, wait: bool = True) -> list:
         """Send a COMMAND_LONG, let it be handled on the next tick; return the ACKs for it."""

@@ -66,7 +66,8 @@ def test_param_list_set_applied_and_refused(harness, tuning_params):
 
 
 def test_garbage_truncated_and_oversized_packets_do_not_stop_the_bridge(harness):
-    """Random bytes, a cut frame, a bad CRC and a 10 kB datagram are counted; commands still work."""
+    """Random bytes, a cut frame, a bad CRC and a 10 kB datagram are counted; commands still work.
+    The random bytes (no magic byte at the start) are refused before the parser sees them."""
     h = harness()
     h.tick()
     rng = np.random.default_rng(6)
@@ -88,7 +89,8 @@ def test_garbage_truncated_and_oversized_packets_do_not_stop_the_bridge(harness)
         h.wait_delivered(before)
     raw.close()
     st = h.bridge.stats()
-    assert st.rx_bad >= 2  # the garbage run and the bad CRC
+    assert st.rx_not_mavlink == 1  # the random bytes: no MAVLink magic at the start
+    assert st.rx_bad >= 1  # the bad CRC
     assert st.rx_truncated == 1
     assert st.rx_oversized == 1
     assert st.rx_packets == 0  # none of them was taken for a message
@@ -97,7 +99,7 @@ def test_garbage_truncated_and_oversized_packets_do_not_stop_the_bridge(harness)
     assert [a.result for a in h.command(21)] == [5]  # the link still works
     h.tick(31)
     sys_status = h.of_type("SYS_STATUS")[-1]
-    assert sys_status.errors_comm == st.rx_bad + 2 and sys_status.drop_rate_comm > 0
+    assert sys_status.errors_comm == st.rx_bad + st.rx_not_mavlink + 2 and sys_status.drop_rate_comm > 0
 
 
 def test_signed_mode_refuses_unsigned_commands_while_telemetry_flows(harness):
@@ -229,6 +231,8 @@ def test_fuzzed_frames_never_stop_the_reader(harness):
         time.sleep(0.005)
     assert h.bridge.link._thread.is_alive()
     st = h.bridge.stats()
-    assert st.rx_bad + st.rx_truncated > 1000  # the damage was seen and counted
+    # the damage was seen and counted (a datagram whose first byte was hit is refused unparsed;
+    # past its peer's burst budget the rest is dropped unparsed, also counted)
+    assert st.rx_bad + st.rx_truncated + st.rx_not_mavlink + st.rx_over_budget > 1000
     h.bridge.poll_commands()  # whatever survived the mutations intact (a byte "changed" to itself)
     assert [a.result for a in h.command(21)] == [5]  # a fresh LAND: IN_PROGRESS
