@@ -44,6 +44,8 @@ COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
     "video": ("labdrone.executive.video_command", "decode captured video (pcap/pcapng, raw TCP 5555 dump)"),
     "check": ("labdrone.executive.check_command",
               "pre-flight check of an AR.Drone 2.0: link, firmware, navdata, battery, video"),
+    "replay": ("labdrone.executive.replay_command",
+               "run a recorded real flight (raw navdata and video) through the estimator, trackers and mission"),
 })
 
 

@@ -2,7 +2,9 @@
 
 On SIGINT/SIGTERM the runner stops before its next tick, halts the tree and tells the drone to
 land (the failsafe shutdown), then the drone link is closed. ``--record DIR`` writes the flight
-record to ``DIR/flight_record.jsonl``.
+record to ``DIR/flight_record.jsonl``; with ``--drone ardrone`` also the raw record of what the
+drone sent (``drone.pcapng``, ``drone_ticks.jsonl``, ``drone_manifest.json``:
+`labdrone.drone.ardrone2.recording`), which ``labdrone replay DIR`` flies again offline (`fly`).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import argparse
 import os
 import signal
 import sys
+from collections.abc import Callable
 from types import FrameType
 from typing import Any
 
@@ -85,7 +88,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--seed", type=int, default=0, help="seed of simulated randomness (default 0)")
     parser.add_argument("--lab", metavar="TOML", help="lab description (default: the shipped trees/lab.toml)")
     parser.add_argument("--record", metavar="DIR", help="write the flight record to DIR (flight_record.jsonl, "
-                                                        "mission.npz/csv/json, truth.npz, telemetry.tlog, snapshots/)")
+                                                        "mission.npz/csv/json, truth.npz, telemetry.tlog, snapshots/); "
+                                                        "with --drone ardrone also the raw record (drone.pcapng, "
+                                                        "drone_ticks.jsonl, drone_manifest.json) that 'labdrone "
+                                                        "replay DIR' flies again offline")
     parser.add_argument("--set", dest="entries", action="append", default=[], metavar="KEY=VALUE",
                         type=_entry, help="write a string entry to the root blackboard before the first tick "
                                           "(repeatable; read by ports as {KEY})")
@@ -122,20 +128,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Fly the tree; exit status 0 success, 1 mission failed or stopped by max-time, 2 bad input, 130 signal."""
+    return fly(args)
+
+
+def run_arguments(args: argparse.Namespace) -> dict[str, Any]:
+    """What a raw record keeps of the run's arguments to fly it again (JSON-ready; paths absolute,
+    the lab resolved to the file read)."""
+    from labdrone.lab import default_lab_path
+
+    return {"tree": os.path.abspath(args.tree), "tree_id": args.tree_id,
+            "lab": os.path.abspath(args.lab if args.lab is not None else str(default_lab_path())),
+            "instrument": args.instrument, "inspect_s": args.inspect_s, "entries": [list(e) for e in args.entries],
+            "rate_hz": args.rate_hz, "max_time": args.max_time, "seed": args.seed, "drone": args.drone,
+            "mavlink": args.mavlink, "video": list(args.video), "student": args.student, "web": args.web,
+            "groot": args.groot, "tlog": bool(args.record)}
+
+
+def fly(args: argparse.Namespace, *, replay: Any = None, prog: str = "run",
+        on_session: Callable[[Any], None] | None = None) -> int:
+    """`run` on ``args`` (``labdrone run``'s options); ``replay``: a loaded raw record
+    (`labdrone.drone.ardrone2.replay.DroneRecord`) flown instead of ``args.drone``; ``on_session``
+    is handed the session once open (the replay reads its drone's and clock's counts)."""
     setup = MissionSetup(instrument=args.instrument, inspect_s=args.inspect_s, mavlink_url=args.mavlink,
                          tlog_path=os.path.join(args.record, "telemetry.tlog") if args.record else None,
                          quiet=args.quiet, video=tuple(args.video), student=args.student, web=args.web)
+    recorder = None
     try:
         if args.record:
             os.makedirs(args.record, exist_ok=True)
+        if args.record and args.drone == "ardrone" and replay is None:
+            from labdrone.drone.ardrone2.recording import RawRecorder
+
+            recorder = RawRecorder(args.record, run=run_arguments(args))
         watched = args.mavlink is not None or args.web is not None or args.groot is not None
         realtime = watched if args.realtime is None else args.realtime
-        session = open_session(args.drone, seed=args.seed, lab_path=args.lab, mission=setup, realtime=realtime)
+        session = open_session(args.drone, seed=args.seed, lab_path=args.lab, mission=setup, realtime=realtime,
+                               recorder=recorder, replay=replay)
     except LabConfigError:
+        if recorder is not None:
+            recorder.close()
         raise  # reported by the CLI with the file and the key
     except (DroneUnavailable, OSError, ValueError) as exc:  # ValueError: a --video target
-        print(f"labdrone run: {exc}", file=sys.stderr)
+        if recorder is not None:
+            recorder.close()
+        print(f"labdrone {prog}: {exc}", file=sys.stderr)
         return 2
+    if on_session is not None:
+        on_session(session)
     services = session.services
     groot = None
     try:
@@ -153,9 +192,9 @@ def run(args: argparse.Namespace) -> int:
             tree = load_tree(args.tree, registry=drone_registry(), services=services, tree_id=args.tree_id,
                              blackboard=blackboard)
         except TreeError as exc:
-            return report_tree_error(exc, prog="run")
+            return report_tree_error(exc, prog=prog)
         except ValueError as exc:  # --set instrument=NAME naming no instrument of the lab
-            print(f"labdrone run: {exc}", file=sys.stderr)
+            print(f"labdrone {prog}: {exc}", file=sys.stderr)
             return 2
         for warning in tree.document.warnings:
             print(f"warning: {warning}", file=sys.stderr)

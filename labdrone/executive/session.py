@@ -6,7 +6,10 @@ Simulated drones run on a `SimClock`, the real AR.Drone on a `WallClock`.
 
 `open_session` is the one place that assembles a run: later issues add their services (lab
 description, estimator, autopilot, perception, telemetry) to the `MissionServices` it builds and their
-per-tick work to ``before_tick`` / ``after_tick`` (the runner drains navdata itself).
+per-tick work to ``before_tick`` / ``after_tick`` (the runner drains navdata itself). It also opens
+the two sessions of a raw record (`labdrone.drone.ardrone2.recording`): the AR.Drone flown with a
+``recorder`` (its clock wrapped so the executive's readings are kept), and a replay of one
+(``replay``: the `ReplayDrone` on its `ReplayClock`, a real-drone session run offline).
 """
 
 from __future__ import annotations
@@ -47,8 +50,17 @@ def _sim(*, clock: Any, seed: int, lab: Any) -> Any:
     return _lookup("labdrone.drone.sim", "SimDrone")(lab, seed=seed, t0=clock.now())
 
 
-def _ardrone(*, clock: Any, seed: int, lab: Any) -> Any:
-    return _lookup("labdrone.drone.ardrone2", "ArDroneClient")(clock=clock, lab=lab)
+def _ardrone(*, clock: Any, seed: int, lab: Any, recorder: Any = None) -> Any:
+    return _lookup("labdrone.drone.ardrone2", "ArDroneClient")(clock=clock, lab=lab, recorder=recorder)
+
+
+def _replay_choice(record: Any) -> DroneChoice:
+    """The replay of a raw record: a real-drone session (wall-time behaviour, no stepping) on the
+    record's clock."""
+    def factory(*, clock: Any, seed: int, lab: Any) -> Any:
+        return _lookup("labdrone.drone.ardrone2.replay", "ReplayDrone")(record, clock)
+
+    return DroneChoice(factory, simulated=False, needs_lab=True)
 
 
 @dataclass(frozen=True)
@@ -99,7 +111,7 @@ class Session:
 
 
 def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None, mission: Any = None,
-                 realtime: bool = False) -> Session:
+                 realtime: bool = False, recorder: Any = None, replay: Any = None) -> Session:
     """Clock, drone, navdata cache and lab description for ``--drone drone_name``.
 
     With a lab description the mission services are attached too (``labdrone.executive.
@@ -109,15 +121,19 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
     The lab description (``lab_path``, default the shipped ``trees/lab.toml``) is read when the
     drone needs it or when a path is given. ``realtime`` paces a simulated drone to the wall clock
     (`PacedSimClock`), for runs a ground station watches; the real drone always runs on wall time.
+    ``recorder`` (a `RawRecorder`, ``ardrone`` only) keeps the raw record of the flight; ``replay``
+    (a loaded `DroneRecord`; ``drone_name`` is then only its label) flies that record again.
 
     Raises
     ------
     DroneUnavailable
         Unknown name, a drone this installation cannot build, or an invalid lab description.
     """
-    choice = DRONES.get(drone_name)
+    choice = DRONES.get(drone_name) if replay is None else _replay_choice(replay)
     if choice is None:
         raise DroneUnavailable(f"unknown drone {drone_name!r}; choose one of {', '.join(DRONES)}")
+    if recorder is not None and choice.factory is not _ardrone:
+        raise DroneUnavailable(f"a raw record is kept for the ardrone drone only; got {drone_name!r}")
     lab = None
     if choice.needs_lab or lab_path is not None:
         from labdrone.lab import LabConfigError, default_lab_path, load_lab
@@ -126,11 +142,15 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
             lab = load_lab(lab_path if lab_path is not None else default_lab_path())
         except LabConfigError as exc:
             raise DroneUnavailable(f"lab description: {exc}") from None
-    if not choice.simulated:
-        clock: SimClock | WallClock = WallClock()
+    clock: Any
+    if replay is not None:
+        clock = _lookup("labdrone.drone.ardrone2.replay", "ReplayClock")(replay.segments)
+    elif not choice.simulated:
+        clock = WallClock() if recorder is None else recorder.wrap_clock(WallClock())
     else:
         clock = PacedSimClock() if realtime else SimClock()
-    drone = choice.factory(clock=clock, seed=seed, lab=lab)
+    extra = {} if recorder is None else {"recorder": recorder}
+    drone = choice.factory(clock=clock, seed=seed, lab=lab, **extra)
     services = MissionServices(drone=drone, clock=clock, navdata=NavdataCache(), lab=lab)
     if lab is None:
         return Session(services, choice.simulated)

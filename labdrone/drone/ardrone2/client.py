@@ -19,6 +19,10 @@ Times are on the executive's clock handed in (``clock.now()``): ``t_received`` i
 ``t_capture = t_received - delay`` with the navdata/video delays of `ArDroneLink` (by default the
 lab's ``[sim.navdata] delay_s`` / ``[sim.video] delay_s``, else 40 ms / 75 ms, tum_ardrone's).
 
+With ``recorder=`` (a `recording.RawRecorder`) every navdata datagram and video ``recv`` is
+handed to it as received, and what ``poll_navdata`` / ``latest_frame`` return is noted: the raw
+record a replay (`replay.ReplayDrone`) flies again.
+
 Where to find the drone: `ArDroneLink` (default 192.168.1.1, ports 5554/5555/5556). Without one,
 ``LABDRONE_ARDRONE_HOST`` and ``LABDRONE_ARDRONE_PORT_BASE`` (navdata port; video +1, AT +2) are
 read once at construction, so ``labdrone run --drone ardrone`` can fly the emulator.
@@ -32,8 +36,8 @@ import math
 import os
 import socket
 import threading
-from dataclasses import dataclass, replace
-from typing import TYPE_CHECKING, Protocol
+from dataclasses import asdict, dataclass, replace
+from typing import TYPE_CHECKING, Any, Protocol
 
 from labdrone.drone.types import CameraId, Command, Frame, NavdataSample, StateBit
 
@@ -43,7 +47,9 @@ from .errors import ProtocolError
 if TYPE_CHECKING:
     from labdrone.lab import LabConfig
 
-__all__ = ["ArDroneLink", "LinkStats", "ArDroneClient"]
+    from .recording import RawRecorder
+
+__all__ = ["ArDroneLink", "LinkStats", "ArDroneClient", "decode_navdata"]
 
 DEFAULT_NAVDATA_DELAY_S = 0.040  # tum_ardrone's defaults (reference/tum-ardrone.md)
 DEFAULT_VIDEO_DELAY_S = 0.075
@@ -190,6 +196,18 @@ class _PendingConfig:
     t_phase: float | None = None
 
 
+def decode_navdata(parser: navdata.NavdataParser, data: bytes, *, t_received: float,
+                   delay_s: float) -> tuple[navdata.NavdataPacket, NavdataSample | None]:
+    """One datagram through ``parser`` (which remembers the option layout): the packet and its
+    sample (None without a demo option), captured ``delay_s`` before ``t_received``. Raises
+    `ProtocolError` for a malformed datagram. The client's reader and the replay share it."""
+    packet = parser.parse(data)
+    sample = None
+    if packet.demo is not None:
+        sample = navdata.to_sample(packet, t_capture=t_received - delay_s, t_received=t_received)
+    return packet, sample
+
+
 def _delay(link_value: float | None, lab: "LabConfig | None", section: str, default: float) -> float:
     if link_value is not None:
         return float(link_value)
@@ -213,11 +231,14 @@ class ArDroneClient:
         Address, ports and link options; None: `ArDroneLink.from_environment`.
     session_id : int or None
         Multi-configuration session (non-zero uint32); None draws one from ``os.urandom``.
+    recorder : RawRecorder or None
+        Keeps the raw data as received (`labdrone.drone.ardrone2.recording`); closed with the client.
     """
 
     def __init__(self, *, clock: _Clock, lab: "LabConfig | None" = None, link: ArDroneLink | None = None,
-                 session_id: int | None = None) -> None:
+                 session_id: int | None = None, recorder: "RawRecorder | None" = None) -> None:
         self._clock = clock
+        self._recorder = recorder
         self.link = link if link is not None else ArDroneLink.from_environment()
         self._navdata_delay = _delay(self.link.navdata_delay_s, lab, "navdata", DEFAULT_NAVDATA_DELAY_S)
         self._video_delay = _delay(self.link.video_delay_s, lab, "video", DEFAULT_VIDEO_DELAY_S)
@@ -265,6 +286,8 @@ class ArDroneClient:
         self._bind_navdata_socket()
         self._nav_sock.settimeout(0.1)
         self._video_sock: socket.socket | None = None
+        if recorder is not None:
+            recorder.describe_drone(self.description())
         self._threads = [threading.Thread(target=self._at_loop, name="ardrone-at", daemon=True),
                          threading.Thread(target=self._navdata_loop, name="ardrone-navdata", daemon=True)]
         if self.link.video:
@@ -343,11 +366,15 @@ class ArDroneClient:
         with self._lock:
             out = list(self._navdata)
             self._navdata.clear()
+        if self._recorder is not None:
+            self._recorder.drained_navdata(out)
         return out
 
     def latest_frame(self) -> Frame | None:
         with self._lock:
             frame, self._frame = self._frame, None
+        if self._recorder is not None:
+            self._recorder.took_frame(frame)
         return frame
 
     def close(self) -> None:
@@ -365,6 +392,8 @@ class ArDroneClient:
         for s in (self._at_sock, self._nav_sock, self._video_sock):
             if s is not None:
                 s.close()
+        if self._recorder is not None:
+            self._recorder.close(link_stats=asdict(self.stats()))
 
     # -- observability -----------------------------------------------------------------------------
 
@@ -383,6 +412,16 @@ class ArDroneClient:
                 video_waiting_idr=c["video_waiting_idr"], frames_superseded=c["frames_superseded"],
                 last_error=self._last_error,
             )
+
+    def description(self) -> dict[str, Any]:
+        """The client's configuration, JSON-ready: link, delays, camera sizes, session ids and the
+        configuration keys queued at start (what a raw record needs to be replayed)."""
+        with self._lock:
+            configs = [[p.key, p.value] for p in self._configs]
+        return {"client": "ArDroneClient", "link": asdict(self.link), "navdata_delay_s": self._navdata_delay,
+                "video_delay_s": self._video_delay, "color": self.link.color,
+                "camera_sizes": [[w, h, cam.value] for (w, h), cam in self._camera_sizes.items()],
+                "ids": asdict(self.ids), "configs": configs}
 
     @property
     def navdata_delay_s(self) -> float:
@@ -515,12 +554,10 @@ class ArDroneClient:
                     return
                 continue
             t_received = self._clock.now()
+            if self._recorder is not None:
+                self._recorder.navdata(data, t_received)
             try:
-                packet = parser.parse(data)
-                sample = None
-                if packet.demo is not None:
-                    sample = navdata.to_sample(packet, t_capture=t_received - self._navdata_delay,
-                                               t_received=t_received)
+                packet, sample = decode_navdata(parser, data, t_received=t_received, delay_s=self._navdata_delay)
             except ProtocolError as exc:
                 with self._lock:
                     self._counts["navdata_malformed"] += 1
@@ -558,6 +595,8 @@ class ArDroneClient:
                 self._stop.wait(self.link.connect_timeout_s)
                 continue
             sock.settimeout(0.2)
+            if self._recorder is not None:
+                self._recorder.video_connect(self._clock.now())
             self._video_sock = sock
             with self._lock:
                 self._counts["video_connects"] += 1
@@ -579,6 +618,8 @@ class ArDroneClient:
             if not data:
                 return  # the drone closed the stream: reconnect
             t_received = self._clock.now()
+            if self._recorder is not None:
+                self._recorder.video(data, t_received)
             for pave in parser.feed(data):
                 image = decoder.decode(pave)
                 if image is None:
