@@ -1,7 +1,8 @@
 """Dempster–Shafer evidence theory on a frame of up to 16 named hypotheses (thesis §4.5).
 
-A `Frame` names the hypotheses; a set of hypotheses (a *focal set*) is an integer bit mask, bit
-``i`` standing for ``frame.names[i]`` (``0`` is the empty set, ``frame.omega`` the whole frame Ω).
+A `Frame` (evidence_sets.py) names the hypotheses; a set of hypotheses (a *focal set*) is an
+integer bit mask, bit ``i`` standing for ``frame.names[i]`` (``0`` is the empty set,
+``frame.omega`` the whole frame Ω).
 A `MassFunction` is an immutable dense vector of ``2**n`` masses indexed by mask (eq. 4.5, 4.6):
 every mass finite and non-negative, the masses summing to 1 within `MASS_SUM_TOLERANCE`, no mass on
 the empty set unless asked for (``allow_empty=True``: the unnormalised conjunctive rule's
@@ -22,27 +23,25 @@ the combination that produced it):
 
 Speed: the conjunctive rule is computed through commonalities, q(A) = Σ_{B⊇A} m(B). Conjunctive
 combination multiplies them exactly, q12 = q1 q2, and the Möbius inverse gives m12 back. For frames
-of up to `MATRIX_MAX_HYPOTHESES` hypotheses the two transforms are precomputed 2^n × 2^n matrices
-(three BLAS matrix-vector products per combination, about 3 µs for 5 hypotheses against about
-0.5 ms for pyds' loop over pairs of focal sets, benchmarks/bench_evidence.py); above, the fast
-O(n 2^n) butterfly transforms. The inverse subtracts, so a mass that is exactly 0 comes back as
-about ±1e-17: the stored vector keeps that noise and every accessor reads masses at or below
-`ROUNDING_NOISE` as 0 (cleaning it inside each combination would cost more than the rest).
+of up to `evidence_sets.MATRIX_MAX_HYPOTHESES` hypotheses the two transforms are precomputed
+2^n × 2^n matrices (three BLAS matrix-vector products per combination, about 3 µs for 5
+hypotheses against about 0.5 ms for pyds' loop over pairs of focal sets,
+benchmarks/bench_evidence.py); above, the fast O(n 2^n) butterfly transforms. The inverse subtracts, so a mass that is exactly 0 comes
+back as about ±1e-17: the stored vector keeps that noise and every accessor reads masses at or
+below `ROUNDING_NOISE` as 0 (cleaning it inside each combination would cost more than the rest).
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 
 import numpy as np
 from numpy.typing import NDArray
-# alpha * A @ x for a Fortran-ordered A: less call overhead than ndarray.dot on 32 x 32
-from scipy.linalg.blas import dgemv as _dgemv
+
+from .evidence_sets import EvidenceError, Frame, FrameTables, SetSpec, from_commonality, to_commonality
 
 __all__ = [
-    "MAX_HYPOTHESES",
-    "MATRIX_MAX_HYPOTHESES",
     "MASS_SUM_TOLERANCE",
     "TOTAL_CONFLICT_TOLERANCE",
     "ROUNDING_NOISE",
@@ -60,12 +59,6 @@ __all__ = [
     "decide",
 ]
 
-MAX_HYPOTHESES = 16
-"""Largest frame: a dense mass vector then has 65 536 entries."""
-
-MATRIX_MAX_HYPOTHESES = 7
-"""Frames up to this size combine through precomputed transform matrices (128 × 128 at most)."""
-
 MASS_SUM_TOLERANCE = 1e-9
 """How far from 1 the masses given to `MassFunction` may sum (eq. 4.6)."""
 
@@ -75,186 +68,11 @@ TOTAL_CONFLICT_TOLERANCE = 1e-12
 ROUNDING_NOISE = 1e-14
 """Masses at or below this read as 0: the Möbius inverse's rounding noise where the exact mass is 0."""
 
-SetSpec = int | str | Iterable[str]
-"""A set of hypotheses: a bit mask, one hypothesis name, or an iterable of names."""
-
 RULES = ("dempster", "yager", "conjunctive")
-
-
-class EvidenceError(ValueError):
-    """A frame, set or mass function that cannot be used; the message names it and what was expected."""
 
 
 class TotalConflictError(EvidenceError):
     """Dempster's rule on sources in total conflict (K = 1): eq. 4.9 is undefined."""
-
-
-# --------------------------------------------------------------------------------------------
-# Frame
-# --------------------------------------------------------------------------------------------
-
-
-class Frame:
-    """A frame of discernment Ω: up to `MAX_HYPOTHESES` named, mutually exclusive hypotheses.
-
-    Parameters
-    ----------
-    names
-        The hypotheses, in bit order: ``names[i]`` is bit ``1 << i`` of a focal-set mask.
-
-    Frames compare equal when their names are equal (in order). The transform tables are built
-    once per frame, on first use.
-    """
-
-    __slots__ = ("_names", "_index", "_tables")
-
-    def __init__(self, names: Iterable[str]) -> None:
-        names = tuple(names)
-        if not 1 <= len(names) <= MAX_HYPOTHESES:
-            raise EvidenceError(f"frame: expected 1 to {MAX_HYPOTHESES} hypotheses; got {len(names)}")
-        for i, name in enumerate(names):
-            if not isinstance(name, str) or not name.strip():
-                raise EvidenceError(f"frame: hypothesis {i}: expected a non-empty name; got {name!r}")
-        if len(set(names)) != len(names):
-            dup = next(n for n in names if names.count(n) > 1)
-            raise EvidenceError(f"frame: expected unique hypothesis names; got {dup!r} twice")
-        object.__setattr__(self, "_names", names)
-        object.__setattr__(self, "_index", {n: i for i, n in enumerate(names)})
-        object.__setattr__(self, "_tables", None)
-
-    def __setattr__(self, name: str, value: object) -> None:
-        raise AttributeError("Frame is immutable")
-
-    def __eq__(self, other: object) -> bool:
-        return self is other or (isinstance(other, Frame) and self._names == other._names)
-
-    def __hash__(self) -> int:
-        return hash(self._names)
-
-    def __repr__(self) -> str:
-        return f"Frame({list(self._names)!r})"
-
-    @property
-    def names(self) -> tuple[str, ...]:
-        """The hypotheses in bit order."""
-        return self._names
-
-    @property
-    def n(self) -> int:
-        """Number of hypotheses."""
-        return len(self._names)
-
-    @property
-    def size(self) -> int:
-        """Number of subsets, 2**n: the length of a dense mass vector."""
-        return 1 << len(self._names)
-
-    @property
-    def omega(self) -> int:
-        """The mask of the whole frame Ω."""
-        return (1 << len(self._names)) - 1
-
-    def mask(self, spec: SetSpec) -> int:
-        """The bit mask of a set given as a mask, one hypothesis name, or an iterable of names.
-
-        Raises
-        ------
-        EvidenceError
-            An unknown name, or a mask outside ``[0, 2**n)``.
-        """
-        if isinstance(spec, (int, np.integer)) and not isinstance(spec, bool):
-            if not 0 <= spec <= self.omega:
-                raise EvidenceError(f"set mask {spec}: expected an integer in [0, {self.omega}] for a "
-                                    f"frame of {self.n} hypotheses")
-            return int(spec)
-        names = (spec,) if isinstance(spec, str) else spec
-        try:
-            items = list(names)
-        except TypeError:
-            raise EvidenceError(f"set {spec!r}: expected a mask, a hypothesis name or names") from None
-        m = 0
-        for name in items:
-            i = self._index.get(name) if isinstance(name, str) else None
-            if i is None:
-                raise EvidenceError(f"unknown hypothesis {name!r}; expected one of {', '.join(self._names)}")
-            m |= 1 << i
-        return m
-
-    def names_of(self, mask: int) -> tuple[str, ...]:
-        """The hypothesis names in ``mask``, in frame order."""
-        mask = self.mask(mask)
-        return tuple(n for i, n in enumerate(self._names) if mask >> i & 1)
-
-    def label(self, mask: int) -> str:
-        """``"{flow, bored}"`` for a set; ``"∅"`` for the empty set and ``"Ω"`` for the frame."""
-        mask = self.mask(mask)
-        if mask == 0:
-            return "∅"
-        if mask == self.omega:
-            return "Ω"
-        return "{" + ", ".join(self.names_of(mask)) + "}"
-
-    def singletons(self) -> tuple[int, ...]:
-        """The masks of the single hypotheses, in frame order."""
-        return tuple(1 << i for i in range(self.n))
-
-    def __reduce__(self):
-        return (Frame, (self._names,))
-
-    def _get_tables(self) -> _Tables:
-        if self._tables is None:
-            object.__setattr__(self, "_tables", _Tables(self.n))
-        return self._tables  # type: ignore[return-value]
-
-
-class _Tables:
-    """Per-frame constants: mask indices, popcounts, and (small frames) the transform matrices.
-
-    ``zeta`` maps m to its commonality q (q = Z m, Z[a, b] = 1 for b ⊇ a), ``mobius`` is its
-    inverse (entries (-1)^|b \\ a| on b ⊇ a); both Fortran-ordered for BLAS ``dgemv``.
-    ``parity`` is (-1)^|A|: m(∅) = Σ_A (-1)^|A| q(A).
-    """
-
-    __slots__ = ("n", "index", "popcount", "parity", "zeta", "mobius")
-
-    def __init__(self, n: int) -> None:
-        size = 1 << n
-        self.n = n
-        self.index = np.arange(size, dtype=np.int64)
-        pc = np.zeros(size, dtype=np.int64)
-        for i in range(n):
-            pc += (self.index >> i) & 1
-        self.popcount = pc
-        self.parity = 1.0 - 2.0 * (pc & 1)
-        self.zeta: NDArray[np.float64] | None = None
-        self.mobius: NDArray[np.float64] | None = None
-        if n <= MATRIX_MAX_HYPOTHESES:
-            idx = self.index
-            sup = (idx[None, :] & idx[:, None]) == idx[:, None]  # sup[a, b]: b ⊇ a
-            self.zeta = np.asfortranarray(sup.astype(np.float64))
-            self.mobius = np.asfortranarray(np.where(sup, 1.0 - 2.0 * ((pc[None, :] - pc[:, None]) & 1), 0.0))
-
-
-def _to_commonality(t: _Tables, m: NDArray[np.float64]) -> NDArray[np.float64]:
-    """q(A) = Σ_{B⊇A} m(B), shape (2**n,): superset sums; a new array."""
-    if t.zeta is not None:
-        return _dgemv(1.0, t.zeta, m)
-    q = m.copy()
-    for i in range(t.n):
-        v = q.reshape(-1, 2, 1 << i)  # axis 1 is bit i
-        v[:, 0, :] += v[:, 1, :]
-    return q
-
-
-def _from_commonality(t: _Tables, q: NDArray[np.float64], scale: float = 1.0) -> NDArray[np.float64]:
-    """``scale`` times the Möbius inverse of `_to_commonality`: m(A) = Σ_{B⊇A} (-1)^|B\\A| q(B)."""
-    if t.mobius is not None:
-        return _dgemv(scale, t.mobius, q)
-    m = q * scale
-    for i in range(t.n):
-        v = m.reshape(-1, 2, 1 << i)
-        v[:, 0, :] -= v[:, 1, :]
-    return m
 
 
 # --------------------------------------------------------------------------------------------
@@ -489,8 +307,8 @@ def _same_frame(m1: MassFunction, m2: MassFunction) -> Frame:
 def _joint_commonality(f: Frame, a: NDArray[np.float64], b: NDArray[np.float64]) -> NDArray[np.float64]:
     """q12 = q1 q2: the commonality of the conjunctive combination (exact), shape (2**n,)."""
     t = f._tables or f._get_tables()
-    q = _to_commonality(t, a)
-    q *= _to_commonality(t, b)
+    q = to_commonality(t, a)
+    q *= to_commonality(t, b)
     return q
 
 
@@ -502,7 +320,7 @@ def conjunctive(m1: MassFunction, m2: MassFunction) -> MassFunction:
     """
     f = _same_frame(m1, m2)
     q = _joint_commonality(f, m1._m, m2._m)
-    m12 = _from_commonality(f._tables, q)  # type: ignore[arg-type]
+    m12 = from_commonality(f._tables, q)  # type: ignore[arg-type]
     return _wrap(f, m12, max(m12.item(0), 0.0))
 
 
@@ -516,11 +334,11 @@ def dempster(m1: MassFunction, m2: MassFunction) -> MassFunction:
     """
     f = _same_frame(m1, m2)
     q = _joint_commonality(f, m1._m, m2._m)
-    t: _Tables = f._tables  # type: ignore[assignment]
+    t: FrameTables = f._tables  # type: ignore[assignment]
     k = max(t.parity.dot(q), 0.0)  # K = m12(∅) = Σ_A (-1)^|A| q12(A)
     if 1.0 - k < TOTAL_CONFLICT_TOLERANCE:
         raise TotalConflictError(_total_conflict_message(f, (m1, m2), k))
-    m12 = _from_commonality(t, q, 1.0 / (1.0 - k))  # Σ_{B∩C=A} m1(B) m2(C) / (1 - K)
+    m12 = from_commonality(t, q, 1.0 / (1.0 - k))  # Σ_{B∩C=A} m1(B) m2(C) / (1 - K)
     m12[0] = 0.0
     return _wrap(f, m12, float(k))
 
@@ -529,7 +347,7 @@ def yager(m1: MassFunction, m2: MassFunction) -> MassFunction:
     """Yager's rule (eq. 4.10): the conjunctive rule with the conflict K moved to Ω, m12(∅) = 0."""
     f = _same_frame(m1, m2)
     q = _joint_commonality(f, m1._m, m2._m)
-    m12 = _from_commonality(f._tables, q)  # type: ignore[arg-type]
+    m12 = from_commonality(f._tables, q)  # type: ignore[arg-type]
     k = max(m12.item(0), 0.0)
     m12[-1] += k  # m12(Ω) = Σ_{B∩C=Ω} m1(B) m2(C) + Σ_{B∩C=∅} m1(B) m2(C)
     m12[0] = 0.0
@@ -561,10 +379,10 @@ def combine(masses: Sequence[MassFunction], *, rule: str = "dempster") -> MassFu
     for m in masses[1:]:
         _same_frame(masses[0], m)
     t = f._get_tables()
-    q = _to_commonality(t, masses[0]._m)
+    q = to_commonality(t, masses[0]._m)
     for m in masses[1:]:
-        q *= _to_commonality(t, m._m)
-    m12 = _from_commonality(t, q)
+        q *= to_commonality(t, m._m)
+    m12 = from_commonality(t, q)
     k = max(m12.item(0), 0.0)
     if rule == "dempster":
         if 1.0 - k < TOTAL_CONFLICT_TOLERANCE:

@@ -38,6 +38,7 @@ from labdrone.drone.ardrone2 import ArDroneClient, ArDroneLink
 from labdrone.drone.types import StateBit
 
 from .clock import WallClock
+from .session import split_drone
 
 __all__ = ["add_arguments", "run"]
 
@@ -47,10 +48,12 @@ _FAULTS = (StateBit.EMERGENCY, StateBit.MOTORS_PROBLEM, StateBit.CUTOUT, StateBi
 
 
 def _drone(text: str) -> str | None:
-    name, sep, host = text.partition(":")
-    if name != "ardrone" or (sep and not host):
+    if text.partition(":")[0] != "ardrone":
         raise argparse.ArgumentTypeError(f"expected ardrone or ardrone:HOST; got {text!r}")
-    return host or None
+    try:
+        return split_drone(text)[1]
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
 
 
 def _timeout(text: str) -> float:

@@ -16,13 +16,12 @@ not a navdata capture, or holds no navdata.
 from __future__ import annotations
 
 import argparse
-import json
-import sys
 
 from labdrone.drone.ardrone2.capture import NAVDATA_PORT, read_navdata_capture
-from labdrone.drone.ardrone2.decode import NavdataTally, json_safe, navdata_report
-from labdrone.drone.ardrone2.errors import CaptureError
+from labdrone.drone.ardrone2.decode import NavdataTally, navdata_report
 from labdrone.drone.ardrone2.navdata import NavdataParser
+
+from .capture_cli import print_json, print_report, read_capture, refuse
 
 __all__ = ["add_arguments", "run"]
 
@@ -93,28 +92,19 @@ def _print_packet(rep: dict) -> None:
 
 def run(args: argparse.Namespace) -> int:
     """Decode FILE; exit status 0, or 2 if it cannot be read or holds no navdata."""
-    try:
-        capture = read_navdata_capture(args.file, port=args.port)
-    except CaptureError as exc:
-        print(f"labdrone navdata: {exc}", file=sys.stderr)
+    capture = read_capture("navdata", read_navdata_capture, args)
+    if capture is None:
         return 2
     if not capture.datagrams:
-        print(f"labdrone navdata: {args.file}: no navdata datagrams (UDP port {args.port}) in this {capture.kind} "
-              f"capture ({capture.other_packets} other packets, {capture.triggers} start requests)", file=sys.stderr)
-        return 2
+        return refuse("navdata", f"{args.file}: no navdata datagrams (UDP port {args.port}) in this {capture.kind} "
+                      f"capture ({capture.other_packets} other packets, {capture.triggers} start requests)")
     tally, parser = NavdataTally(), NavdataParser()
     for i, dg in enumerate(capture.datagrams, start=1):
-        rep = navdata_report(dg, i, tally, parser)
-        if args.summary:
-            continue
-        if args.json:
-            print(json.dumps(json_safe(rep)))
-        else:
-            _print_packet(rep)
+        print_report(navdata_report(dg, i, tally, parser), args, _print_packet)
     summary = {"type": "summary", "file": args.file, "kind": capture.kind, "triggers": capture.triggers,
                "other_packets": capture.other_packets, **tally.as_dict()}
     if args.json:
-        print(json.dumps(json_safe(summary)))
+        print_json(summary)
     else:
         unknown = ", ".join(f"tag {k} x{v}" for k, v in summary["unknown_options"].items()) or "none"
         print(f"summary: {args.file} ({capture.kind}): {tally.packets} packets, {tally.decoded} decoded, "

@@ -30,7 +30,7 @@ from .mission_record import format_summary, settle, summarise, write_record
 from .mission_session import MissionSetup, check_instrument, mission_entries
 from .record import FlightRecord
 from .runner import Runner
-from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, open_session
+from .session import DEFAULT_DRONE, DRONES, DroneUnavailable, open_session, split_drone
 
 __all__ = ["add_arguments", "run"]
 
@@ -43,6 +43,19 @@ def _positive(text: str) -> float:
     if not value > 0 or value != value or value == float("inf"):
         raise argparse.ArgumentTypeError(f"expected a finite number > 0; got {text!r}")
     return value
+
+
+def _accepted(check: Callable[[str], object], text: str) -> str:
+    """``text`` once ``check(text)`` accepts it; its ``ValueError`` becomes the option's error."""
+    try:
+        check(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def _drone(text: str) -> str:
+    return _accepted(split_drone, text)
 
 
 def _entry(text: str) -> tuple[str, str]:
@@ -59,11 +72,7 @@ def _entry(text: str) -> tuple[str, str]:
 def _web_address(text: str) -> str:
     from .web.live import parse_web_address
 
-    try:
-        parse_web_address(text)
-    except ValueError as exc:
-        raise argparse.ArgumentTypeError(str(exc)) from None
-    return text
+    return _accepted(parse_web_address, text)
 
 
 def _groot_port(text: str) -> int:
@@ -80,8 +89,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     """Options of ``labdrone run``."""
     parser.add_argument("tree", help="BehaviorTree.CPP v4 XML file")
     parser.add_argument("--tree", dest="tree_id", metavar="ID", help="which <BehaviorTree> to run")
-    parser.add_argument("--drone", choices=sorted(DRONES), default=DEFAULT_DRONE,
-                        help=f"what to fly (default: {DEFAULT_DRONE})")
+    names = sorted(n if n != "ardrone" else "ardrone[:HOST]" for n in DRONES)
+    parser.add_argument("--drone", type=_drone, default=DEFAULT_DRONE, metavar="{" + ",".join(names) + "}",
+                        help=f"what to fly (default: {DEFAULT_DRONE}); ardrone:HOST for an AR.Drone 2.0 at HOST "
+                             "(default host: LABDRONE_ARDRONE_HOST or 192.168.1.1)")
     parser.add_argument("--max-time", type=_positive, default=None, metavar="S",
                         help="stop (and land) after S seconds of clock time")
     parser.add_argument("--rate-hz", type=_positive, default=30.0, metavar="HZ", help="tick rate (default 30)")
@@ -153,10 +164,11 @@ def fly(args: argparse.Namespace, *, replay: Any = None, prog: str = "run",
                          tlog_path=os.path.join(args.record, "telemetry.tlog") if args.record else None,
                          quiet=args.quiet, video=tuple(args.video), student=args.student, web=args.web)
     recorder = None
+    drone_name = args.drone.partition(":")[0]  # ardrone:HOST -> ardrone
     try:
         if args.record:
             os.makedirs(args.record, exist_ok=True)
-        if args.record and args.drone == "ardrone" and replay is None:
+        if args.record and drone_name == "ardrone" and replay is None:
             from labdrone.drone.ardrone2.recording import RawRecorder
 
             recorder = RawRecorder(args.record, run=run_arguments(args))
@@ -233,7 +245,9 @@ def fly(args: argparse.Namespace, *, replay: Any = None, prog: str = "run",
         if mission is not None and mission.stage != "IDLE":
             t_end = settle(services.drone, result.t_end) if session.simulated else result.t_end
             outcome = "completed" if result.ok else ("interrupted" if result.reason.startswith("stopped") else "failed")
-            truth = _emulator_truth(services.clock) if args.drone == "ardrone" else None
+            truth = None
+            if drone_name == "ardrone":
+                truth = _emulator_truth(services.clock, host=services.drone.link.host)
             summary = summarise(mission, outcome=outcome, reason=result.reason, t_end=t_end, truth=truth)
             if args.record:
                 write_record(args.record, mission, summary, truth=truth)
@@ -255,13 +269,14 @@ def fly(args: argparse.Namespace, *, replay: Any = None, prog: str = "run",
     return 0 if result.ok else 1
 
 
-def _emulator_truth(clock: Any, *, land_wait_s: float = 10.0) -> Any:
-    """The AR.Drone emulator's ground truth (its side channel, `ardrone2.truth_channel`) once it
-    reports the drone down (at most ``land_wait_s`` s), or None: a real drone has no such channel."""
+def _emulator_truth(clock: Any, *, host: str, land_wait_s: float = 10.0) -> Any:
+    """The AR.Drone emulator's ground truth (its side channel, `ardrone2.truth_channel`, looked for
+    at the drone's ``host``) once it reports the drone down (at most ``land_wait_s`` s), or None: a
+    real drone has no such channel."""
     from labdrone.drone.ardrone2.truth_channel import fetch_truth, truth_address_from_environment
 
     try:
-        address = truth_address_from_environment()
+        address = truth_address_from_environment(host=host)
     except ValueError as exc:
         print(f"warning: {exc}", file=sys.stderr)
         return None

@@ -2,7 +2,9 @@
 
 `DRONES` maps ``--drone`` names to factories ``f(*, clock, seed, lab) -> Drone``. The simulator
 is the default (`DEFAULT_DRONE`); the stub stays available as ``--drone stub``.
-Simulated drones run on a `SimClock`, the real AR.Drone on a `WallClock`.
+Simulated drones run on a `SimClock`, the real AR.Drone on a `WallClock`. ``--drone ardrone:HOST``
+names the AR.Drone's address (`split_drone`; ``labdrone run`` and ``labdrone check`` read it
+alike); without it the address comes from ``LABDRONE_ARDRONE_HOST``, else 192.168.1.1.
 
 `open_session` is the one place that assembles a run: later issues add their services (lab
 description, estimator, autopilot, perception, telemetry) to the `MissionServices` it builds and their
@@ -16,7 +18,7 @@ from __future__ import annotations
 
 import importlib
 from collections.abc import Callable, Mapping
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import MappingProxyType
 from typing import Any
 
@@ -26,7 +28,7 @@ from labdrone.behaviours.registry import MissionServices
 from .clock import PacedSimClock, SimClock, WallClock
 from .runner import Hook
 
-__all__ = ["DRONES", "DEFAULT_DRONE", "DroneChoice", "DroneUnavailable", "Session", "open_session"]
+__all__ = ["DRONES", "DEFAULT_DRONE", "DroneChoice", "DroneUnavailable", "Session", "open_session", "split_drone"]
 
 
 class DroneUnavailable(RuntimeError):
@@ -50,8 +52,19 @@ def _sim(*, clock: Any, seed: int, lab: Any) -> Any:
     return _lookup("labdrone.drone.sim", "SimDrone")(lab, seed=seed, t0=clock.now())
 
 
-def _ardrone(*, clock: Any, seed: int, lab: Any, recorder: Any = None) -> Any:
-    return _lookup("labdrone.drone.ardrone2", "ArDroneClient")(clock=clock, lab=lab, recorder=recorder)
+def _ardrone(*, clock: Any, seed: int, lab: Any, recorder: Any = None, host: str | None = None) -> Any:
+    """The AR.Drone client on the link of the environment (`ArDroneLink.from_environment`), at
+    ``host`` if given; a host that does not resolve is refused before any socket opens."""
+    link_class = _lookup("labdrone.drone.ardrone2.link", "ArDroneLink")
+    resolve_host = _lookup("labdrone.drone.ardrone2.link", "resolve_host")
+    try:
+        link = link_class.from_environment()
+        if host is not None:
+            link = replace(link, host=host)
+        resolve_host(link.host)
+    except ValueError as exc:
+        raise DroneUnavailable(f"ardrone: {exc}") from None
+    return _lookup("labdrone.drone.ardrone2", "ArDroneClient")(clock=clock, lab=lab, link=link, recorder=recorder)
 
 
 def _replay_choice(record: Any) -> DroneChoice:
@@ -79,6 +92,31 @@ DRONES: Mapping[str, DroneChoice] = MappingProxyType({
     "ardrone": DroneChoice(_ardrone, simulated=False, needs_lab=True),
 })
 DEFAULT_DRONE = "sim"
+
+
+def split_drone(text: str) -> tuple[str, str | None]:
+    """``--drone`` as written, ``NAME`` or ``ardrone:HOST``: (name, host or None).
+
+    Raises
+    ------
+    ValueError
+        An unknown name, a host given to a drone other than ardrone, or a HOST that is neither an
+        IPv4 address nor a host name; the message says what was expected.
+    """
+    name, sep, host = text.partition(":")
+    if name not in DRONES:
+        raise ValueError(f"unknown drone {name!r}; choose one of {', '.join(DRONES)} (ardrone:HOST for an "
+                         f"AR.Drone at HOST)")
+    if not sep:
+        return name, None
+    if name != "ardrone":
+        raise ValueError(f"{text!r}: only the ardrone drone takes a host (ardrone:HOST); {name} runs in this process")
+    from labdrone.drone.ardrone2.link import check_host
+
+    try:
+        return name, check_host(host)
+    except ValueError as exc:
+        raise ValueError(f"{text!r}: HOST: {exc}") from None
 
 
 @dataclass
@@ -112,7 +150,8 @@ class Session:
 
 def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None, mission: Any = None,
                  realtime: bool = False, recorder: Any = None, replay: Any = None) -> Session:
-    """Clock, drone, navdata cache and lab description for ``--drone drone_name``.
+    """Clock, drone, navdata cache and lab description for ``--drone drone_name`` (a `DRONES`
+    name, or ``ardrone:HOST``: `split_drone`).
 
     With a lab description the mission services are attached too (``labdrone.executive.
     mission_session``: estimator, autopilot, trackers, telemetry; ``mission`` is its
@@ -129,9 +168,15 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
     DroneUnavailable
         Unknown name, a drone this installation cannot build, or an invalid lab description.
     """
-    choice = DRONES.get(drone_name) if replay is None else _replay_choice(replay)
-    if choice is None:
-        raise DroneUnavailable(f"unknown drone {drone_name!r}; choose one of {', '.join(DRONES)}")
+    host = None
+    if replay is None:
+        try:
+            name, host = split_drone(drone_name)
+        except ValueError as exc:
+            raise DroneUnavailable(str(exc)) from None
+        choice = DRONES[name]
+    else:
+        choice = _replay_choice(replay)
     if recorder is not None and choice.factory is not _ardrone:
         raise DroneUnavailable(f"a raw record is kept for the ardrone drone only; got {drone_name!r}")
     lab = None
@@ -149,7 +194,9 @@ def open_session(drone_name: str, *, seed: int = 0, lab_path: str | None = None,
         clock = WallClock() if recorder is None else recorder.wrap_clock(WallClock())
     else:
         clock = PacedSimClock() if realtime else SimClock()
-    extra = {} if recorder is None else {"recorder": recorder}
+    extra: dict[str, Any] = {} if recorder is None else {"recorder": recorder}
+    if host is not None:
+        extra["host"] = host
     drone = choice.factory(clock=clock, seed=seed, lab=lab, **extra)
     services = MissionServices(drone=drone, clock=clock, navdata=NavdataCache(), lab=lab)
     if lab is None:

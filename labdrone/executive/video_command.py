@@ -18,13 +18,12 @@ DIR cannot be written.
 from __future__ import annotations
 
 import argparse
-import json
 import os
-import sys
 
 from labdrone.drone.ardrone2.capture import VIDEO_PORT, read_video_capture
-from labdrone.drone.ardrone2.decode import VideoTally, json_safe, video_reports
-from labdrone.drone.ardrone2.errors import CaptureError
+from labdrone.drone.ardrone2.decode import VideoTally, video_reports
+
+from .capture_cli import print_json, print_report, read_capture, refuse
 
 __all__ = ["add_arguments", "run"]
 
@@ -53,23 +52,18 @@ def _print_frame(rep: dict) -> None:
 def run(args: argparse.Namespace) -> int:
     """Decode FILE; exit status 0, or 2 if it cannot be read, holds no video, or DIR is unwritable."""
     if args.frames and args.no_decode:
-        print("labdrone video: --frames needs decoding; drop --no-decode", file=sys.stderr)
-        return 2
-    try:
-        capture = read_video_capture(args.file, port=args.port)
-    except CaptureError as exc:
-        print(f"labdrone video: {exc}", file=sys.stderr)
+        return refuse("video", "--frames needs decoding; drop --no-decode")
+    capture = read_capture("video", read_video_capture, args)
+    if capture is None:
         return 2
     if not capture.streams:
-        print(f"labdrone video: {args.file}: no video (TCP from port {args.port}) in this {capture.kind} capture "
-              f"({capture.other_packets} other packets)", file=sys.stderr)
-        return 2
+        return refuse("video", f"{args.file}: no video (TCP from port {args.port}) in this {capture.kind} capture "
+                      f"({capture.other_packets} other packets)")
     if args.frames:
         try:
             os.makedirs(args.frames, exist_ok=True)
         except OSError as exc:
-            print(f"labdrone video: cannot create {args.frames}: {exc.strerror or exc}", file=sys.stderr)
-            return 2
+            return refuse("video", f"cannot create {args.frames}: {exc.strerror or exc}")
     tally = VideoTally()
     for rep, image in video_reports(capture, tally, decode=not args.no_decode):
         if args.frames and image is not None:
@@ -77,19 +71,13 @@ def run(args: argparse.Namespace) -> int:
 
             path = os.path.join(args.frames, f"frame_{rep['index']:05d}_{rep['frame_number']}.png")
             if not cv2.imwrite(path, image):
-                print(f"labdrone video: cannot write {path}", file=sys.stderr)
-                return 2
+                return refuse("video", f"cannot write {path}")
             rep["image"] = path
-        if args.summary:
-            continue
-        if args.json:
-            print(json.dumps(json_safe(rep)))
-        else:
-            _print_frame(rep)
+        print_report(rep, args, _print_frame)
     summary = {"type": "summary", "file": args.file, "kind": capture.kind, "other_packets": capture.other_packets,
                **tally.as_dict()}
     if args.json:
-        print(json.dumps(json_safe(summary)))
+        print_json(summary)
         return 0
     types = ", ".join(f"{v} {k}" for k, v in sorted(tally.by_type.items())) or "none"
     decoded = "not decoded" if args.no_decode else (f"{tally.decoded} decoded, {tally.decode_errors} decode errors, "

@@ -20,7 +20,8 @@ on the link -- handled on the tick thread like the rest, recorded in the tlog --
 sends (on the tick thread; ``reason`` is the refusal or failure text the STATUSTEXT also gives,
 "" otherwise).
 
-Commands never act here: see `labdrone.telemetry.commands` for the ACK design.
+Commands never act here: see `labdrone.telemetry.commands` for the ACK design. Requests for
+messages and stream rates are answered at once (`labdrone.telemetry.ground_requests`).
 """
 
 from __future__ import annotations
@@ -35,14 +36,12 @@ from typing import Callable, Iterable, Mapping, Protocol
 
 from pymavlink.dialects.v20 import development as mavlink2
 
-from labdrone import __version__
 from labdrone.estimation.state import StateEstimate
 from labdrone.telemetry.commands import (
     CommandPolicy,
     DecodeError,
     GroundCommand,
     KILL_KINDS,
-    MavCmd,
     MavResult,
     SET_MODE_MESSAGE,
     RetryFilter,
@@ -50,26 +49,16 @@ from labdrone.telemetry.commands import (
     decode_command,
 )
 from labdrone.telemetry.export import check_estimate, is_finite
+from labdrone.telemetry.ground_requests import RequestServer
 from labdrone.telemetry.ground_watch import MAV_TYPE_GCS, GroundLinkWatch
 from labdrone.telemetry.link import Link, LinkStats, parse_endpoint
 from labdrone.telemetry.params import ParameterStore, ParamSpec, ParamType
-from labdrone.telemetry.snapshot import DEFAULT_STAGES, STANDARD_MODES, LabOrigin, VehicleSnapshot, check_stage_map
-from labdrone.telemetry.streams import DEFAULT_RATES_HZ, MSG, StreamEncoder, StreamSchedule, check_rates
+from labdrone.telemetry.snapshot import DEFAULT_STAGES, LabOrigin, VehicleSnapshot, check_stage_map
+from labdrone.telemetry.streams import DEFAULT_RATES_HZ, StreamEncoder, StreamSchedule, check_rates
 from labdrone.telemetry.tlog import FlightTime, TlogWriter
 
 __all__ = ["Clock", "BridgeOptions", "MavlinkBridge", "Severity", "BRIDGE_PARAMS", "AckListener"]
 
-M = mavlink2
-_MSG_NAME = {v: k for k, v in MSG.items()}
-_GET_HOME_POSITION = 410
-_CAPABILITIES = (
-    M.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
-    | M.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
-    | M.MAV_PROTOCOL_CAPABILITY_FLIGHT_TERMINATION
-    | M.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-    | M.MAV_PROTOCOL_CAPABILITY_PARAM_ENCODE_C_CAST
-)
-_NOT_SELECTABLE = ("FAILSAFE", "EMERGENCY")
 
 BRIDGE_PARAMS = (
     ParamSpec("GCS_TIMEOUT", 5.0, 1.0, 60.0, ParamType.REAL32, "s", "ground heartbeat silence that raises the link failsafe"),
@@ -204,6 +193,8 @@ class MavlinkBridge:
         )
         self._boot = clock.now()
         self._encoder = StreamEncoder(self.link.mav, origin=options.origin, boot_time=self._boot, link_quality=self._link_quality)
+        self._requests = RequestServer(self.link.mav, schedule=self._schedule, stages=self._stages,
+                                       max_rate_hz=options.max_rate_hz, stream_messages=self._stream_messages)
         self._watch = GroundLinkWatch(timeout_s=self._param("GCS_TIMEOUT", options.ground_timeout_s))
         self._retry = RetryFilter(window_s=options.retry_window_s)
         self._queue: list[GroundCommand] = []
@@ -572,87 +563,23 @@ class MavlinkBridge:
         return result, 0
 
     def _serve_request(self, source: tuple[int, int], command: int, params: tuple) -> MavResult | None:
-        """Requests the bridge answers itself; None if ``command`` is not one of them."""
-        if command == MavCmd.SET_MESSAGE_INTERVAL:
-            name = _MSG_NAME.get(int(params[0])) if math.isfinite(params[0]) else None
-            interval_us = params[1]
-            if name is None or not math.isfinite(interval_us):
-                result = MavResult.DENIED
-            elif interval_us == -1:
-                self._schedule.set_rate(name, 0.0)
-                result = MavResult.ACCEPTED
-            elif interval_us == 0:
-                self._schedule.set_rate(name, DEFAULT_RATES_HZ[name])
-                result = MavResult.ACCEPTED
-            elif interval_us > 0 and 1e6 / interval_us <= self.options.max_rate_hz:
-                self._schedule.set_rate(name, 1e6 / interval_us)
-                result = MavResult.ACCEPTED
-            else:
-                result = MavResult.DENIED
-            self._ack(command, result, source)
-            return result
-        if command == MavCmd.GET_MESSAGE_INTERVAL:
-            msg_id = int(params[0]) if math.isfinite(params[0]) else -1
-            name = _MSG_NAME.get(msg_id)
-            rate = self._schedule.rate(name) if name is not None else 0.0
-            self._ack(command, MavResult.ACCEPTED, source)
-            # MESSAGE_INTERVAL: -1 = not streamed (off, or not a stream of ours).
-            self._send(self.link.mav.message_interval_encode(max(0, msg_id), int(round(1e6 / rate)) if rate > 0 else -1))
-            return MavResult.ACCEPTED
-        if command == MavCmd.REQUEST_MESSAGE:
-            msgs = self._requested(int(params[0]) if math.isfinite(params[0]) else -1, params[1])
-            if msgs is None:
-                self._ack(command, MavResult.UNSUPPORTED, source)
-                return MavResult.UNSUPPORTED
-            if not msgs:
-                self._ack(command, MavResult.TEMPORARILY_REJECTED, source)
-                return MavResult.TEMPORARILY_REJECTED
-            self._ack(command, MavResult.ACCEPTED, source)
-            for m in msgs:
-                self._send(m)
-            return MavResult.ACCEPTED
-        if command in (MavCmd.REQUEST_AUTOPILOT_CAPABILITIES, _GET_HOME_POSITION):
-            msg_id = M.MAVLINK_MSG_ID_AUTOPILOT_VERSION if command != _GET_HOME_POSITION else M.MAVLINK_MSG_ID_HOME_POSITION
-            msgs = self._requested(msg_id, 0.0) or []
-            result = MavResult.ACCEPTED if msgs else MavResult.TEMPORARILY_REJECTED
-            self._ack(command, result, source)
-            for m in msgs:
-                self._send(m)
-            return result
-        return None
-
-    def _requested(self, msg_id: int, param2: float) -> list | None:
-        """Messages for REQUEST_MESSAGE (None = we cannot produce that message; [] = not yet)."""
-        if msg_id == M.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            return [self._autopilot_version()]
-        if msg_id == M.MAVLINK_MSG_ID_AVAILABLE_MODES:
-            return self._available_modes(int(param2) if math.isfinite(param2) else 0)
-        name = _MSG_NAME.get(msg_id)
-        if name is None:
+        """Answer a request for messages or rates (`ground_requests`); None if ``command`` is not one."""
+        answer = self._requests.serve(command, params)
+        if answer is None:
             return None
+        result, msgs = answer
+        self._ack(command, result, source)
+        for m in msgs:
+            self._send(m)
+        return result
+
+    def _stream_messages(self, name: str) -> list:
+        """Stream ``name``'s messages from the newest snapshot (REQUEST_MESSAGE); [] before one."""
         if self._snapshot is None:
             return []
         snapshot = self._usable(self._snapshot)
         prev = self._prev_estimate(snapshot.estimate) if snapshot.estimate is not None else None
         return self._encoder.encode(name, snapshot, prev=prev, intended=self._intended_stage())
-
-    def _autopilot_version(self) -> mavlink2.MAVLink_message:
-        parts = [int(p) if p.isdigit() else 0 for p in (__version__.split(".") + ["0", "0"])[:3]]
-        sw = (parts[0] << 24) | (parts[1] << 16) | (parts[2] << 8) | M.FIRMWARE_VERSION_TYPE_DEV
-        return self.link.mav.autopilot_version_encode(_CAPABILITIES, sw, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, 0)
-
-    def _available_modes(self, index: int) -> list | None:
-        modes = sorted(self._stages.items())
-        if index < 0 or index > len(modes):
-            return None
-        chosen = range(1, len(modes) + 1) if index == 0 else [index]
-        out = []
-        for i in chosen:
-            mode, name = modes[i - 1]
-            props = M.MAV_MODE_PROPERTY_NOT_USER_SELECTABLE if name in _NOT_SELECTABLE else 0
-            standard = STANDARD_MODES.get(name, M.MAV_STANDARD_MODE_NON_STANDARD)
-            out.append(self.link.mav.available_modes_encode(len(modes), i, standard, mode, props, name.encode("ascii")))
-        return out
 
 
 def _param_id(raw: object) -> str:

@@ -3,7 +3,7 @@
 import pytest
 
 from labdrone.drone.ardrone2 import ArDroneClient, ArDroneLink
-from labdrone.drone.ardrone2.client import DEFAULT_NAVDATA_DELAY_S, DEFAULT_VIDEO_DELAY_S
+from labdrone.drone.ardrone2.link import DEFAULT_NAVDATA_DELAY_S, DEFAULT_VIDEO_DELAY_S
 from labdrone.drone.interface import Drone
 from labdrone.lab import default_lab_path, load_lab
 

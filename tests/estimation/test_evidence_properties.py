@@ -7,7 +7,6 @@ from hypothesis import assume, given, settings
 from hypothesis import strategies as st
 
 from labdrone.estimation.evidence import (
-    MATRIX_MAX_HYPOTHESES,
     Frame,
     MassFunction,
     combine,
@@ -17,6 +16,7 @@ from labdrone.estimation.evidence import (
     discount,
     yager,
 )
+from labdrone.estimation.evidence_sets import MATRIX_MAX_HYPOTHESES
 
 FRAMES = {n: Frame([f"h{i}" for i in range(n)]) for n in range(1, 10)}
 

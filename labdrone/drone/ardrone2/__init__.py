@@ -1,7 +1,7 @@
 """labdrone.drone.ardrone2: the real Parrot AR.Drone 2.0 driver and its loopback emulator.
 
 - `ArDroneClient` (client.py): the `labdrone.drone.interface.Drone` over the wire protocol; its
-  address and options in `ArDroneLink`, its counters in `LinkStats`.
+  address and options in `ArDroneLink`, its counters in `LinkStats` (link.py).
 - at.py: AT commands (encoding with sequence numbers, float-as-int, packing, parsing).
 - navdata.py: navdata packets (parser, layout-remembering `navdata.NavdataParser`, SI/z-up
   conversion, builder); navdata_options.py: the layout, names and units of every option.
@@ -15,8 +15,9 @@ The AR.Drone's own units and FRD signs are converted in this package and nowhere
 """
 
 from .at import AtEncoder, ConfigIds, float_to_int, int_to_float
-from .client import ArDroneClient, ArDroneLink, LinkStats
+from .client import ArDroneClient
 from .errors import CaptureError, ProtocolError
+from .link import ArDroneLink, LinkStats
 
 __all__ = [
     "ArDroneClient",

@@ -269,6 +269,34 @@ def _natural_key(name: str) -> list:
     return [int(part) if part.isdigit() else part for part in re.split(r"(\d+)", name)]
 
 
+class _PortSegments:
+    """The UDP or TCP segments from or to ``port`` in a pcap/pcapng capture, in file order, as
+    ``(packet number, time, source address, destination address, segment)`` (IPv4 fragments
+    reassembled); `other` counts the packets that are not such a segment (unparsable, another
+    protocol or port). Fragments of an unfinished datagram are neither."""
+
+    def __init__(self, path: str, kind: str, port: int, proto: int, segment_type: type) -> None:
+        self._path, self._kind, self._port = path, kind, port
+        self._proto, self._type = proto, segment_type
+        self.other = 0
+
+    def __iter__(self):  # type: ignore[no-untyped-def]
+        fragments: dict = {}
+        for i, ts, linktype, buf in _packets(self._path, self._kind):
+            try:
+                tp = _transport(_ip_of(linktype, buf), fragments)
+            except (dpkt.UnpackError, struct.error, ValueError, IndexError):
+                self.other += 1
+                continue
+            if tp is None:
+                continue
+            src, dst, proto, seg = tp
+            if proto != self._proto or not isinstance(seg, self._type) or self._port not in (seg.sport, seg.dport):
+                self.other += 1
+                continue
+            yield i, ts, src, dst, seg
+
+
 def read_navdata_capture(path: str, *, port: int = NAVDATA_PORT) -> NavdataCapture:
     """The navdata datagrams of ``path`` (see the module docstring).
 
@@ -297,26 +325,15 @@ def read_navdata_capture(path: str, *, port: int = NAVDATA_PORT) -> NavdataCaptu
         raise CaptureError(f"{path} is not a navdata capture: expected a pcap/pcapng file, a raw navdata packet "
                            f"(starting 88 77 66 55, the magic 0x55667788) or a directory of them; got "
                            f"{_describe_head(path)}")
-    datagrams, triggers, other = [], 0, 0
-    fragments: dict = {}
-    for i, ts, linktype, buf in _packets(path, kind):
-        try:
-            tp = _transport(_ip_of(linktype, buf), fragments)
-        except (dpkt.UnpackError, struct.error, ValueError, IndexError):
-            other += 1
-            continue
-        if tp is None:
-            continue
-        src, dst, proto, udp = tp
-        if proto != dpkt.ip.IP_PROTO_UDP or not isinstance(udp, dpkt.udp.UDP) or port not in (udp.sport, udp.dport):
-            other += 1
-            continue
+    datagrams, triggers = [], 0
+    segments = _PortSegments(path, kind, port, dpkt.ip.IP_PROTO_UDP, dpkt.udp.UDP)
+    for i, ts, src, dst, udp in segments:
         data = bytes(udp.data)
         if udp.dport == port and data == _TRIGGER:
             triggers += 1
             continue
         datagrams.append(Datagram(ts, data, f"{kind} packet {i} {src}:{udp.sport} -> {dst}:{udp.dport}"))
-    return NavdataCapture(kind, datagrams, triggers=triggers, other_packets=other)
+    return NavdataCapture(kind, datagrams, triggers=triggers, other_packets=segments.other)
 
 
 # -- video ----------------------------------------------------------------------------------------------------
@@ -386,20 +403,8 @@ def read_video_capture(path: str, *, port: int = VIDEO_PORT) -> VideoCapture:
                            f"{VIDEO_PORT} stream (PaVE frames, the signature 'PaVE' in its first 64 kB); got {what}")
     flows: dict[tuple, _Flow] = {}
     done: list[_Flow] = []
-    other = 0
-    fragments: dict = {}
-    for i, ts, linktype, buf in _packets(path, kind):
-        try:
-            tp = _transport(_ip_of(linktype, buf), fragments)
-        except (dpkt.UnpackError, struct.error, ValueError, IndexError):
-            other += 1
-            continue
-        if tp is None:
-            continue
-        src, dst, proto, tcp = tp
-        if proto != dpkt.ip.IP_PROTO_TCP or not isinstance(tcp, dpkt.tcp.TCP) or port not in (tcp.sport, tcp.dport):
-            other += 1
-            continue
+    segments = _PortSegments(path, kind, port, dpkt.ip.IP_PROTO_TCP, dpkt.tcp.TCP)
+    for _, ts, src, dst, tcp in segments:
         if tcp.sport != port:
             continue  # the client's side carries no video (requests and ACKs)
         key = (src, tcp.sport, dst, tcp.dport)
@@ -420,4 +425,4 @@ def read_video_capture(path: str, *, port: int = VIDEO_PORT) -> VideoCapture:
     streams = [_assemble(f) for f in done + list(flows.values()) if f.segments]
     first_t = {id(s): (s.pieces[0].times[0][1] if s.pieces and s.pieces[0].times else 0.0) for s in streams}
     streams.sort(key=lambda s: first_t[id(s)])
-    return VideoCapture(kind, streams, other_packets=other)
+    return VideoCapture(kind, streams, other_packets=segments.other)

@@ -23,7 +23,7 @@ With ``recorder=`` (a `recording.RawRecorder`) every navdata datagram and video 
 handed to it as received, and what ``poll_navdata`` / ``latest_frame`` return is noted: the raw
 record a replay (`replay.ReplayDrone`) flies again.
 
-Where to find the drone: `ArDroneLink` (default 192.168.1.1, ports 5554/5555/5556). Without one,
+Where to find the drone: `ArDroneLink` (link.py; default 192.168.1.1, ports 5554/5555/5556). Without one,
 ``LABDRONE_ARDRONE_HOST`` and ``LABDRONE_ARDRONE_PORT_BASE`` (navdata port; video +1, AT +2) are
 read once at construction, so ``labdrone run --drone ardrone`` can fly the emulator.
 """
@@ -31,160 +31,32 @@ read once at construction, so ``labdrone run --drone ardrone`` can fly the emula
 from __future__ import annotations
 
 import collections
-import ipaddress
 import math
 import os
 import socket
 import threading
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING, Any, Protocol
 
 from labdrone.drone.types import CameraId, Command, Frame, NavdataSample, StateBit
 
 from . import at, navdata, video
 from .errors import ProtocolError
+from .link import ArDroneLink, LinkStats
 
 if TYPE_CHECKING:
     from labdrone.lab import LabConfig
 
     from .recording import RawRecorder
 
-__all__ = ["ArDroneLink", "LinkStats", "ArDroneClient", "decode_navdata"]
+__all__ = ["ArDroneClient", "decode_navdata"]
 
-DEFAULT_NAVDATA_DELAY_S = 0.040  # tum_ardrone's defaults (reference/tum-ardrone.md)
-DEFAULT_VIDEO_DELAY_S = 0.075
 _EMERGENCY_PULSE_S = 0.3  # the REF emergency bit is held this long (repeated over lossy UDP)
 _MAX_QUEUED_NAVDATA = 4000  # 20 s at 200 Hz; older samples are dropped if nobody polls
 
 
 class _Clock(Protocol):
     def now(self) -> float: ...
-
-
-def _check_port(name: str, value: object, *, lo: int) -> None:
-    if not (isinstance(value, int) and lo <= value <= 65535):
-        raise ValueError(f"ArDroneLink.{name} must be an integer port in {lo}..65535; got {value!r}")
-
-
-def _check_positive(name: str, value: object) -> None:
-    if not (isinstance(value, (int, float)) and math.isfinite(value) and value > 0):
-        raise ValueError(f"ArDroneLink.{name} must be a finite number > 0 (s); got {value!r}")
-
-
-@dataclass(frozen=True)
-class ArDroneLink:
-    """Where the drone is and how the link behaves.
-
-    Attributes
-    ----------
-    host : str
-        Drone address.
-    at_port, navdata_port, video_port : int
-        UDP AT, UDP navdata, TCP video ports on the drone.
-    local_navdata_port : int or None
-        Local UDP port the navdata arrives on. None: the drone's navdata port (5554, as ARDroneLib
-        binds) for a remote drone, any free port on loopback (the emulator answers to the sender);
-        0: any free port. If the port is taken, any free one is used and `LinkStats.last_error` says so.
-    navdata_delay_s, video_delay_s : float or None
-        Modelled delay from capture to arrival (s); None: the lab's ``[sim]`` values, else defaults.
-    navdata_demo : bool
-        False (default): full navdata (~200 Hz) with the demo, time and phys-measures options, what
-        tum_ardrone flies on (ardrone_autonomy's ``navdata_demo`` 0); True: demo navdata (~15 Hz),
-        enough to watch the drone (``labdrone check``). Over the emulator the inspection hold's
-        median error from the ground truth was 1.4 cm on demo navdata and 0.9 cm on full navdata
-        (the direct simulator's 0.8-0.9 cm): the EKF's velocity, which the D terms act on, is
-        measured 200 times a second instead of 15.
-    at_period_s : float
-        AT packet period (s).
-    navdata_timeout_s : float
-        Silence after which the start packet is sent again (s).
-    ack_timeout_s : float
-        Wait for the command-ACK bit to set, then to clear (s).
-    config_retries : int
-        Re-sends of a CONFIG that got no ACK.
-    video : bool
-        Connect the video stream.
-    color : bool
-        BGR frames instead of grayscale.
-    connect_timeout_s : float
-        TCP connect timeout of the video stream (s).
-    """
-
-    host: str = "192.168.1.1"
-    at_port: int = 5556
-    navdata_port: int = 5554
-    video_port: int = 5555
-    local_navdata_port: int | None = None
-    navdata_delay_s: float | None = None
-    video_delay_s: float | None = None
-    navdata_demo: bool = False
-    at_period_s: float = 0.03
-    navdata_timeout_s: float = 1.0
-    ack_timeout_s: float = 0.5
-    config_retries: int = 3
-    video: bool = True
-    color: bool = False
-    connect_timeout_s: float = 1.0
-
-    def __post_init__(self) -> None:
-        for name in ("at_port", "navdata_port", "video_port"):
-            _check_port(name, getattr(self, name), lo=1)
-        if self.local_navdata_port is not None:
-            _check_port("local_navdata_port", self.local_navdata_port, lo=0)
-        for name in ("at_period_s", "navdata_timeout_s", "ack_timeout_s", "connect_timeout_s"):
-            _check_positive(name, getattr(self, name))
-        for name in ("navdata_delay_s", "video_delay_s"):
-            v = getattr(self, name)
-            if v is not None and not (math.isfinite(v) and 0.0 <= v < 5.0):
-                raise ValueError(f"ArDroneLink.{name} must be None or in [0, 5) s; got {v!r}")
-        if not (isinstance(self.config_retries, int) and self.config_retries >= 0):
-            raise ValueError(f"ArDroneLink.config_retries must be an integer >= 0; got {self.config_retries!r}")
-
-    @classmethod
-    def from_port_base(cls, base: int, *, host: str = "127.0.0.1") -> "ArDroneLink":
-        """The drone's port layout shifted: navdata ``base``, video ``base + 1``, AT ``base + 2``
-        (other options: ``dataclasses.replace`` the result)."""
-        return cls(host=host, navdata_port=base, video_port=base + 1, at_port=base + 2)
-
-    @classmethod
-    def from_environment(cls, environ: dict[str, str] | None = None) -> "ArDroneLink":
-        """Defaults, with ``LABDRONE_ARDRONE_HOST`` / ``LABDRONE_ARDRONE_PORT_BASE`` if set."""
-        env = os.environ if environ is None else environ
-        link = cls()
-        if env.get("LABDRONE_ARDRONE_HOST"):
-            link = replace(link, host=env["LABDRONE_ARDRONE_HOST"])
-        base = env.get("LABDRONE_ARDRONE_PORT_BASE")
-        if base:
-            try:
-                b = int(base)
-            except ValueError:
-                raise ValueError(f"LABDRONE_ARDRONE_PORT_BASE: expected an integer port; got {base!r}") from None
-            if not 1 <= b <= 65533:
-                raise ValueError(f"LABDRONE_ARDRONE_PORT_BASE: expected 1..65533; got {b}")
-            link = replace(cls.from_port_base(b, host=link.host))
-        return link
-
-
-@dataclass(frozen=True)
-class LinkStats:
-    """Counters of the link (everything dropped is counted here, nothing raises)."""
-
-    at_packets: int
-    navdata_received: int
-    navdata_malformed: int
-    navdata_stale: int
-    navdata_bootstrap: int
-    navdata_triggers: int
-    configs_acked: int
-    configs_failed: int
-    video_connects: int
-    video_frames: int
-    video_dropped_headers: int
-    video_garbage_bytes: int
-    video_decode_errors: int
-    video_waiting_idr: int
-    frames_superseded: int
-    last_error: str
 
 
 @dataclass
@@ -206,15 +78,6 @@ def decode_navdata(parser: navdata.NavdataParser, data: bytes, *, t_received: fl
     if packet.demo is not None:
         sample = navdata.to_sample(packet, t_capture=t_received - delay_s, t_received=t_received)
     return packet, sample
-
-
-def _delay(link_value: float | None, lab: "LabConfig | None", section: str, default: float) -> float:
-    if link_value is not None:
-        return float(link_value)
-    sim = getattr(lab, "sim", None)
-    if sim is not None:
-        return float(getattr(sim, section).delay_s)
-    return default
 
 
 class ArDroneClient:
@@ -240,8 +103,7 @@ class ArDroneClient:
         self._clock = clock
         self._recorder = recorder
         self.link = link if link is not None else ArDroneLink.from_environment()
-        self._navdata_delay = _delay(self.link.navdata_delay_s, lab, "navdata", DEFAULT_NAVDATA_DELAY_S)
-        self._video_delay = _delay(self.link.video_delay_s, lab, "video", DEFAULT_VIDEO_DELAY_S)
+        self._navdata_delay, self._video_delay = self.link.delays(lab)
         if session_id is None:
             session_id = int.from_bytes(os.urandom(4), "little") | 1
         self.ids = at.ConfigIds.from_names(session=session_id)
@@ -298,11 +160,7 @@ class ArDroneClient:
     def _bind_navdata_socket(self) -> None:
         port = self.link.local_navdata_port
         if port is None:
-            try:
-                loopback = ipaddress.ip_address(self.link.host).is_loopback
-            except ValueError:  # a host name
-                loopback = self.link.host == "localhost"
-            port = 0 if loopback else self.link.navdata_port
+            port = 0 if self.link.on_loopback else self.link.navdata_port
         try:
             self._nav_sock.bind(("", port))
         except OSError as exc:

@@ -18,9 +18,9 @@ What it honours, as the firmware does (reference/ardrone2-protocol.md):
   CONFIG is refused without an ACK); an accepted CONFIG sets the command-ACK state bit until
   AT*CTRL=5; keys applied: general:navdata_demo, general:navdata_options (every option of tags
   0..27 asked for is sent with its real size: demo, time, phys-measures and the altitude option's
-  vision/raw altitudes from the simulator, the others zero-filled), general:com_watchdog,
-  video:video_channel, control:euler_angle_max / control_vz_max / control_yaw (the simulated
-  firmware's scaling); every key is recorded in `config`;
+  vision/raw altitudes from the simulator, the others zero-filled: emulator_navdata.py),
+  general:com_watchdog, video:video_channel, control:euler_angle_max / control_vz_max /
+  control_yaw (the simulated firmware's scaling); every key is recorded in `config`;
 - the com watchdog (timings from the lab's ``[sim.command]``): no AT traffic for ``watchdog_s``
   (50 ms) sets state bit 30; after ``hover_after_s`` (0.25 s) the drone stops obeying the last
   PCMD and hovers; after ``lost_s`` (2 s, or ``general:com_watchdog`` if configured) it sets
@@ -56,7 +56,8 @@ from numpy.typing import NDArray
 from labdrone.drone.types import CameraId, Command, ControlState, Frame, NavdataSample, StateBit
 from labdrone.lab import LabConfig
 
-from . import at, navdata, navdata_options, video
+from . import at, navdata, video
+from .emulator_navdata import compose_packet
 from .errors import ProtocolError
 from .ftp_responder import FtpResponder
 from .truth_channel import TRUTH_PORT_OFFSET, TruthServer
@@ -72,9 +73,6 @@ _HOVER_AFTER_S = 0.25
 _SEQ_RESET_S = 2.0
 _LINK_BITS = StateBit.COM_WATCHDOG | StateBit.COM_LOST | StateBit.COMMAND_ACK | StateBit.NAVDATA_DEMO \
     | StateBit.NAVDATA_BOOTSTRAP
-_FULL_OPTIONS = (1 << navdata.TAG_DEMO) | (1 << navdata.TAG_TIME) | (1 << navdata.TAG_PHYS_MEASURES)
-_DEMO_OPTIONS = (1 << navdata.TAG_DEMO) | (1 << navdata.TAG_TIME)
-_TAG_ALTITUDE = 10
 
 
 @dataclass(frozen=True)
@@ -187,8 +185,6 @@ class ArDroneEmulator:
         self._session: str | None = None
         self._pending_ids: tuple[str, str, str] | None = None
         self._nav_seq = 0
-        self._zero_options = {tag: navdata_options.encode_option(tag)
-                              for tag in range(navdata_options.FULL_MASK.bit_length())}
         self._next_demo_t = 0.0
         self._nav_dest: tuple[str, int] | None = None
         self._video_frame: Frame | None = None
@@ -450,30 +446,8 @@ class ArDroneEmulator:
     def _packet(self, s: NavdataSample, t: float) -> bytes:
         self._nav_seq += 1
         self._sent_samples.append((self._nav_seq, s))
-        bits = self._state_bits(s.state, t)
-        if self._demo is None:
-            return navdata.build_packet(state=bits, seq=self._nav_seq)
-        mask = self._options_mask if self._options_mask is not None else (
-            _DEMO_OPTIONS if self._demo else _FULL_OPTIONS)
-        options = []
-        for tag in range(navdata_options.FULL_MASK.bit_length()):  # ascending tags, as the firmware sends
-            if not mask & (1 << tag):
-                continue
-            if tag == navdata.TAG_DEMO:
-                minor = 6 if not s.state & StateBit.VISION and s.control_state.airborne else 0  # 6: no vision
-                d = navdata.demo_option_from_sample(s, minor=minor, num_frames=self.video_frames_sent)
-                options.append(navdata.demo_option(d))
-            elif tag == navdata.TAG_TIME:
-                options.append(navdata.time_option(max(s.t_capture, 0.0)))
-            elif tag == navdata.TAG_PHYS_MEASURES:
-                options.append(navdata.phys_measures_option(ax=s.ax, ay=s.ay, az=s.az))
-            elif tag == _TAG_ALTITUDE:
-                mm = int(round(s.altitude * 1e3))
-                options.append(navdata_options.encode_option(tag, {"altitude_vision": mm, "altitude_raw": mm}))
-            else:
-                options.append(self._zero_options[tag])
-        return navdata.build_packet(state=bits, seq=self._nav_seq, vision=int(s.state & StateBit.VISION != 0),
-                                    options=tuple(options))
+        return compose_packet(s, seq=self._nav_seq, state=self._state_bits(s.state, t), demo=self._demo,
+                              options_mask=self._options_mask, num_frames=self.video_frames_sent)
 
     # -- physics -------------------------------------------------------------------------------------
 

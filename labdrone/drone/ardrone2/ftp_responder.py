@@ -9,16 +9,15 @@ SIZE, PASV, EPSV, RETR, NLST, QUIT), one control connection at a time. Nothing c
 from __future__ import annotations
 
 import socket
-import threading
 from collections.abc import Mapping
 from types import MappingProxyType
 
+from .tcp_server import CONNECTION_TIMEOUT_S, TcpServer
+
 __all__ = ["FtpResponder"]
 
-_TIMEOUT_S = 5.0
 
-
-class FtpResponder:
+class FtpResponder(TcpServer):
     """Serve ``files`` (name -> content) over FTP at ``host:port`` (0: a free port) until `close`.
 
     Attributes
@@ -30,59 +29,12 @@ class FtpResponder:
     """
 
     def __init__(self, files: Mapping[str, bytes], *, host: str = "127.0.0.1", port: int = 0) -> None:
+        super().__init__(host=host, port=port, thread_name="ardrone-emulator-ftp", backlog=2)
         self._files = MappingProxyType(dict(files))
-        self._host, self.port = host, port
-        self._stop = threading.Event()
-        self._listener: socket.socket | None = None
-        self._thread: threading.Thread | None = None
         self.sessions = 0
 
-    def start(self, *, any_port_if_taken: bool = False) -> "FtpResponder":
-        """Bind the control port (or, if it is taken and ``any_port_if_taken``, a free one) and
-        serve in a daemon thread."""
-        self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        try:
-            self._listener.bind((self._host, self.port))
-        except OSError:
-            if not any_port_if_taken:
-                self._listener.close()
-                raise
-            self._listener.bind((self._host, 0))
-        self._listener.listen(2)
-        self._listener.settimeout(0.05)
-        self.port = self._listener.getsockname()[1]
-        self._thread = threading.Thread(target=self._serve, name="ardrone-emulator-ftp", daemon=True)
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        """Stop serving (idempotent)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        if self._listener is not None:
-            self._listener.close()
-            self._listener = None
-
-    def _serve(self) -> None:
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._listener.accept()  # type: ignore[union-attr]
-            except (TimeoutError, socket.timeout):
-                continue
-            except OSError:
-                return
-            self.sessions += 1
-            with conn:
-                conn.settimeout(_TIMEOUT_S)
-                try:
-                    self._session(conn)
-                except OSError:
-                    pass
-
-    def _session(self, conn: socket.socket) -> None:
+    def _handle(self, conn: socket.socket) -> None:
+        self.sessions += 1
         reader = conn.makefile("rb")
         data_listener: socket.socket | None = None
 
@@ -118,7 +70,7 @@ class FtpResponder:
                     data_listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
                     data_listener.bind((conn.getsockname()[0], 0))
                     data_listener.listen(1)
-                    data_listener.settimeout(_TIMEOUT_S)
+                    data_listener.settimeout(CONNECTION_TIMEOUT_S)
                     host, port = data_listener.getsockname()
                     if verb == "PASV":
                         reply(f"227 Entering Passive Mode ({host.replace('.', ',')},{port >> 8},{port & 0xFF})")

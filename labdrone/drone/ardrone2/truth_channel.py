@@ -30,7 +30,6 @@ import math
 import os
 import socket
 import struct
-import threading
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 
@@ -39,12 +38,13 @@ from numpy.typing import NDArray
 
 from labdrone.drone.types import ControlState
 
+from .tcp_server import TcpServer
+
 __all__ = ["TRUTH_PORT_OFFSET", "EmulatorTruth", "TruthServer", "fetch_truth", "truth_address_from_environment"]
 
 TRUTH_PORT_OFFSET = 4
 """The truth port is the navdata port + 4 (5558 beside the drone's 5554..5556; no AR.Drone port)."""
 
-_TIMEOUT_S = 5.0
 _LENGTH = struct.Struct("<Q")
 _MAX_BYTES = 1 << 30
 
@@ -87,57 +87,17 @@ class EmulatorTruth:
                 "clock_offset_s": np.array(self.clock_offset_s)}
 
 
-class TruthServer:
+class TruthServer(TcpServer):
     """Serve ``source()`` -> (emulator time s, t (N,), states (N, 10), control states (N,)) and
     ``now()`` on TCP ``host:port`` (0: a free port, read `port` after `start`) until `close`."""
 
     def __init__(self, source: Callable[[], tuple[float, NDArray, NDArray, NDArray]], now: Callable[[], float], *,
                  host: str = "127.0.0.1", port: int = 0) -> None:
+        super().__init__(host=host, port=port, thread_name="ardrone-emulator-truth", backlog=4)
         self._source, self._now = source, now
-        self._host, self.port = host, port
-        self._stop = threading.Event()
-        self._listener: socket.socket | None = None
-        self._thread: threading.Thread | None = None
         self.requests = 0
 
-    def start(self) -> "TruthServer":
-        """Bind and serve in a daemon thread."""
-        self._listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
-        self._listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
-        self._listener.bind((self._host, self.port))
-        self._listener.listen(4)
-        self._listener.settimeout(0.05)
-        self.port = self._listener.getsockname()[1]
-        self._thread = threading.Thread(target=self._serve, name="ardrone-emulator-truth", daemon=True)
-        self._thread.start()
-        return self
-
-    def close(self) -> None:
-        """Stop serving (idempotent)."""
-        self._stop.set()
-        if self._thread is not None:
-            self._thread.join(timeout=2.0)
-            self._thread = None
-        if self._listener is not None:
-            self._listener.close()
-            self._listener = None
-
-    def _serve(self) -> None:
-        while not self._stop.is_set():
-            try:
-                conn, _ = self._listener.accept()  # type: ignore[union-attr]
-            except (TimeoutError, socket.timeout):
-                continue
-            except OSError:
-                return
-            with conn:
-                conn.settimeout(_TIMEOUT_S)
-                try:
-                    self._answer(conn)
-                except OSError:
-                    pass
-
-    def _answer(self, conn: socket.socket) -> None:
+    def _handle(self, conn: socket.socket) -> None:
         request = _read_line(conn)
         self.requests += 1
         if request == b"TIME":
@@ -206,11 +166,13 @@ def fetch_truth(address: tuple[str, int], *, now: Callable[[], float], pings: in
                          clock_offset_s=float(offset), offset_uncertainty_s=0.5 * best_rtt)
 
 
-def truth_address_from_environment(environ: Mapping[str, str] | None = None) -> tuple[str, int] | None:
+def truth_address_from_environment(environ: Mapping[str, str] | None = None, *,
+                                   host: str | None = None) -> tuple[str, int] | None:
     """Where an emulator's truth would be: ``LABDRONE_EMULATOR_TRUTH`` (``HOST:PORT``; ``off``:
-    nowhere), else, when ``LABDRONE_ARDRONE_HOST`` is a loopback address, that host at the
-    navdata port (``LABDRONE_ARDRONE_PORT_BASE``, default 5554) + `TRUTH_PORT_OFFSET`; else None
-    (a real drone is never on loopback). Raises ``ValueError`` on a malformed value."""
+    nowhere), else, when the drone's host (``host``, e.g. ``labdrone run --drone ardrone:HOST``'s;
+    None: ``LABDRONE_ARDRONE_HOST``) is a loopback address, that host at the navdata port
+    (``LABDRONE_ARDRONE_PORT_BASE``, default 5554) + `TRUTH_PORT_OFFSET`; else None (a real drone
+    is never on loopback). Raises ``ValueError`` on a malformed value."""
     env = os.environ if environ is None else environ
     given = env.get("LABDRONE_EMULATOR_TRUTH", "").strip()
     if given.lower() == "off":
@@ -220,7 +182,8 @@ def truth_address_from_environment(environ: Mapping[str, str] | None = None) -> 
         if not sep or not host or not port.isdigit() or not 1 <= int(port) <= 65535:
             raise ValueError(f"LABDRONE_EMULATOR_TRUTH: expected HOST:PORT (or off); got {given!r}")
         return host, int(port)
-    host = env.get("LABDRONE_ARDRONE_HOST", "").strip()
+    if host is None:
+        host = env.get("LABDRONE_ARDRONE_HOST", "").strip()
     try:
         loopback = host == "localhost" or ipaddress.ip_address(host).is_loopback
     except ValueError:
