@@ -264,8 +264,15 @@ class InspectInstrument(FlightLeaf):
                  description="FAILURE when not done after this long (s); 0: 2 x duration + 30 s"),
     )
     DESCRIPTION = "Hold the instrument centred at the stand-off until seen centred for duration; SUCCESS then"
-    FRESH_S = 0.2
-    """Oldest image (s) whose pose may count a tick as centred (a few frames at 30 fps)."""
+    FRESH_S = 0.1
+    """How much older than the link's video latency plus the last tick period (s) an image may be
+    for its pose to count a tick as centred: three frames at 30 fps. The latency is measured
+    (`MissionContext.video_latency_s`: ~0.1 s in the simulator, more on a loaded machine or a
+    real link) and the tick period added because a tick without a new frame checks the previous
+    tick's pose, so a late but steady video still counts and a stalled one does not."""
+    MAX_AGE_S = 0.5
+    """Oldest image (s) that counts whatever the latency: the age at which the inspection calls
+    the instrument untracked."""
 
     def initialise(self) -> None:
         m = self.mission
@@ -318,12 +325,12 @@ class InspectInstrument(FlightLeaf):
             return Status.FAILURE
         now = m.now()
         dt, self.t_last = now - self.t_last, now
-        if m.fresh_track(self.instrument, 0.5) is not None:
+        if m.fresh_track(self.instrument, self.MAX_AGE_S) is not None:
             self.t_seen = now
         elif now - self.t_seen > self.lost_timeout:
             self.feedback_message = f"{self.instrument} untracked for {now - self.t_seen:.1f} s"
             return Status.FAILURE
-        seen = m.fresh_track(self.instrument, self.FRESH_S)
+        seen = m.fresh_track(self.instrument, min(self.MAX_AGE_S, m.video_latency_s() + dt + self.FRESH_S))
         if seen is not None:
             offset, angle = self.centring(seen.camera_to_object)
             if offset <= self.tolerance and angle <= self.max_angle:

@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import math
 import sys
+from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, TextIO
@@ -210,13 +211,14 @@ class MissionContext:
         self._models: dict[CameraId, CameraModel] = {}
         self.history = PoseHistory(span_s=2.0)
         self.frame_listeners: list[Callable[[Frame, TrackView | None], None]] = []
+        """Called with every camera frame taken from the drone and the tracker's answer on it
+        (e.g. `labdrone.executive.video_feed.VideoFeed`); frames are taken only while a tracker
+        runs or a listener is registered."""
         # NAMED_VALUE_FLOAT values other services publish with the mission's (the student's state)
         self.named_values: dict[str, float] = {}
         self.student: Any = None  # the student-state feed (executive.student.StudentFeed) or None
         self.teacher: Any = None  # the teacher call (executive.teacher.TeacherService) or None
-        """Called with every camera frame taken from the drone and the tracker's answer on it
-        (e.g. `labdrone.executive.video_feed.VideoFeed`); frames are taken only while a tracker
-        runs or a listener is registered."""
+        self._frame_ages: deque[float] = deque(maxlen=31)  # tick time - capture time of the frames tracked
         self._found_pose: dict[str, NDArray[np.float64]] = {}  # target -> body_to_world at its tracker's last fix
 
     # ------------------------------------------------------------------ what behaviours call
@@ -290,6 +292,11 @@ class MissionContext:
         if self.now() - view.t_capture > max_age:
             return None
         return view.result
+
+    def video_latency_s(self) -> float:
+        """Median age (s) of the last 31 frames the tracker ran on when it ran (the tick time
+        minus the capture time): the link's video delay plus the wait for the tick; 0 before any."""
+        return float(np.median(self._frame_ages)) if self._frame_ages else 0.0
 
     def state(self) -> StateEstimate:
         """The estimator's newest state."""
@@ -425,6 +432,7 @@ class MissionContext:
                 self.switch.update(t, label, None)
             return
         tracker = self.tracker_for(req.target)
+        self._frame_ages.append(t - frame.t_capture)
         was_tracking = tracker.tracking
         c2b = self.camera_to_body[req.camera]
         at_capture = self.history.body_to_world(frame.t_capture)

@@ -16,9 +16,11 @@ Margins for a loaded CI machine, measured over the protocol: the hold stayed cen
 inspection (median error 0.7-1.3 cm here; 0.9-1.0 cm over 20 s inspections with three CPU-bound
 processes beside it, where the executive missed ticks for 5-8 s of a 22-27 s inspection) against
 the 90 % asked; the landings of 24 runs were 1.7-7.1 cm from the centre against the 10 cm asked.
-What a loaded machine stretches is the inspection itself (an image older than 0.2 s at the
-check does not count as seen centred), which the tree allows for (timeout 2 x 8 + 30 s); the run
-is given 200 s and the test 240 s before they count as failed.
+A loaded machine slows the ticks (11-24 Hz here at a load of 6-8); the inspection counts a tick as
+seen centred on an image up to the measured video latency + the tick period + 0.1 s old, so an 8 s
+inspection took 8.1 s of flight (with a fixed 0.2 s it took 22-29 s: half the ticks were not
+counted), and the tree allows for more (timeout 2 x 8 + 30 s); the run is given 200 s and the test
+240 s before they count as failed.
 """
 
 from __future__ import annotations
@@ -114,6 +116,8 @@ def test_inspection_over_the_protocol_meets_the_thesis_criteria(emulator, tmp_pa
     # the summary's ground-truth figures come from the emulator's side channel
     assert not math.isnan(summary["centred_fraction"]), out
     assert summary["inspection_s"] >= INSPECT_S
+    # ticks on a late video still count (8.1 s on a load of 8; with a fixed 0.2 s age limit 22-29 s)
+    assert summary["inspection_s"] <= 2.0 * INSPECT_S, summary
     assert summary["centred_fraction"] >= CENTRED_FRACTION, (summary, out)
     assert summary["landed"] is True and summary["landing_error_m"] <= LANDING_M, (summary, out)
     assert "held centred" in out and "from the pad centre" in out
