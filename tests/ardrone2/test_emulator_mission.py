@@ -28,8 +28,6 @@ from __future__ import annotations
 import json
 import math
 import os
-import random
-import socket
 import subprocess
 import sys
 import time
@@ -47,51 +45,6 @@ INSPECT_S = 8.0
 CENTRED_FRACTION = 0.90  # thesis / campaign: centred for 90 % of the inspection
 LANDING_M = 0.10
 RUN_LIMIT_S = 200.0
-
-
-def _free_port_base() -> int:
-    """A navdata port whose layout (navdata UDP, video TCP +1, AT UDP +2, FTP TCP -3, truth TCP +4)
-    is free on loopback now."""
-    for _ in range(50):
-        base = random.randint(20000, 60000)
-        layout = ((base, socket.SOCK_DGRAM), (base + 1, socket.SOCK_STREAM), (base + 2, socket.SOCK_DGRAM),
-                  (base - 3, socket.SOCK_STREAM), (base + TRUTH_PORT_OFFSET, socket.SOCK_STREAM))
-        socks = []
-        try:
-            for port, kind in layout:
-                s = socket.socket(socket.AF_INET, kind)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free loopback port layout for the emulator")
-
-
-@pytest.fixture
-def emulator(tmp_path):
-    """The emulator as its own process (as a lab operator starts it), on a free port layout."""
-    base = _free_port_base()
-    log = tmp_path / "emulator.log"
-    with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "labdrone.drone.ardrone2.emulator", "--port-base", str(base),
-                                 "--host", "127.0.0.1", "--seed", "0"], stdout=out, stderr=subprocess.STDOUT)
-    try:
-        end = time.monotonic() + 60.0
-        while "AR.Drone 2.0 emulator on" not in log.read_text() and proc.poll() is None and time.monotonic() < end:
-            time.sleep(0.2)  # waiting for another process to bind its ports (no clock of ours to step)
-        assert "ground truth tcp" in log.read_text(), log.read_text()
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def test_inspection_over_the_protocol_meets_the_thesis_criteria(emulator, tmp_path):

@@ -6,9 +6,7 @@ records are refused with exit status 2."""
 import argparse
 import json
 import os
-import random
 import shutil
-import socket
 import subprocess
 import sys
 import time
@@ -35,7 +33,6 @@ from labdrone.drone.ardrone2.replay import (
     ReplayDrone,
     load_record,
 )
-from labdrone.drone.ardrone2.truth_channel import TRUTH_PORT_OFFSET
 from labdrone.drone.types import CameraId
 from labdrone.executive import navdata_command, replay_command, video_command
 from labdrone.executive.clock import WallClock
@@ -234,50 +231,6 @@ RUN_LIMIT_S = 90.0
 # the trajectory is expected bit-identical (measured: 0.0). 1e-6 m / 1e-6 rad is the brief's
 # bound; anything above it means a nondeterministic step, not rounding.
 POSE_TOL = 1e-6
-
-
-def _free_port_base() -> int:
-    """A navdata port whose emulator layout (navdata, video +1, AT +2, FTP -3, truth +4) is free."""
-    for _ in range(50):
-        base = random.randint(20000, 60000)
-        layout = ((base, socket.SOCK_DGRAM), (base + 1, socket.SOCK_STREAM), (base + 2, socket.SOCK_DGRAM),
-                  (base - 3, socket.SOCK_STREAM), (base + TRUTH_PORT_OFFSET, socket.SOCK_STREAM))
-        socks = []
-        try:
-            for port, kind in layout:
-                s = socket.socket(socket.AF_INET, kind)
-                socks.append(s)
-                s.bind(("127.0.0.1", port))
-            return base
-        except OSError:
-            continue
-        finally:
-            for s in socks:
-                s.close()
-    raise RuntimeError("no free loopback port layout for the emulator")
-
-
-@pytest.fixture
-def emulator(tmp_path):
-    """The emulator as its own process, as a lab operator starts it."""
-    base = _free_port_base()
-    log = tmp_path / "emulator.log"
-    with open(log, "w") as out:
-        proc = subprocess.Popen([sys.executable, "-m", "labdrone.drone.ardrone2.emulator", "--port-base", str(base),
-                                 "--host", "127.0.0.1", "--seed", "0"], stdout=out, stderr=subprocess.STDOUT)
-    try:
-        end = time.monotonic() + 60.0
-        while "AR.Drone 2.0 emulator on" not in log.read_text() and proc.poll() is None and time.monotonic() < end:
-            time.sleep(0.2)  # another process binding its ports: no clock of ours to step
-        assert "AR.Drone 2.0 emulator on" in log.read_text(), log.read_text()
-        yield base
-    finally:
-        proc.terminate()
-        try:
-            proc.wait(timeout=10)
-        except subprocess.TimeoutExpired:
-            proc.kill()
-            proc.wait()
 
 
 def _cli(*argv, env=None, timeout):
