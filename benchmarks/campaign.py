@@ -1,11 +1,25 @@
-"""Campaign: the inspection mission flown on N simulator seeds (issue 7's acceptance figure).
+"""Campaign benchmark: the mission (or the teacher call) flown on N simulator seeds.
 
-Success per seed: the tree completed, the drone landed within 10 cm of the pad centre, and the
-instrument was held centred (within 5 cm and 5 deg of the stand-off view, from ground truth) for
-at least 90 % of the inspection time. Prints the per-seed figures and the success count;
-``--json`` prints one JSON object (figure -> value). Seeds fly in parallel processes (``--jobs``).
+A thin caller of `labdrone.executive.campaign` (what ``labdrone campaign`` runs), in three modes:
 
-    python benchmarks/campaign.py [--seeds 20] [--first 0] [--only 5,17] [--inspect-s 20] [--jobs 2] [--json]
+- ``mission`` (default): the inspection mission; success per seed by the thesis' criteria
+  (`labdrone.executive.mission_record.verdict`): the tree completed, the drone landed within
+  10 cm of the pad centre, the instrument held centred — within 5 cm in 3-D and 5 deg of the
+  stand-off view, from ground truth — for at least 90 % of the inspection. ``--lab
+  labdrone/trees/lab_markers.toml`` flies it with marker boards as the only world source (the
+  rows then count the marker localiser's fixes and misses, ``--mode markers`` is that shortcut);
+- ``teacher-call``: a call asked ``--ask-s`` s into the mission (the inspection runs then), judged
+  by the hold (camera within 10 cm of the teacher stand-off, face centred within 5 cm, square
+  within 10 deg, >= 90 % of the held time), the inspection resumed, the landing (issue 13);
+- ``teacher-follow``: the Fig. 4.21 variant (the teacher walks 1 m sideways and turns 30 deg during
+  the hold): the time the centred view takes to come back (<= 5 s).
+
+Prints per seed the figures and the success count; ``--json`` prints one JSON object (figure ->
+value, with ``per_seed``). Seeds fly in ``--jobs`` processes, or on Ray with ``--ray [ADDRESS]``.
+
+    python benchmarks/campaign.py [--seeds 20] [--first 0] [--seed-list 5,17,400-419] [--inspect-s 20]
+        [--lab TOML] [--mode mission|markers|teacher-call|teacher-follow] [--ask-s 28] [--jobs 2]
+        [--ray [ADDRESS]] [--json]
 """
 
 from __future__ import annotations
@@ -15,67 +29,90 @@ import json
 import math
 import os
 import sys
-import time
-from concurrent.futures import ProcessPoolExecutor
 
-TREE = os.path.join(os.path.dirname(os.path.abspath(__file__)), "..", "trees", "inspect_instrument.xml")
-LANDING_M = 0.10
-CENTRED_FRACTION = 0.90
+from labdrone.executive.campaign import CampaignError, parse_seed_list, run_seeds
+from labdrone.executive.campaign.command import format_table, json_ready
+from labdrone.executive.campaign.tasks import (
+    TREES,
+    MissionTask,
+    TeacherCallTask,
+    campaign_figures,
+)
+
+MODES = ("mission", "markers", "teacher-call", "teacher-follow")
 
 
-def fly(seed: int, inspect_s: float) -> dict:
-    import cv2
+def _teacher_table(rows: list[dict], figures: dict, follow: bool) -> str:
+    def pct(v):
+        return "-" if v is None or not math.isfinite(v) else f"{100 * v:.0f}"
 
-    cv2.setNumThreads(1)
-    from labdrone.executive.mission_run import fly_mission
-    from labdrone.executive.mission_session import MissionSetup
+    def cm(v):
+        return "-" if v is None or not math.isfinite(v) else f"{100 * v:.1f}"
 
-    t0 = time.perf_counter()
-    run = fly_mission(TREE, seed=seed, setup=MissionSetup(inspect_s=inspect_s))
-    wall = time.perf_counter() - t0
-    s = run.summary
-    ok = (run.result.ok and bool(s.landed) and s.landing_error_m <= LANDING_M
-          and s.centred_fraction >= CENTRED_FRACTION)
-    return {"seed": seed, "success": ok, "reason": s.reason, "duration_s": s.duration_s, "wall_s": wall,
-            "centred_fraction": s.centred_fraction, "centre_error_m": s.median_centre_error_m,
-            "landing_error_m": s.landing_error_m, "tracking_losses": s.tracking_losses}
+    lines = [f"{'seed':>5} {'ok':>3} {'in view %':>9} {'dist cm':>7} {'centre cm':>9} {'square':>6} {'closest':>7} "
+             f"{'landing cm':>10}{' recov s' if follow else ''} {'wall s':>6}  reason"]
+    for r in rows:
+        if "error" in r:
+            lines.append(f"{r['seed']:5d}  NO  {r['error']}")
+            continue
+        rec = f" {r['recovery_s']:8.1f}" if follow else ""
+        lines.append(f"{r['seed']:5d} {'yes' if r['success'] else 'NO':>3} {pct(r['ok_fraction']):>9} "
+                     f"{cm(r['distance_error_m']):>7} {cm(r['offset_m']):>9} {r['square_deg']:6.1f} "
+                     f"{r['min_distance_m']:7.2f} {cm(r['landing_error_m']):>10}{rec} {r['wall_s']:6.0f}  "
+                     f"{r['reason']}")
+    line = (f"successes: {figures['successes']}/{figures['seeds']}; median in view "
+            f"{pct(figures.get('median_ok_fraction'))} % of the hold, stand-off error "
+            f"{cm(figures.get('median_distance_error_m'))} cm, centring {cm(figures.get('median_offset_m'))} cm; "
+            f"closest {figures.get('min_distance_m', math.nan):.2f} m; median landing "
+            f"{cm(figures.get('median_landing_error_m'))} cm")
+    if follow:
+        line += (f"; recovery median {figures.get('median_recovery_s') or math.nan:.1f} s, "
+                 f"max {figures.get('max_recovery_s', math.nan):.1f} s")
+    return "\n".join(lines + [line])
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=20)
     ap.add_argument("--first", type=int, default=0)
-    ap.add_argument("--only", default="", help="comma-separated seeds to fly instead of --first/--seeds")
+    ap.add_argument("--seed-list", "--only", dest="seed_list", default="",
+                    help="seeds to fly instead of --first/--seeds, e.g. 5,17,400-419")
+    ap.add_argument("--mode", choices=MODES, default="mission")
+    ap.add_argument("--lab", help="lab description for the mission (default: the shipped trees/lab.toml)")
     ap.add_argument("--inspect-s", type=float, default=20.0)
+    ap.add_argument("--ask-s", type=float, default=28.0, help="teacher-call: when the call is asked (s)")
     ap.add_argument("--jobs", type=int, default=2)
+    ap.add_argument("--ray", nargs="?", const="local", metavar="ADDRESS")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     try:
-        seeds = ([int(v) for v in args.only.split(",")] if args.only
-                 else list(range(args.first, args.first + args.seeds)))
-    except ValueError:
-        ap.error(f"--only: expected comma-separated integer seeds, got {args.only!r}")
-    with ProcessPoolExecutor(max_workers=args.jobs) as pool:
-        rows = list(pool.map(fly, seeds, [args.inspect_s] * len(seeds)))
-    n_ok = sum(r["success"] for r in rows)
-    fin = [r for r in rows if not math.isnan(r["landing_error_m"])]
-    figures = {"seeds": len(rows), "successes": n_ok,
-               "median_landing_error_m": sorted(r["landing_error_m"] for r in fin)[len(fin) // 2] if fin else math.nan,
-               "median_centred_fraction": sorted(r["centred_fraction"] for r in rows)[len(rows) // 2],
-               "median_sim_over_wall": sorted(r["duration_s"] / r["wall_s"] for r in rows)[len(rows) // 2]}
+        seeds = parse_seed_list(args.seed_list) if args.seed_list else list(range(args.first, args.first + args.seeds))
+    except CampaignError as exc:
+        ap.error(str(exc))
+    lab = args.lab if args.lab is not None else (str(TREES / "lab_markers.toml") if args.mode == "markers" else None)
+    if lab is not None and not os.path.isfile(lab):
+        ap.error(f"--lab: no such lab description: {lab}")
+    if args.mode in ("mission", "markers"):
+        task = MissionTask(lab=None if lab is None else os.path.abspath(lab), inspect_s=args.inspect_s)
+    else:
+        task = TeacherCallTask(ask_s=args.ask_s, follow=args.mode == "teacher-follow")
+    try:
+        rows = run_seeds(task, seeds, jobs=args.jobs, ray_address=args.ray, progress=sys.stderr)
+    except CampaignError as exc:
+        ap.error(str(exc))
+    figures = {"mode": args.mode, "lab": None if lab is None else os.path.abspath(lab), **campaign_figures(rows)}
+    if args.mode.startswith("teacher"):
+        figures["min_distance_m"] = min((r["min_distance_m"] for r in rows if "min_distance_m" in r), default=math.nan)
+        if args.mode == "teacher-follow":
+            figures["max_recovery_s"] = max((r["recovery_s"] for r in rows if "recovery_s" in r), default=math.nan)
     if args.json:
-        figures["per_seed"] = rows
-        print(json.dumps(figures, default=float))
+        print(json.dumps(json_ready({**figures, "per_seed": rows}), default=str))
         return 0
-    print(f"{'seed':>4} {'ok':>3} {'landing cm':>10} {'centred %':>9} {'centre cm':>9} {'losses':>6} {'sim s':>6} "
-          f"{'wall s':>6}  reason")
-    for r in rows:
-        print(f"{r['seed']:4d} {'yes' if r['success'] else 'NO':>3} {100 * r['landing_error_m']:10.1f} "
-              f"{100 * r['centred_fraction']:9.0f} {100 * r['centre_error_m']:9.1f} {r['tracking_losses']:6d} "
-              f"{r['duration_s']:6.1f} {r['wall_s']:6.1f}  {r['reason']}")
-    print(f"successes: {n_ok}/{len(rows)}; median landing error {100 * figures['median_landing_error_m']:.1f} cm, "
-          f"median centred {100 * figures['median_centred_fraction']:.0f} %, "
-          f"median {figures['median_sim_over_wall']:.1f}x real time")
+    if args.mode.startswith("teacher"):
+        print(_teacher_table(rows, figures, args.mode == "teacher-follow"))
+    else:
+        print(f"lab {figures['lab'] or 'trees/lab.toml (shipped)'}")
+        print(format_table(rows, figures))
     return 0
 
 

@@ -32,21 +32,30 @@ from labdrone.geometry import invert_transform, pose_to_transform, rotation_angl
 
 from .mission import MissionContext, MissionLog
 
-__all__ = ["CENTRED_M", "CENTRED_DEG", "MissionSummary", "summarise", "settle", "write_record", "format_summary"]
+__all__ = ["CENTRED_M", "CENTRED_DEG", "LANDING_M", "CENTRED_FRACTION", "MissionSummary", "summarise", "settle",
+           "view_errors", "verdict", "write_record", "format_summary"]
 
-# "held centred" (the mission's acceptance criterion) = the instrument's centre within 5 cm of the optical axis (the camera's
-# lateral offset from the panel normal through its centre) and the view within 5 deg of square
-# on; the stand-off distance error is reported beside it, not part of "centred".
+# "held centred" (the mission's acceptance criterion) = the true camera within 5 cm *in 3-D* of the
+# stand-off view (square on to the panel, the stand-off distance in front of its centre: the
+# lateral offset off the optical axis and the depth error together) and its orientation within
+# 5 deg of that view's. Stricter than the thesis' wording, which a lateral-only reading would satisfy
+# with the drone 20 cm too far back.
 CENTRED_M = 0.05
 CENTRED_DEG = 5.0
+# the thesis' success criteria for one flight (`verdict`): landed within 10 cm of the pad centre,
+# held centred for at least 90 % of the inspection
+LANDING_M = 0.10
+CENTRED_FRACTION = 0.90
 
 
 @dataclass(frozen=True)
 class MissionSummary:
     """What the mission did (times in s of clock time since the run started, distances in m).
 
-    ``centred_fraction``, ``landing_error_m``, ``landed`` and ``true_*`` are ground-truth figures:
-    NaN/None when the drone is not simulated.
+    ``centred_fraction`` and the ``*_error_*`` figures of the inspection, ``landed`` and
+    ``landing_error_m`` are ground-truth figures (see `view_errors`): NaN/None when the drone is not
+    simulated. Centre error = lateral (in the panel plane), stand-off error = depth (along the
+    panel normal), 3-D error = both (the one "held centred" reads).
     """
 
     outcome: str
@@ -60,6 +69,9 @@ class MissionSummary:
     median_centre_error_m: float = math.nan
     median_centre_error_deg: float = math.nan
     median_standoff_error_m: float = math.nan
+    max_standoff_error_m: float = math.nan
+    median_error_3d_m: float = math.nan
+    max_error_3d_m: float = math.nan
     tracking_losses: int = 0
     source_switches: int = 0
     landed: bool | None = None
@@ -99,26 +111,39 @@ def _inspection_intervals(log: MissionLog) -> list[tuple[float, float, str, floa
     return out
 
 
-def _centring(context: MissionContext, truth: Any, t0: float, t1: float, instrument: str, standoff: float):
-    """(lateral errors m, angle errors deg, stand-off errors m, sample period s) of the true camera
-    against the stand-off view of the true instrument, every 30 ms of truth in [t0, t1]."""
-    inst = context.lab.instrument(instrument)
+def view_errors(context: MissionContext, truth: Any, t_from: float, t_to: float, *, instrument: str | None = None,
+                standoff: float | None = None, every_s: float = 0.03) -> np.ndarray:
+    """(K, 4) array of (t s, lateral error m, angle error deg, 3-D error m): the true front camera
+    against the stand-off view of the true (possibly moving) instrument, every ``every_s`` of
+    truth in [t_from, t_to].
+
+    The stand-off view is the camera square on to the panel, ``standoff`` m in front of its
+    centre (`fronto_parallel_camera_to_object`); lateral = the offset in the panel plane (off the
+    optical axis), 3-D = the whole position error (lateral and stand-off depth), angle = the
+    rotation between the true and the desired camera orientation. ``instrument`` defaults to the
+    one the mission is at (``context.instrument``), ``standoff`` to the lab's
+    ``mission.instrument_standoff_m``.
+    """
+    inst = context.lab.instrument(instrument if instrument is not None else context.instrument)
+    desired = fronto_parallel_camera_to_object(
+        float(standoff) if standoff is not None else float(context.lab.mission.instrument_standoff_m))
     c2b = context.camera_to_body[CameraId.FRONT]
-    desired = fronto_parallel_camera_to_object(standoff)
-    times = truth.t
+    times = np.asarray(truth.t, dtype=float)
     states = truth.states
-    sel = np.nonzero((times >= t0) & (times <= t1))[0][::6]  # every 30 ms (truth is 5 ms)
-    dist, ang, off = [], [], []
-    for i in sel:
+    sel = np.nonzero((times >= t_from) & (times <= t_to))[0]
+    if len(sel) > 1:  # thin the samples to ``every_s`` (the simulator's truth is every 5 ms)
+        period = float(np.median(np.diff(times[sel])))
+        stride = max(1, int(round(every_s / period))) if period > 0 else 1
+        sel = sel[::stride]
+    out = np.empty((len(sel), 4))
+    for k, i in enumerate(sel):
         s = states[i]
         c2w = pose_to_transform(s[0:3], s[6], s[7], s[8]) @ c2b
         c2o = invert_transform(inst.plane_to_world(float(times[i]))) @ c2w
         err = c2o[:3, 3] - desired[:3, 3]
-        dist.append(float(math.hypot(err[0], err[1])))  # in the panel plane: off the optical axis
-        off.append(float(abs(err[2])))
-        ang.append(math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3])))
-    dt = float(np.median(np.diff(times[sel]))) if len(sel) > 1 else 0.0
-    return np.array(dist), np.array(ang), np.array(off), dt
+        out[k] = (times[i], math.hypot(err[0], err[1]),
+                  math.degrees(rotation_angle(desired[:3, :3].T @ c2o[:3, :3])), float(np.linalg.norm(err)))
+    return out
 
 
 def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: float, truth: Any = None) -> MissionSummary:
@@ -143,21 +168,49 @@ def summarise(context: MissionContext, *, outcome: str, reason: str, t_end: floa
         fields["inspection_s"] = float(sum(i[1] - i[0] for i in intervals))
     truth = truth if truth is not None else getattr(context.drone, "truth", None)
     if truth is not None and len(truth) > 0:
-        if intervals:
-            parts = [_centring(context, truth, *i) for i in intervals]
-            dist, ang, off = (np.concatenate([p[j] for p in parts]) for j in range(3))
-            dt = max(p[3] for p in parts)
-            if dist.size:
-                ok = (dist <= CENTRED_M) & (ang <= CENTRED_DEG)
-                fields.update(centred_fraction=float(ok.mean()), centred_s=float(ok.sum() * dt),
-                              median_centre_error_m=float(np.median(dist)),
-                              median_centre_error_deg=float(np.median(ang)),
-                              median_standoff_error_m=float(np.median(off)))
+        parts = [view_errors(context, truth, t0, t1, instrument=name, standoff=standoff)
+                 for t0, t1, name, standoff in intervals]
+        err = np.concatenate(parts) if parts else np.empty((0, 4))
+        if len(err):
+            dt = max(float(np.median(np.diff(p[:, 0]))) if len(p) > 1 else 0.0 for p in parts)
+            lateral, ang, e3d = err[:, 1], err[:, 2], err[:, 3]
+            depth = np.sqrt(np.maximum(e3d ** 2 - lateral ** 2, 0.0))
+            ok = (e3d <= CENTRED_M) & (ang <= CENTRED_DEG)
+            fields.update(centred_fraction=float(ok.mean()), centred_s=float(ok.sum() * dt),
+                          median_centre_error_m=float(np.median(lateral)),
+                          median_centre_error_deg=float(np.median(ang)),
+                          median_standoff_error_m=float(np.median(depth)),
+                          max_standoff_error_m=float(np.max(depth)),
+                          median_error_3d_m=float(np.median(e3d)), max_error_3d_m=float(np.max(e3d)))
         final = truth.states[-1]
         pad = np.asarray(context.lab.pad.center_m, dtype=float)
         fields["landed"] = truth.control_states[-1] == ControlState.LANDED
         fields["landing_error_m"] = float(math.hypot(final[0] - pad[0], final[1] - pad[1]))
     return MissionSummary(**fields)
+
+
+def verdict(summary: MissionSummary) -> tuple[bool, str]:
+    """(success, why not) of one flight by the thesis' criteria: the tree completed, the drone
+    landed within `LANDING_M` of the pad centre, and it held the instrument centred (`CENTRED_M`
+    in 3-D, `CENTRED_DEG`) for at least `CENTRED_FRACTION` of the inspection. ``why not`` is ""
+    on success, else every criterion missed ("; "-joined). A summary without ground truth fails
+    (nothing shows the criteria were met)."""
+    why = []
+    if summary.outcome != "completed":
+        why.append(f"tree {summary.outcome}: {summary.reason}")
+    if summary.landed is None:
+        why.append("no ground truth")
+    else:
+        if not summary.landed:
+            why.append("not landed")
+        if not summary.landing_error_m <= LANDING_M:  # NaN fails too
+            why.append(f"landed {100 * summary.landing_error_m:.1f} cm from the pad centre "
+                       f"(> {100 * LANDING_M:.0f} cm)")
+        if not summary.centred_fraction >= CENTRED_FRACTION:
+            held = ("no inspection" if math.isnan(summary.centred_fraction)
+                    else f"held centred {100 * summary.centred_fraction:.0f} % of the inspection")
+            why.append(f"{held} (< {100 * CENTRED_FRACTION:.0f} %)")
+    return not why, "; ".join(why)
 
 
 def format_summary(s: MissionSummary) -> str:
@@ -167,8 +220,9 @@ def format_summary(s: MissionSummary) -> str:
     if s.inspection_s:
         centred = ("" if math.isnan(s.centred_fraction) else
                    f", held centred {s.centred_s:.1f} s ({100 * s.centred_fraction:.0f} %; median error "
-                   f"{100 * s.median_centre_error_m:.1f} cm / {s.median_centre_error_deg:.1f} deg; stand-off "
-                   f"error {100 * s.median_standoff_error_m:.1f} cm)")
+                   f"{100 * s.median_centre_error_m:.1f} cm lateral / {s.median_centre_error_deg:.1f} deg; "
+                   f"stand-off error median {100 * s.median_standoff_error_m:.1f} cm, max "
+                   f"{100 * s.max_standoff_error_m:.1f} cm; 3-D median {100 * s.median_error_3d_m:.1f} cm)")
         lines.append(f"  inspection {s.inspection_s:.1f} s{centred}")
     lines.append(f"  tracking losses {s.tracking_losses}, source hand-overs {s.source_switches}, "
                  f"battery at the end {100 * s.battery_end:.0f} %")
