@@ -112,7 +112,9 @@ class InterventionRequested(MissionLeaf):
         root = self.ports.blackboard.root
         key = f"intervention_{kind}"
         if root.contains(key):
-            self.feedback_message = f"{kind} asked at {root.get(key):.2f} s"
+            value = root.get(key)  # the policy writes its time; `run --set` may write anything
+            when = f"at {value:.2f} s" if isinstance(value, (int, float)) else f"({value!r})"
+            self.feedback_message = f"{kind} asked {when}"
             if self.ports.get("consume"):
                 root.unset(key)
             return Status.SUCCESS

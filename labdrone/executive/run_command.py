@@ -241,7 +241,7 @@ def fly(args: argparse.Namespace, *, replay: Any = None, prog: str = "run",
         finally:
             if stream is not None:
                 stream.close()
-        summary = None
+        summary, calls = None, ""
         if mission is not None and mission.stage != "IDLE":
             t_end = settle(services.drone, result.t_end) if session.simulated else result.t_end
             outcome = "completed" if result.ok else ("interrupted" if result.reason.startswith("stopped") else "failed")
@@ -251,6 +251,7 @@ def fly(args: argparse.Namespace, *, replay: Any = None, prog: str = "run",
             summary = summarise(mission, outcome=outcome, reason=result.reason, t_end=t_end, truth=truth)
             if args.record:
                 write_record(args.record, mission, summary, truth=truth)
+            calls = _teacher_calls(mission, truth if truth is not None else getattr(services.drone, "truth", None))
     finally:
         if groot is not None:
             groot.stop()
@@ -264,9 +265,22 @@ def fly(args: argparse.Namespace, *, replay: Any = None, prog: str = "run",
     print(f"{result.reason}: root {result.status.name}" + (" (failsafe landing)" if result.landed_by_failsafe else ""))
     if summary is not None:
         print(format_summary(summary))
+    if calls:
+        print(calls)
     if result.reason.startswith("stopped"):
         return 130
     return 0 if result.ok else 1
+
+
+def _teacher_calls(mission: Any, truth: Any) -> str:
+    """The summary's lines of the run's teacher calls (with the ground truth's figures when there
+    is one); empty without a teacher service or without a call."""
+    teacher = getattr(mission, "teacher", None)
+    if teacher is None or not teacher.log.calls:
+        return ""
+    from .teacher_record import call_figures, format_call_figures
+
+    return format_call_figures(call_figures(mission, truth))
 
 
 def _emulator_truth(clock: Any, *, host: str, land_wait_s: float = 10.0) -> Any:

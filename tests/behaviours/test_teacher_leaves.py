@@ -30,6 +30,8 @@ def test_intervention_requested_stays_unless_consumed():
     once = _leaf(InterventionRequested, bb, kind="hint", consume="true")
     bb.set("intervention_hint", 18.5)
     assert once.update() == Status.SUCCESS and once.update() == Status.FAILURE
+    bb.set("intervention_call_teacher", "true")  # `labdrone run --set intervention_call_teacher=true`
+    assert keep.update() == Status.SUCCESS and keep.feedback_message == "call_teacher asked ('true')"
 
 
 def test_student_needs_help_reads_the_policys_flag():
