@@ -51,7 +51,7 @@ from .ekf import DroneEkf, gate_threshold
 from labdrone.geometry import (BOTTOM_CAMERA_TO_BODY_ROTATION, FRONT_CAMERA_TO_BODY_ROTATION, Mat4,
                      camera_to_body, pose_to_transform)
 from .map_alignment import MapAlignment
-from .model import PITCH, ROLL, STATE_DIM, VZ, YAW, Z, ProcessNoise, command_vector
+from .model import PITCH, ROLL, STATE_DIM, VZ, YAW, YAW_RATE, Z, ProcessNoise, command_vector
 from .navdata_model import AltitudeObserver, NavdataObserver
 from .noise import MeasurementNoise
 from .object_pose import object_pose_observation
@@ -538,9 +538,16 @@ class Estimator:
             tracking = t - self._aux[0] <= self.config.tracking_timeout_s
             m = self.navdata_observer.measure(payload, ekf.x, math.sqrt(ekf.P[VZ, VZ]),
                                               float(ekf.P[YAW, YAW]), tracking=tracking,
-                                              z_var=float(ekf.P[Z, Z]))
+                                              z_var=float(ekf.P[Z, Z]),
+                                              yaw_rate_var=float(ekf.P[YAW_RATE, YAW_RATE]))
             result = ekf.correct_selected(m.z, m.index, m.R, angle_rows=m.angle_rows)
             self._count(event, "accepted" if result.accepted else "gated", "navdata")
+            if not math.isnan(m.turn_yaw):
+                # A turn the model missed (navdata_model): raise var(yaw), then observe ungated.
+                P = ekf.P.copy()
+                P[YAW, YAW] += m.turn_dv * m.turn_dv
+                ekf.P = P
+                ekf.correct_scalar(m.turn_yaw, YAW, m.turn_var, angle=True, gate=False)
             if not math.isnan(m.alt_z):
                 if m.alt_dv != 0.0:
                     # Vertical motion the model missed (a kick): raise var(vz), then observe.
@@ -574,6 +581,7 @@ class Estimator:
                 self.navdata_observer.check_pose(float(z[2]), float(R[2, 2]), float(ekf.x[Z]), t=t,
                                                  vz=float(ekf.x[VZ]), z_filter_var=float(ekf.P[Z, Z]),
                                                  confirmed=relock)
+                self.navdata_observer.note_pose(float(ekf.x[YAW]), float(ekf.P[YAW, YAW]), t)
             else:
                 self._aux = (t_pose, last_source, source, streak + 1, candidates)
             if event[4] is None:

@@ -13,6 +13,20 @@ of the state once expressed in the world frame):
   instead of observing (tum). While a pose source tracks (it owns the absolute yaw): the yaw
   difference over a 50 ms window observes the yaw rate, variance ``2 sigma^2 / T^2 + drift^2``
   (thesis eq. 3.7: "yaw measurement differentiated and treated as observation of its velocity");
+- a turn the model did not predict (a hand turning the drone, thesis §3.8.1's yaw kicks): the
+  navdata yaw is the gyro's integral, good to a fraction of a degree over seconds, so a navdata
+  yaw that moves continuously away from the filter's is the drone turning. Both rules above would
+  lose it: in the stack its residual gates the whole packet away, and without a pose source the
+  10 deg re-anchor freezes the filter's error (the altitude's floor-step trap, for yaw). When the
+  residual is beyond 3 sigma and ``turn_min_deg`` (rate: ``turn_min_deg_s``) and the navdata yaw
+  moved continuously (no packet-to-packet step above ``turn_max_rate_deg_s``), the yaw the
+  gyro implies (the filter's yaw at the window's or anchor's start plus the navdata increment)
+  is taken out of the stack (`NavMeasurement.turn_yaw`) and applied on its own after
+  ``var(yaw)`` is raised by the squared residual, outside the gate, as a vertical kick's height is;
+  a step of the navdata yaw itself still re-anchors (tum). When the pose source stops tracking,
+  the yaw anchor is the filter's yaw after its last pose and the navdata yaw then
+  (`NavdataObserver.note_pose`), not the filter's yaw at that moment: a turn under way when the
+  pose source was lost (the yaw-rate row lags an unpredicted turn) is then not frozen into it;
 - altitude as increments against an anchor, ``z = z_anchor + (alt - alt_anchor)``, with the
   floor-step / vertical-kick discrimination of `AltitudeObserver`;
 - on the ground (control state not airborne: landed, init, default) the drone does not move
@@ -100,6 +114,9 @@ class NavMeasurement(NamedTuple):
     alt_z: float = math.nan
     alt_std: float = 0.0
     alt_dv: float = 0.0
+    turn_yaw: float = math.nan  # a turn the model missed: the yaw (rad) the gyro implies, else nan
+    turn_var: float = 0.0  # its variance (rad^2)
+    turn_dv: float = 0.0  # its residual (rad): var(yaw) is raised by its square before it is applied
 
 
 class AltitudeDecision:
@@ -176,6 +193,15 @@ class AltitudeObserver:
         self.reanchor_after = reanchor_after
         self.pose_correlation_s = pose_correlation_s
         self.reset()
+
+    @classmethod
+    def thesis_rule(cls, **options: float) -> AltitudeObserver:
+        """The thesis' (and tum_ardrone's) rule, §3.8.1: an ultrasound change over the threshold
+        between two readings is never motion, only a floor step (or a one-reading outlier); the
+        accelerometer is not asked (``kick_min_speed = inf``). A vertical kick then shifts the
+        anchor by the kick and the height estimate stays off by it (Figs. 3.23, 3.26).
+        `labdrone experiment z-kick` flies a shadow estimator with it beside LabDrone's rule."""
+        return cls(**{**options, "kick_min_speed": math.inf})
 
     def reset(self) -> None:
         """Forget the anchor and the accelerometer history."""
@@ -371,10 +397,25 @@ class NavdataObserver:
         Yaw innovation (rad) above which the yaw anchor is reset instead of observed (tum: 10 deg).
     yaw_rate_window_s : float
         Window (s) over which the navdata yaw is differentiated while a pose source tracks.
+    turn_min_deg, turn_min_deg_s : float
+        Smallest yaw (deg) / yaw-rate (deg/s) residual taken as a turn the model missed (module
+        docstring); below, the usual gate decides.
+    turn_max_rate_deg_s : float
+        A navdata yaw step between two packets faster than this is a jump of the navdata yaw
+        itself (re-anchored), not a turn.
     """
 
     def __init__(self, noise: MeasurementNoise, *, altitude: AltitudeObserver | None = None,
-                 yaw_reanchor: float = math.radians(10.0), yaw_rate_window_s: float = 0.05) -> None:
+                 yaw_reanchor: float = math.radians(10.0), yaw_rate_window_s: float = 0.05,
+                 turn_min_deg: float = 3.0, turn_min_deg_s: float = 20.0,
+                 turn_max_rate_deg_s: float = 720.0) -> None:
+        self.turn_min = math.radians(turn_min_deg)
+        self.turn_min_rate = math.radians(turn_min_deg_s)
+        self.turn_max_rate = math.radians(turn_max_rate_deg_s)
+        self.yaw_filter_rate_ref = math.nan  # filter yaw at the start of the rate window (rad)
+        self._t_nav_last = math.nan
+        self.turns = 0  # packets whose yaw was applied as a turn the model missed
+        self.pose_anchor: tuple[float, float, float, float] | None = None  # (nav yaw, filter yaw, var, t) at the last pose
         self.noise = noise
         self.altitude = altitude or AltitudeObserver()
         self.yaw_reanchor = yaw_reanchor
@@ -397,15 +438,26 @@ class NavdataObserver:
         self.yaw_nav_ref = self.yaw_filter_ref = self._yaw_nav_last = math.nan
         self.yaw_rate_ref = self.t_rate_ref = math.nan
         self.yaw_var_ref = self.t_yaw_ref = 0.0
+        self.yaw_filter_rate_ref = self._t_nav_last = math.nan
+        self.turns = 0
+        self.pose_anchor = None
 
     def snapshot(self) -> tuple:
         return (self.altitude.snapshot(), self.yaw_nav_ref, self.yaw_filter_ref, self.yaw_var_ref,
-                self.t_yaw_ref, self._yaw_nav_last, self.yaw_rate_ref, self.t_rate_ref)
+                self.t_yaw_ref, self._yaw_nav_last, self.yaw_rate_ref, self.t_rate_ref,
+                self.yaw_filter_rate_ref, self._t_nav_last, self.turns, self.pose_anchor)
 
     def restore(self, state: tuple) -> None:
         (alt_state, self.yaw_nav_ref, self.yaw_filter_ref, self.yaw_var_ref, self.t_yaw_ref,
-         self._yaw_nav_last, self.yaw_rate_ref, self.t_rate_ref) = state
+         self._yaw_nav_last, self.yaw_rate_ref, self.t_rate_ref,
+         self.yaw_filter_rate_ref, self._t_nav_last, self.turns, self.pose_anchor) = state
         self.altitude.restore(alt_state)
+
+    def note_pose(self, yaw_filter: float, yaw_var: float, t: float) -> None:
+        """A pose corrected the filter at ``t`` (s) to ``yaw_filter`` (rad, variance ``yaw_var``): the
+        yaw anchor to take once no pose source tracks (module docstring)."""
+        if not math.isnan(self._yaw_nav_last):
+            self.pose_anchor = (self._yaw_nav_last, yaw_filter, yaw_var, t)
 
     def _anchor_yaw(self, yaw_nav: float, yaw_filter: float, yaw_var: float, t: float) -> None:
         self.yaw_nav_ref, self.yaw_filter_ref, self.yaw_var_ref, self.t_yaw_ref = (
@@ -459,15 +511,23 @@ class NavdataObserver:
             self._layouts[key] = layout
         return layout
 
+    def _continuous(self, sample: NavdataSample) -> bool:
+        """Whether the navdata yaw moved from the previous packet no faster than a turn can."""
+        if math.isnan(self._yaw_nav_last) or math.isnan(self._t_nav_last):
+            return False
+        dt = max(sample.t_capture - self._t_nav_last, 1e-3)
+        return abs(math.remainder(sample.yaw - self._yaw_nav_last, _TWO_PI)) <= self.turn_max_rate * dt
+
     def measure(self, sample: NavdataSample, x: NDArray[np.float64], vz_std: float, yaw_var: float,
-                *, tracking: bool, z_var: float = 0.0) -> NavMeasurement:
+                *, tracking: bool, z_var: float = 0.0, yaw_rate_var: float = 0.0) -> NavMeasurement:
         """The measurement of ``sample`` against the predicted state ``x`` (10,) at its capture time.
 
         ``vz_std`` is the predicted standard deviation of ``vz`` (m/s), ``yaw_var`` the predicted
         variance of yaw (rad^2); ``tracking`` is True while
         a pose source is correcting the filter (the velocity variance is then multiplied by
         ``noise.nav_velocity_tracking_factor``, as tum does); ``z_var`` the predicted variance of
-        z (m^2), the variance of an altitude anchor taken at this packet.
+        z (m^2), the variance of an altitude anchor taken at this packet; ``yaw_rate_var`` the
+        predicted variance of the yaw rate ((rad/s)^2), for the unpredicted-turn test.
         """
         yaw = float(x[YAW])
         c, s = math.cos(yaw), math.sin(yaw)
@@ -477,33 +537,56 @@ class NavdataObserver:
         t = sample.t_capture
         n = self.noise
         yaw_row, yaw_row_var = 0, 0.0
+        turn_yaw, turn_var, turn_dv = math.nan, 0.0, 0.0
+        continuous = self._continuous(sample)
         if tracking:
             # A pose source owns the absolute yaw: the navdata yaw, differentiated over a window,
             # observes the yaw rate (thesis eq. 3.7).
             self.yaw_nav_ref = math.nan
             if math.isnan(self.t_rate_ref) or t < self.t_rate_ref:
-                self.yaw_rate_ref, self.t_rate_ref = sample.yaw, t
+                self.yaw_rate_ref, self.t_rate_ref, self.yaw_filter_rate_ref = sample.yaw, t, yaw
             elif t - self.t_rate_ref >= self.yaw_rate_window_s:
                 span = t - self.t_rate_ref
-                values.append(math.remainder(sample.yaw - self.yaw_rate_ref, _TWO_PI) / span)
-                yaw_row = YAW_RATE
-                yaw_row_var = 2.0 * n.nav_yaw**2 / (span * span) + n.nav_yaw_drift**2
+                turned = math.remainder(sample.yaw - self.yaw_rate_ref, _TWO_PI)
+                rate_var = 2.0 * n.nav_yaw**2 / (span * span) + n.nav_yaw_drift**2
+                residual = turned / span - float(x[YAW_RATE])
+                if (continuous and abs(residual) > self.turn_min_rate
+                        and residual * residual > 9.0 * (rate_var + yaw_rate_var)):
+                    # a turn the model missed: the yaw the gyro implies, applied on its own
+                    turn_yaw = self.yaw_filter_rate_ref + turned
+                    turn_var = 2.0 * n.nav_yaw**2
+                    turn_dv = math.remainder(turn_yaw - yaw, _TWO_PI)
+                else:
+                    values.append(turned / span)
+                    yaw_row = YAW_RATE
+                    yaw_row_var = rate_var
                 self.yaw_rate_ref, self.t_rate_ref = sample.yaw, t
+                self.yaw_filter_rate_ref = yaw if math.isnan(turn_yaw) else turn_yaw
         else:
             # Yaw as an increment from the anchor (tum without PTAM).
             self.t_rate_ref = math.nan
             if math.isnan(self.yaw_nav_ref):
-                self._anchor_yaw(sample.yaw, yaw, yaw_var, t)
+                if self.pose_anchor is not None:  # the filter's yaw after its last pose (docstring)
+                    self._anchor_yaw(*self.pose_anchor)
+                    self.pose_anchor = None
+                else:
+                    self._anchor_yaw(sample.yaw, yaw, yaw_var, t)
             yaw_obs = self.yaw_filter_ref + math.remainder(sample.yaw - self.yaw_nav_ref, _TWO_PI)
-            if abs(math.remainder(yaw_obs - yaw, _TWO_PI)) < self.yaw_reanchor:
+            residual = math.remainder(yaw_obs - yaw, _TWO_PI)
+            # the anchor's own uncertainty and the drift since it was taken
+            drift = n.nav_yaw_drift * (t - self.t_yaw_ref)
+            obs_var = n.nav_yaw**2 + self.yaw_var_ref + drift * drift
+            if continuous and abs(residual) > self.turn_min and residual * residual > 9.0 * (obs_var + yaw_var):
+                turn_yaw, turn_var, turn_dv = yaw_obs, obs_var, residual  # a turn the model missed
+            elif abs(residual) < self.yaw_reanchor:
                 values.append(yaw_obs)
                 yaw_row = YAW
-                # the anchor's own uncertainty and the drift since it was taken
-                drift = n.nav_yaw_drift * (t - self.t_yaw_ref)
-                yaw_row_var = n.nav_yaw**2 + self.yaw_var_ref + drift * drift
+                yaw_row_var = obs_var
             else:
                 self._anchor_yaw(sample.yaw, yaw, yaw_var, t)
-        self._yaw_nav_last = sample.yaw
+        if not math.isnan(turn_yaw):
+            self.turns += 1
+        self._yaw_nav_last, self._t_nav_last = sample.yaw, t
         decision, alt_z, alt_dv = self.altitude.observe(sample, float(x[Z]), float(x[VZ]), vz_std,
                                                         self.noise.altitude, z_var)
         self.last_altitude_decision = decision
@@ -524,4 +607,4 @@ class NavdataObserver:
             R[4, 4] = yaw_row_var
         # tuple.__new__: NavMeasurement(...) without namedtuple's Python-level __new__ (200 Hz)
         return tuple.__new__(NavMeasurement, (np.array(values), index, R, angle_rows, alt_z,
-                                              self.noise.altitude, alt_dv))
+                                              self.noise.altitude, alt_dv, turn_yaw, turn_var, turn_dv))

@@ -46,6 +46,8 @@ COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({
               "pre-flight check of an AR.Drone 2.0: link, firmware, navdata, battery, video"),
     "replay": ("labdrone.executive.replay_command",
                "run a recorded real flight (raw navdata and video) through the estimator, trackers and mission"),
+    "experiment": ("labdrone.executive.experiments.command",
+                   "reproduce one of the thesis' experiments (kicks, z-kick, moving-instrument, full, slam-vs-homography)"),
     "campaign": ("labdrone.executive.campaign.command",
                  "fly the mission or an experiment over many seeds (process pool, or a Ray cluster with --ray)"),
 })

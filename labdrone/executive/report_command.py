@@ -4,10 +4,13 @@ Reads what ``labdrone run --record RECORD`` wrote (``mission.npz``, ``mission.js
 ``truth.npz`` when the flight was simulated) and writes, next to them (or into ``--out``):
 
 - ``pose.png``: x, y, z and yaw against time, estimate coloured by the localisation source that
-  corrected it, the ground truth and the autopilot's target, stage bands (thesis Figs. 3.28/3.29);
-- ``path.png``: the XY path seen from above, estimate and truth, landmarks and the pad (Fig. 3.32);
+  corrected it, the ground truth and the autopilot's target, stage bands (thesis Figs. 3.28/3.29),
+  the kick instants (simulated kicks and pushes: thesis Figs. 3.12-3.26), and a shadow estimate
+  when the record has ``shadow.npz`` (``labdrone experiment z-kick`` / ``slam-vs-homography``);
+- ``path.png``: the XY path seen from above, estimate and truth, landmarks and the pad, the shadow
+  estimate if any (Figs. 3.31-3.32);
 - ``commands.png``: the four normalised control commands with the stage bands;
-- ``tracking.png``: tracker status and score, the source in charge (hand-overs);
+- ``tracking.png``: tracker status and score, the source in charge (hand-overs), the kick instants;
 - ``teacher.png``: a teacher call's face servo, distance, centring and face yaw against time
   (`labdrone.executive.teacher_report`; when the record has a call);
 - ``summary.md``: the mission summary as a table (also printed).
@@ -59,6 +62,20 @@ def _scatter_by_source(ax: Any, t: np.ndarray, v: np.ndarray, source: np.ndarray
         sel = source == name
         ax.scatter(t[sel], v[sel], s=2, color=_SOURCE_COLOURS.get(str(name), "#ff7f0e"), label=f"estimate ({name})",
                    zorder=3)
+
+
+def _kick_lines(ax: Any, truth: dict | None) -> None:
+    """Dotted vertical lines at the simulated kicks (truth events "kick")."""
+    if truth is None or "event_t" not in truth:
+        return
+    for t, kind in zip(truth["event_t"], truth["event_kind"]):
+        if str(kind) == "kick":
+            ax.axvline(float(t), color="#8c564b", ls=":", lw=1.0, zorder=1, label="kick")
+
+
+def _load_shadow(record: Path) -> dict | None:
+    path = record / "shadow.npz"
+    return dict(np.load(path)) if path.exists() else None
 
 
 def _truth_at(truth: dict, t: np.ndarray) -> np.ndarray | None:
@@ -113,6 +130,7 @@ def make_report(record: str | Path, out: str | Path | None = None) -> list[Path]
     source = m["source"]
     stage_log = meta["stage_log"]
     true_x = _truth_at(truth, t)
+    shadow = _load_shadow(record)
     written = []
 
     fig, axes = plt.subplots(4, 1, figsize=(11, 10), sharex=True)
@@ -124,8 +142,14 @@ def make_report(record: str | Path, out: str | Path | None = None) -> list[Path]
             ax.plot(t, true_x[:, j] * scale, color="k", lw=0.8, label="truth", zorder=2)
         ax.plot(t, m[tgt] * scale, color="#ff7f0e", lw=1.0, ls="--", label="target", zorder=2)
         _scatter_by_source(ax, t, m[col] * scale, source)
+        if shadow is not None:
+            ax.plot(shadow["t"], shadow[col] * scale, color="#e377c2", lw=0.9, ls="-.", zorder=2,
+                    label=str(shadow["label"]))
+        _kick_lines(ax, truth)
         ax.set_ylabel(f"{col} ({unit})")
-    axes[0].legend(loc="upper left", fontsize=7, markerscale=4, ncol=4)
+    handles, labels = axes[0].get_legend_handles_labels()
+    unique = dict(zip(labels, handles))
+    axes[0].legend(unique.values(), unique.keys(), loc="upper left", fontsize=7, markerscale=4, ncol=4)
     axes[-1].set_xlabel("time (s)")
     fig.suptitle("Pose per axis: estimate by localisation source, truth, target")
     fig.tight_layout()
@@ -140,6 +164,8 @@ def make_report(record: str | Path, out: str | Path | None = None) -> list[Path]
         sel = source == name
         ax.scatter(m["x"][sel], m["y"][sel], s=2, color=_SOURCE_COLOURS.get(str(name), "#ff7f0e"),
                    label=f"estimate ({name})")
+    if shadow is not None:
+        ax.plot(shadow["x"], shadow["y"], color="#e377c2", lw=0.9, ls="-.", label=str(shadow["label"]))
     for name, T in meta["landmarks"].items():
         T = np.asarray(T)
         ax.plot(T[0][3], T[1][3], marker="s" if name == "pad" else "^", ms=8, ls="", label=f"landmark {name}")
@@ -176,6 +202,7 @@ def make_report(record: str | Path, out: str | Path | None = None) -> list[Path]
     axes[0].step(t, track, where="post", lw=0.8)
     axes[0].set_yticks(list(levels.values()), list(levels))
     axes[0].set_ylabel("tracker")
+    _kick_lines(axes[0], truth)
     _stage_bands(axes[1], stage_log, t_end)
     src_names = sorted(set(str(s) for s in m["switch"]) | set(str(s) for s in source))
     axes[1].step(t, [src_names.index(str(s)) for s in m["switch"]], where="post", lw=1.2, label="source in charge")

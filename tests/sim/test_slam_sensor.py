@@ -170,3 +170,68 @@ def test_facing_a_plain_bench_side_up_close_loses_tracking(make_drone, flight):
     assert late and not any(p.tracking for p in late)
     assert any(p.tracking for p in f.poses if p.t_capture < 8.0)  # it did track on the way
     assert not drone.truth.events_of("collision")
+
+
+# ------------------------------------------------------------------ degradation near a planar instrument
+PLANAR = dict(planar_onset_share=0.02, planar_lost_share=0.05, planar_noise_gain=4.0, planar_drift_gain=0.0,
+              planar_jump_m=0.0, planar_jump_rate_hz=0.0, relocalise_s=0.0, drift_per_m=0.0)
+
+
+def _residual_std(cfg, share, n=1200, seed=21):
+    sensor = SimSlamSensor(cfg, np.random.default_rng(seed))
+    c2w = _pose(np.random.default_rng(seed + 1))
+    out = [sensor.observe(i / 30, c2w, yaw_rate=0.0, thumbnail=TEXTURED, planar_share=share) for i in range(n)]
+    rz = rot_z(math.radians(cfg.yaw_deg))
+    p = np.array([o.position_map for o in out if o.tracking])
+    return ((p - np.array(cfg.offset)) / cfg.scale - rz @ c2w[:3, 3]).std(axis=0), out
+
+
+def test_default_config_ignores_the_planar_share():
+    """The shipped defaults (onset = lost = 1.0) leave the model as it was: the same poses with any
+    planar share below 1."""
+    cfg = SlamSensorConfig()
+    a = _track(SimSlamSensor(cfg, np.random.default_rng(8)), 0.0, [_pose(np.random.default_rng(9))] * 40)
+    sensor = SimSlamSensor(cfg, np.random.default_rng(8))
+    c2w = _pose(np.random.default_rng(9))
+    b = [sensor.observe(i / 30, c2w, yaw_rate=0.0, thumbnail=TEXTURED, planar_share=0.9) for i in range(40)]
+    for pa, pb in zip(a, b):
+        assert pa.tracking == pb.tracking
+        np.testing.assert_array_equal(pa.position_map, pb.position_map)
+
+
+def test_noise_grows_with_the_planar_share_and_tracking_is_lost_above_the_limit():
+    """Below the onset the noise is the configured one; half-way (d = 0.5) it is 1 + 4 * 0.5 = 3x
+    (10 %: the std of 1200 samples); above planar_lost_share every frame is lost."""
+    cfg = SlamSensorConfig(**PLANAR)
+    clear, _ = _residual_std(cfg, 0.01)
+    half, _ = _residual_std(cfg, 0.035)
+    assert clear == pytest.approx([cfg.position_noise_m] * 3, rel=0.1)
+    assert half == pytest.approx([3.0 * cfg.position_noise_m] * 3, rel=0.1)
+    sensor = SimSlamSensor(cfg, np.random.default_rng(3))
+    c2w = _pose(np.random.default_rng(4))
+    assert sensor.observe(0.0, c2w, yaw_rate=0.0, thumbnail=TEXTURED, planar_share=0.0).tracking
+    lost = [sensor.observe(0.1 + i / 30, c2w, yaw_rate=0.0, thumbnail=TEXTURED, planar_share=0.06) for i in range(30)]
+    assert not any(p.tracking for p in lost)
+    assert sensor.observe(1.2, c2w, yaw_rate=0.0, thumbnail=TEXTURED, planar_share=0.0).tracking  # back
+
+
+def test_jumps_come_at_their_rate_and_leave_with_the_degradation():
+    """Full degradation, 2 jumps/s of 5 cm: about 2 per second over 20 s (Poisson, 120 s: within
+    25 %); the pose is off by them while degraded and back on the map (noise-free here) once the
+    view is clear."""
+    cfg = SlamSensorConfig(**{**PLANAR, "planar_lost_share": 0.06, "planar_noise_gain": 0.0,
+                              "planar_jump_m": 0.05, "planar_jump_rate_hz": 2.0},
+                           position_noise_m=0.0, angle_noise_deg=0.0)
+    sensor = SimSlamSensor(cfg, np.random.default_rng(12))
+    c2w = _pose(np.random.default_rng(13))
+    expected = cfg.scale * rot_z(math.radians(cfg.yaw_deg)) @ c2w[:3, 3] + np.array(cfg.offset)
+    out = [sensor.observe(i / 30, c2w, yaw_rate=0.0, thumbnail=TEXTURED, planar_share=0.059) for i in range(3600)]
+    assert sensor.jumps == pytest.approx(2.0 * 0.98 * 120, rel=0.25)  # d = (0.059 - 0.02) / 0.04
+    assert np.linalg.norm(out[-1].position_map - expected) > 0.0
+    clear = sensor.observe(3600 / 30, c2w, yaw_rate=0.0, thumbnail=TEXTURED, planar_share=0.0)
+    np.testing.assert_allclose(clear.position_map, expected, atol=1e-12)
+
+
+def test_planar_thresholds_are_validated():
+    with pytest.raises(ValueError, match="planar_onset_share"):
+        SlamSensorConfig(planar_onset_share=0.1, planar_lost_share=0.05)

@@ -36,7 +36,7 @@ __all__ = [
 
 PHYSICS_STEP_S = 0.005  # the plant and the firmware's sensor loop step (the AR.Drone's 200 Hz loop)
 KICK_AXES = ("x", "y", "z", "yaw")
-KICK_KINDS = ("velocity", "displacement")
+KICK_KINDS = ("velocity", "displacement", "push")
 _RATE_RTOL = 1e-6
 
 
@@ -112,12 +112,16 @@ class KickConfig:
     (a person pushing or turning the drone by hand): the drone is moved by ``delta`` m along the
     world axis x, y or z, or turned by ``delta`` deg (axis yaw), at rest relative to where it was
     going (its velocity and rates are kept; the firmware then holds the new place).
+    ``kind = "push"`` (a person shoving it): the same ``delta`` (m or deg) over ``duration_s`` (s)
+    on a smooth profile (`labdrone.drone.sim.dynamics.Plant.push`), so that the accelerometer,
+    gyro, flow and ultrasound see it as real motion; a displacement is invisible to them.
     """
 
     t_s: float
     axis: str
     delta: float
     kind: str = "velocity"
+    duration_s: float = 0.0
 
     def __post_init__(self) -> None:
         if self.axis not in KICK_AXES:
@@ -126,6 +130,8 @@ class KickConfig:
             raise ValueError(f"KickConfig.kind: expected one of {KICK_KINDS}; got {self.kind!r}")
         if not (math.isfinite(self.t_s) and math.isfinite(self.delta)):
             raise ValueError(f"KickConfig: t_s and delta must be finite; got {self.t_s!r}, {self.delta!r}")
+        if self.kind == "push" and not 0.0 < self.duration_s <= 5.0:
+            raise ValueError(f"KickConfig: a push needs 0 < duration_s <= 5 s; got {self.duration_s!r}")
 
     @property
     def unit(self) -> str:
@@ -158,6 +164,11 @@ class NavdataConfig:
     altitude_noise_m: float = 0.006
     ultrasound_range_m: float = 6.0
     accel_noise_m_s2: float = 0.08
+    # New ultrasound readings per second; between them the packets repeat the last one. 0: a new
+    # reading in every packet. The AR.Drone's sonar runs at ~25 Hz (the synthetic flights'
+    # altitude_rate_hz, labdrone.estimation.synthetic): a fast vertical push then jumps the
+    # altitude by more than a floor-step threshold between two readings (thesis §3.8.1).
+    ultrasound_rate_hz: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -215,7 +226,13 @@ class SlamSensorConfig:
     ``featureless_fraction`` of the front image is blocks of grey-level std below
     ``min_contrast``, or when |yaw rate| exceeds ``lost_yaw_rate_deg_s``; it recovers in the same
     map after ``relocalise_s`` of good conditions, or starts a new map (new scale, offset) if the
-    loss lasted longer than ``reinit_after_s``. ``enabled = false`` flies the simulator without
+    loss lasted longer than ``reinit_after_s``. Near a planar instrument (PTAM's failure, thesis
+    §3.4.5, §3.8.3) it degrades with the share of the front image the instrument panels cover:
+    from ``planar_onset_share`` to ``planar_lost_share`` the position/angle noise grows by up to
+    ``planar_noise_gain`` times, the drift per metre by ``planar_drift_gain`` times, and the pose
+    jumps (steps of std ``planar_jump_m`` in the drift, ``planar_jump_rate_hz`` of them per second
+    at full degradation); above ``planar_lost_share`` tracking is lost. The defaults (1.0: no
+    view can be more than covered) leave it off. ``enabled = false`` flies the simulator without
     it: no world source at all, as on the real AR.Drone 2.0 (no PTAM on board), so the map-less
     mission can be tested where there is ground truth.
     """
@@ -233,6 +250,17 @@ class SlamSensorConfig:
     relocalise_s: float = 0.8
     reinit_after_s: float = 4.0
     reinit_scale_range: tuple[float, float] = (0.25, 2.5)
+    planar_onset_share: float = 1.0
+    planar_lost_share: float = 1.0
+    planar_noise_gain: float = 0.0
+    planar_drift_gain: float = 0.0
+    planar_jump_m: float = 0.0
+    planar_jump_rate_hz: float = 0.0
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.planar_onset_share <= self.planar_lost_share <= 1.0:
+            raise ValueError("SlamSensorConfig: need 0 < planar_onset_share <= planar_lost_share <= 1; got "
+                             f"{self.planar_onset_share!r}, {self.planar_lost_share!r}")
 
 
 @dataclass(frozen=True)
@@ -308,9 +336,10 @@ def parse_sim_config(r: TableReader) -> SimConfig:
         kind = k.str("kind", "velocity", choices=KICK_KINDS)
         # |delta| limits: 10 m/s, 360 deg/s, 2 m (the room is a few metres), 180 deg
         limit = {("velocity", False): 10.0, ("velocity", True): 360.0, ("displacement", False): 2.0,
-                 ("displacement", True): 180.0}[(kind, axis == "yaw")]
+                 ("displacement", True): 180.0, ("push", False): 2.0, ("push", True): 180.0}[(kind, axis == "yaw")]
+        duration = k.float("duration_s", 0.3, lo=0.02, hi=5.0) if kind == "push" else 0.0
         kicks.append(KickConfig(t_s=k.float("t_s", lo=0.0), axis=axis, kind=kind,
-                                delta=k.float("delta", lo=-limit, hi=limit)))
+                                delta=k.float("delta", lo=-limit, hi=limit), duration_s=duration))
         k.finish()
 
     n = r.table("navdata", required=False)
@@ -331,6 +360,7 @@ def parse_sim_config(r: TableReader) -> SimConfig:
         altitude_noise_m=_nonneg(n, "altitude_noise_m", nd.altitude_noise_m, 1.0),
         ultrasound_range_m=_pos(n, "ultrasound_range_m", nd.ultrasound_range_m, 20.0),
         accel_noise_m_s2=_nonneg(n, "accel_noise_m_s2", nd.accel_noise_m_s2, 10.0),
+        ultrasound_rate_hz=_nonneg(n, "ultrasound_rate_hz", nd.ultrasound_rate_hz, 1.0 / PHYSICS_STEP_S),
     )
     n.finish()
 
@@ -380,6 +410,10 @@ def parse_sim_config(r: TableReader) -> SimConfig:
     rng = s.vec("reinit_scale_range", 2, list(sd.reinit_scale_range), lo=0.01, hi=100.0)
     if rng[0] >= rng[1]:
         raise s.error("reinit_scale_range", "[min, max] with min < max", list(rng))
+    onset = s.float("planar_onset_share", sd.planar_onset_share, lo=0.0, hi=1.0, lo_open=True)
+    lost = s.float("planar_lost_share", sd.planar_lost_share, lo=0.0, hi=1.0, lo_open=True)
+    if onset > lost:
+        raise s.error("planar_onset_share", f"<= planar_lost_share ({lost:g})", onset)
     slam = SlamSensorConfig(
         enabled=s.bool("enabled", sd.enabled),
         scale=s.float("scale", sd.scale, lo=0.01, hi=100.0),
@@ -394,6 +428,11 @@ def parse_sim_config(r: TableReader) -> SimConfig:
         relocalise_s=_nonneg(s, "relocalise_s", sd.relocalise_s, 60.0),
         reinit_after_s=_pos(s, "reinit_after_s", sd.reinit_after_s, 600.0),
         reinit_scale_range=(rng[0], rng[1]),
+        planar_onset_share=onset, planar_lost_share=lost,
+        planar_noise_gain=_nonneg(s, "planar_noise_gain", sd.planar_noise_gain, 100.0),
+        planar_drift_gain=_nonneg(s, "planar_drift_gain", sd.planar_drift_gain, 1000.0),
+        planar_jump_m=_nonneg(s, "planar_jump_m", sd.planar_jump_m, 2.0),
+        planar_jump_rate_hz=_nonneg(s, "planar_jump_rate_hz", sd.planar_jump_rate_hz, 30.0),
     )
     s.finish()
 

@@ -160,6 +160,7 @@ class SimDrone:
         self._newest_ticket: FrameTicket | None = None
         self._slam_frames = 0
         self._slam_thumbnail = None
+        self._slam_planar_share = 0.0
         self.truth.record_state(self.plant.state, self.firmware.control_state, self.firmware.battery)
 
     # -- the Drone interface -------------------------------------------------------------------
@@ -308,8 +309,13 @@ class SimDrone:
         # 2. disturbances
         while self._kicks and self._kicks[0].t_s <= t1:
             k = self._kicks.pop(0)
-            blocked = self.plant.kick(k.axis, k.delta, kind=k.kind)
-            detail = f"{k.axis} {k.delta:+g} {k.unit}" + ("" if k.kind == "velocity" else " displacement")
+            if k.kind == "push":
+                self.plant.push(k.axis, k.delta, k.duration_s)
+                blocked = None
+            else:
+                blocked = self.plant.kick(k.axis, k.delta, kind=k.kind)
+            detail = f"{k.axis} {k.delta:+g} {k.unit}" + {"velocity": "", "displacement": " displacement",
+                                                           "push": f" push over {k.duration_s:g} s"}[k.kind]
             self.truth.record_event(k.t_s, "kick", detail + (f" (blocked by {blocked})" if blocked else ""))
         w = sim.wind
         a = math.exp(-STEP_S / w.gust_time_constant_s)
@@ -381,7 +387,9 @@ class SimDrone:
             self._slam_frames += 1
             if self._slam_thumbnail is None or self._slam_frames % _SLAM_VIEW_EVERY == 0:
                 self._slam_thumbnail = self.renderer.render("front", camera_to_world, t=t, scale=_THUMBNAIL_SCALE)
-            pose = self.slam.observe(t, camera_to_world, yaw_rate=state.yaw_rate, thumbnail=self._slam_thumbnail)
+                self._slam_planar_share = self._instrument_share(camera_to_world, t)
+            pose = self.slam.observe(t, camera_to_world, yaw_rate=state.yaw_rate, thumbnail=self._slam_thumbnail,
+                                     planar_share=self._slam_planar_share)
             pose_arrival = arrival + SLAM_PROCESSING_S
             self.truth.record_visual_pose(pose, pose_arrival)
             self._pose_link.push(pose_arrival, pose)
@@ -390,6 +398,20 @@ class SimDrone:
         else:
             self._slam_thumbnail = None
             self.slam.observe(t, camera_to_world, yaw_rate=state.yaw_rate, thumbnail=None)
+
+    def _instrument_share(self, camera_to_world: NDArray[np.float64], t: float) -> float:
+        """Share (0..1) of the front image covered by the instrument panels the camera faces
+        (the SLAM model's planar degradation); 0 unless the model is switched on."""
+        cfg = self.lab.sim.slam
+        if cfg.planar_onset_share >= 1.0:
+            return 0.0
+        cam = np.asarray(camera_to_world, dtype=float)[:3, 3]
+        share = 0.0
+        for inst in self.lab.instruments:
+            panel = inst.plane_to_world(t)
+            if float(np.dot(cam - panel[:3, 3], -panel[:3, 2])) > 0.0:  # in front (frame z points into it)
+                share += self.renderer.visible_fraction(inst.name, "front", camera_to_world, t=t)
+        return min(share, 1.0)
 
     @staticmethod
     def _body_rates(state: PlantState) -> NDArray[np.float64]:

@@ -14,7 +14,9 @@ different, richer model, so that the estimator is tested against something it do
 - the specific force is ``T * R e_z`` (the thrust axis, ``R = body_to_world``), so horizontal
   acceleration is ``T`` times the thrust axis' horizontal part, not tum's ``c2 * f``;
 - aerodynamic drag is linear plus quadratic in the airspeed (ground velocity minus wind);
-- kicks change the velocity or yaw rate instantly, or displace/turn the body (a hand push);
+- kicks change the velocity or yaw rate instantly, or displace/turn the body at once, or carry
+  it by ``delta`` over ``duration_s`` (a hand push: `Plant.push`, seen by the accelerometer,
+  the gyro and the ultrasound like real motion, the on-board loops not fighting the hand);
   walls, ceiling and bench sides are collisions: the horizontal motion stops at them, the
   vertical goes on (a guard scraping down a side, a cut-motor body falling past it);
 - a rotor guard's rim that comes down on a bench top's edge while the centre is beside the bench
@@ -161,6 +163,7 @@ class Plant:
         p[2] = max(p[2], ground_height(p[0], p[1]))
         self.state = PlantState(t=t, position=p, velocity=np.zeros(3), roll=0.0, pitch=0.0, yaw=yaw,
                                 yaw_rate=0.0, accel=np.zeros(3))
+        self._pushes: list[tuple[str, float, float, float]] = []  # axis, delta (m or rad), t0, duration
 
     def kick(self, axis: str, delta: float, *, kind: str = "velocity") -> str | None:
         """Disturb the body now (`labdrone.drone.sim.config.KickConfig`).
@@ -195,6 +198,41 @@ class Plant:
         self.state = replace(s, position=p)
         return None
 
+    def push(self, axis: str, delta: float, duration_s: float) -> None:
+        """A hand carries the body by ``delta`` (m along world ``axis`` x/y/z, or deg about the
+        vertical for ``yaw``) over ``duration_s`` (s) from now, on a smooth profile
+        ``s(u) = u - sin(2 pi u) / (2 pi)``, ``u = tau / duration``: the hand's velocity
+        ``delta (1 - cos 2 pi u) / duration`` is zero at both ends (it lets go at rest), so the
+        accelerometer, the gyro, the optical flow and the ultrasound see the push as the motion it
+        is. The on-board loops act on the body's own motion (the state minus the hand's): they do
+        not fight the hand, which wins (a person holding a 420 g drone). Walls and benches stop it."""
+        if not duration_s > 0.0:
+            raise ValueError(f"Plant.push: duration_s must be > 0; got {duration_s!r}")
+        self._pushes.append((axis, math.radians(delta) if axis == "yaw" else float(delta), self.state.t,
+                             float(duration_s)))
+
+    def _hand(self, t: float) -> tuple[NDArray[np.float64], float, NDArray[np.float64], float]:
+        """The pushing hand at ``t`` (s): velocity (3,) m/s, yaw rate rad/s, displacement (3,) m
+        and turn (rad) since each push began (finished pushes contribute their whole stroke)."""
+        v, p = np.zeros(3), np.zeros(3)
+        w = yaw = 0.0
+        for axis, delta, t0, duration in self._pushes:
+            u = min(max((t - t0) / duration, 0.0), 1.0)
+            frac = u - math.sin(2.0 * math.pi * u) / (2.0 * math.pi)
+            rate = delta * (1.0 - math.cos(2.0 * math.pi * u)) / duration if 0.0 < u < 1.0 else 0.0
+            if axis == "yaw":
+                yaw += delta * frac
+                w += rate
+            else:
+                j = "xyz".index(axis)
+                p[j] += delta * frac
+                v[j] += rate
+        return v, w, p, yaw
+
+    def _drop_finished_pushes(self, t: float) -> None:
+        """Forget the pushes over by ``t`` (their stroke is in the position already)."""
+        self._pushes = [q for q in self._pushes if t < q[2] + q[3]]
+
     def step(self, dt: float, u: PlantInput, wind: NDArray[np.float64]) -> StepResult:
         """Advance by ``dt`` (s) under set-points ``u`` and horizontal wind (2,) (m/s, world)."""
         cfg = self.config
@@ -208,15 +246,20 @@ class Plant:
                                     roll=0.0, pitch=0.0, yaw=s.yaw, yaw_rate=0.0, accel=np.zeros(3))
             return StepResult()
 
+        # a hand push in progress: the body's own motion is the state minus the hand's
+        hand_v0, hand_w0, hand_p0, hand_yaw0 = self._hand(s.t)
+        hand_v1, hand_w1, hand_p1, hand_yaw1 = self._hand(s.t + dt)
+        v = v - hand_v0
+        own_yaw_rate = s.yaw_rate - hand_w0
         a_tilt = math.exp(-dt / cfg.tilt_time_constant_s)
         a_yaw = math.exp(-dt / cfg.yaw_rate_time_constant_s)
         if u.motors:
             roll = u.roll + (s.roll - u.roll) * a_tilt
             pitch = u.pitch + (s.pitch - u.pitch) * a_tilt
-            yaw_rate = u.yaw_rate + (s.yaw_rate - u.yaw_rate) * a_yaw
+            yaw_rate = u.yaw_rate + (own_yaw_rate - u.yaw_rate) * a_yaw
         else:  # tumbling without control: keep the attitude, spin down
-            roll, pitch, yaw_rate = s.roll, s.pitch, s.yaw_rate * a_yaw
-        yaw = float(wrap_angle(s.yaw + 0.5 * (s.yaw_rate + yaw_rate) * dt))
+            roll, pitch, yaw_rate = s.roll, s.pitch, own_yaw_rate * a_yaw
+        yaw = float(wrap_angle(s.yaw + 0.5 * (own_yaw_rate + yaw_rate) * dt + hand_yaw1 - hand_yaw0))
 
         air = v - np.array([wind[0], wind[1], 0.0])
         air_h = math.hypot(air[0], air[1])
@@ -241,7 +284,10 @@ class Plant:
             acc[2] -= (cfg.drag_linear_per_s + cfg.drag_quadratic_per_m * abs(air[2])) * air[2]
 
         v_new = v + acc * dt
-        p_new = p + 0.5 * (v + v_new) * dt
+        p_new = p + 0.5 * (v + v_new) * dt + (hand_p1 - hand_p0)
+        v_new = v_new + hand_v1
+        yaw_rate += hand_w1
+        v = s.velocity  # the acceleration below is the total one, the hand's included
         r = cfg.drone_radius_m
         edge = None
         support = self._edge_support(p_new[0], p_new[1], r) if self._edge_support is not None else None
@@ -272,6 +318,7 @@ class Plant:
             p_new[2] = ground_new
             v_new = np.zeros(3)
             roll = pitch = yaw_rate = 0.0
+        self._drop_finished_pushes(s.t + dt)
         result = StepResult(collision=collision, touchdown_speed=touchdown, edge=edge)
         self.state = PlantState(t=s.t + dt, position=p_new, velocity=v_new, roll=roll, pitch=pitch, yaw=yaw,
                                 yaw_rate=yaw_rate, accel=(v_new - v) / dt, roll_rate=(roll - s.roll) / dt,

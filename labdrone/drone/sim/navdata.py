@@ -149,6 +149,7 @@ class NavdataModel:
         self.yaw_origin = float(rng.uniform(-math.pi, math.pi))  # the firmware's arbitrary yaw zero
         self.aero = AeroVelocityObserver(drag_per_s=drag_per_s)
         self.velocity_belief = np.zeros(2)
+        self._sonar_t, self._sonar_value = -math.inf, 0.0  # the last ultrasound ping (s, m)
 
     def heading_velocity(self, state: PlantState) -> NDArray[np.float64]:
         """True horizontal velocity in the heading frame (2,) (m/s)."""
@@ -186,8 +187,11 @@ class NavdataModel:
         ultrasound_ok = sonar <= cfg.ultrasound_range_m
         if landed:
             altitude = 0.0
+        elif cfg.ultrasound_rate_hz > 0.0 and state.t - self._sonar_t < 1.0 / cfg.ultrasound_rate_hz - 1e-9:
+            altitude = self._sonar_value  # between two pings: the last reading again
         else:
             altitude = min(max(sonar + cfg.altitude_noise_m * n[0], 0.0), cfg.ultrasound_range_m)
+            self._sonar_t, self._sonar_value = state.t, altitude
 
         # specific force in the body frame: R^T (a - g), with g = (0, 0, -9.81)
         f_world = state.accel + np.array([0.0, 0.0, GRAVITY])
