@@ -146,7 +146,10 @@ def dump_toml(data: Mapping[str, Any]) -> str:
                     table(item, path + ".")
 
     table(data, "")
-    return "\n".join(lines).lstrip("\n") + "\n"
+    text = "\n".join(lines).lstrip("\n") + "\n"
+    if tomllib.loads(text) != data:  # a key order or type the writer does not keep: say so, never write it wrong
+        raise LabConfigError("dump_toml: the written text does not read back as the document")
+    return text
 
 
 def lab_with_overrides(source: str | Path, overrides: Mapping[str, Any], directory: str | Path) -> Path:

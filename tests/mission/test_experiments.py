@@ -19,12 +19,8 @@ import pytest
 from labdrone.executive.cli import main as cli_main
 from labdrone.executive.experiments import EXPERIMENTS, full, kicks, moving, slam, zkick
 from labdrone.executive.experiments.command import format_table
-from labdrone.executive.experiments.scenario import (
-    ExperimentError,
-    dump_toml,
-    fly,
-    load_scenario,
-)
+from labdrone.executive.experiments.scenario import ExperimentError, fly, load_scenario
+from labdrone.lab.overrides import dump_toml
 
 slow = pytest.mark.slow
 

@@ -21,7 +21,6 @@ TOML (a number, ``true``, ``[1, 2]``) and as a string when it is not valid TOML.
 from __future__ import annotations
 
 import copy
-import json
 import math
 import re
 import tempfile
@@ -34,6 +33,7 @@ from typing import Any
 import numpy as np
 
 from labdrone.lab import LabConfigError, default_lab_path, load_lab
+from labdrone.lab.overrides import dump_toml, parse_override
 
 __all__ = ["SCENARIO_DIR", "ExperimentError", "Scenario", "load_scenario", "fly", "track_episodes",
            "settled_after", "markdown_table", "num"]
@@ -115,13 +115,6 @@ def _absolute_assets(doc: Any, root: Path) -> Any:
     return doc
 
 
-def _parse_value(text: str) -> Any:
-    try:
-        return tomllib.loads(f"v = {text}")["v"]
-    except tomllib.TOMLDecodeError:
-        return text
-
-
 def _set_dotted(doc: dict[str, Any], dotted: str, value: Any, where: str) -> None:
     keys = dotted.split(".")
     node = doc
@@ -149,60 +142,11 @@ def load_scenario(path: str | Path, overrides: Mapping[str, str] | None = None) 
         if not re.fullmatch(r"[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)+", key):
             raise ExperimentError(f"--set {key}={text}: expected experiment.KEY=VALUE or [lab.]SECTION.KEY=VALUE")
         dotted = key if key.split(".")[0] in ("experiment", "lab") else f"lab.{key}"
-        _set_dotted(doc, dotted, _parse_value(text), f"--set {key}")
+        _set_dotted(doc, dotted, parse_override(f"{key}={text}")[1], f"--set {key}")
     shipped = default_lab_path()
     base = tomllib.loads(shipped.read_text(encoding="utf-8"))
     lab = _merge(base, doc.get("lab", {}), "lab")
     return Scenario(p.resolve(), dict(doc.get("experiment", {})), _absolute_assets(lab, shipped.parent))
-
-
-# ---------------------------------------------------------------------------------- TOML writer
-def _key(k: str) -> str:
-    return k if re.fullmatch(r"[A-Za-z0-9_-]+", k) else json.dumps(k)
-
-
-def _scalar(v: Any) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        return ("inf" if v > 0 else "-inf") if math.isinf(v) else ("nan" if math.isnan(v) else repr(v))
-    if isinstance(v, str):
-        return json.dumps(v, ensure_ascii=True)  # JSON escapes are TOML basic-string escapes
-    if isinstance(v, list):
-        return "[" + ", ".join(_scalar(i) for i in v) + "]"
-    raise TypeError(f"dump_toml: cannot write {type(v).__name__} {v!r}")
-
-
-def _is_table_array(v: Any) -> bool:
-    return isinstance(v, list) and bool(v) and all(isinstance(i, dict) for i in v)
-
-
-def _emit(lines: list[str], prefix: str, table: dict[str, Any], header: str | None) -> None:
-    if header is not None:
-        lines.append(header)
-    for k, v in table.items():
-        if not isinstance(v, dict) and not _is_table_array(v):
-            lines.append(f"{_key(k)} = {_scalar(v)}")
-    for k, v in table.items():
-        name = f"{prefix}{_key(k)}"
-        if isinstance(v, dict):
-            _emit(lines, name + ".", v, f"\n[{name}]")
-        elif _is_table_array(v):
-            for item in v:
-                _emit(lines, name + ".", item, f"\n[[{name}]]")
-
-
-def dump_toml(doc: dict[str, Any]) -> str:
-    """``doc`` (what `tomllib` reads: tables, arrays of tables, scalars, arrays of scalars) as TOML
-    text that reads back equal (checked)."""
-    lines: list[str] = []
-    _emit(lines, "", doc, None)
-    text = "\n".join(lines) + "\n"
-    if tomllib.loads(text) != doc:
-        raise AssertionError("dump_toml: the text does not read back as the document")
-    return text
 
 
 # ---------------------------------------------------------------------------------- the flight
