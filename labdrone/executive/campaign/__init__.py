@@ -25,6 +25,7 @@ The simulator is seeded, so a seed's row does not depend on where it ran.
 
 from __future__ import annotations
 
+import multiprocessing
 import socket
 import time
 import traceback
@@ -147,7 +148,11 @@ def _run_pool(task: Callable[[int], dict], seeds: list[int], jobs: int, bar: Pro
     todo = list(seeds)
     for attempt in (1, 2):
         broken: list[int] = []
-        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)) or 1) as pool:
+        # Spawned, not forked: a fork of a process that has run OpenCV (its thread pool) or any
+        # other thread can copy a held lock into the child, which then hangs (seen: a worker
+        # stuck in cv2.setNumThreads after the parent had tracked images).
+        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)) or 1,
+                                 mp_context=multiprocessing.get_context("spawn")) as pool:
             futures = {pool.submit(_call, task, s): s for s in todo}
             pending = set(futures)
             while pending:
