@@ -63,9 +63,12 @@ def test_run_seeds_in_process_keeps_seed_order_and_turns_errors_into_rows():
     assert "no 'success' key" in rows[4]["error"] and rows[4]["value"] == 16
 
 
-def test_run_seeds_pool_survives_a_worker_that_dies(tmp_path):
+def test_run_seeds_pool_survives_a_worker_that_dies(tmp_path, monkeypatch):
     """Seed 6 kills its process: its row fails with the reason, every other seed's row is the
     in-process one; the progress stream has one line per seed."""
+    # The pool's workers are spawned: they import the task's module by name, and this test
+    # module is importable as tests.executive.test_campaign from the repository root only.
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[2]))
     seeds = [6, 5, 2, 3, 8]
     with open(tmp_path / "progress.txt", "w", encoding="utf-8") as progress:
         rows = run_seeds(square_or_fail, seeds, jobs=2, progress=progress)
