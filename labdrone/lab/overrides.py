@@ -27,7 +27,7 @@ from typing import Any
 
 from labdrone.config_reader import LabConfigError
 
-__all__ = ["apply_overrides", "dump_toml", "lab_with_overrides", "parse_override"]
+__all__ = ["absolute_paths", "apply_overrides", "dump_toml", "lab_with_overrides", "parse_override"]
 
 _SEGMENT = re.compile(r"^([A-Za-z0-9_-]+)(?:\[(\d+)\])?$")
 _BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
@@ -88,11 +88,13 @@ def _copy(v: Any) -> Any:
     return v
 
 
-def _absolute_paths(v: Any, base: Path) -> Any:
+def absolute_paths(v: Any, base: Path) -> Any:
+    """``v`` (parsed TOML) with every string that names an existing file or directory relative to
+    ``base`` and looks like a path (has a ``/`` or a ``.``) replaced by its absolute path."""
     if isinstance(v, dict):
-        return {k: _absolute_paths(x, base) for k, x in v.items()}
+        return {k: absolute_paths(x, base) for k, x in v.items()}
     if isinstance(v, list):
-        return [_absolute_paths(x, base) for x in v]
+        return [absolute_paths(x, base) for x in v]
     if isinstance(v, str) and ("/" in v or "." in v) and not Path(v).is_absolute() and (base / v).exists():
         return str((base / v).resolve())
     return v
@@ -172,7 +174,7 @@ def lab_with_overrides(source: str | Path, overrides: Mapping[str, Any], directo
         raise LabConfigError(f"{src}: lab description not found") from None
     except tomllib.TOMLDecodeError as exc:
         raise LabConfigError(f"{src}: not valid TOML: {exc}") from None
-    changed = apply_overrides(_absolute_paths(data, src.parent), overrides)
+    changed = apply_overrides(absolute_paths(data, src.parent), overrides)
     parse_lab(_copy(changed), file=src)  # the lab's own checks, messages naming the key
     out = Path(directory) / "lab.toml"
     out.parent.mkdir(parents=True, exist_ok=True)

@@ -15,7 +15,10 @@ not start with a MAVLink magic byte is refused before the parser sees it (a grou
 frame at the start of every datagram). Parsing is budgeted per peer (`PeerBudget`): a peer that
 sends more datagrams than any ground station does has the excess dropped unparsed, so a flood
 costs the reader thread a ``recvfrom`` per datagram, not a parse, and cannot starve the tick
-thread of the interpreter; the other peers keep their own budgets.
+thread of the interpreter; the other peers keep their own budgets. A TCP client has a byte budget
+(`StreamBudget`): over it, its socket is not read until the budget refills, so its bytes wait in
+the kernel and TCP's flow control slows the sender (nothing it sent is lost, only delayed); at most
+``max_tcp_clients`` are served at once, the next connection is closed at once (counted).
 """
 
 from __future__ import annotations
@@ -35,7 +38,7 @@ from pymavlink.dialects.v20 import development as mavlink2
 from labdrone.telemetry.framing import Framer
 from labdrone.telemetry.tlog import TlogWriter
 
-__all__ = ["Endpoint", "LinkStats", "Link", "PeerBudget", "parse_endpoint", "load_signing_key", "SIGNING_EPOCH"]
+__all__ = ["Endpoint", "LinkStats", "Link", "PeerBudget", "StreamBudget", "parse_endpoint", "load_signing_key", "SIGNING_EPOCH"]
 
 SIGNING_EPOCH = 1420070400  # 2015-01-01 UTC: MAVLink 2 signing timestamps count 10 µs from it
 
@@ -115,6 +118,8 @@ class LinkStats:
     rx_queue_dropped: int = 0  # messages dropped because the tick thread fell behind
     rx_not_mavlink: int = 0  # datagrams not starting with a MAVLink magic byte, dropped unparsed
     rx_over_budget: int = 0  # datagrams over their peer's parse budget, dropped unparsed
+    rx_tcp_throttled: int = 0  # times a TCP client was left unread until its byte budget refilled
+    rx_tcp_refused: int = 0  # TCP connections closed at once: max_tcp_clients were connected
     tx_packets: int = 0  # MAVLink frames sent
     tx_errors: int = 0  # datagrams/segments the OS refused (no peer listening, buffer full)
 
@@ -169,6 +174,45 @@ class PeerBudget:
         return True
 
 
+class StreamBudget:
+    """Token buckets of bytes per TCP client: ``rate`` bytes/s sustained, ``burst`` at once.
+
+    A ground station's heaviest traffic is a parameter or mission download at connection: a few
+    hundred frames of at most 280 bytes in a second or two; the default 128 KiB/s with a burst of
+    256 KiB is about 500 full frames a second, the UDP peers' datagram budget. A client over its
+    budget is not read (`allowance` 0) until ``wait_s`` has passed.
+    """
+
+    def __init__(self, *, rate: float = 131072.0, burst: float = 262144.0,
+                 clock: Callable[[], float] = time.monotonic) -> None:
+        if not (rate > 0.0 and burst >= 4096.0):
+            raise ValueError(f"StreamBudget: expected rate > 0 and burst >= 4096 bytes; got {rate}, {burst}")
+        self.rate, self.burst = float(rate), float(burst)
+        self._clock = clock
+        self._buckets: dict[object, list[float]] = {}  # client -> [bytes, time of the last refill]
+
+    def allowance(self, client: object) -> int:
+        """The bytes ``client`` may have read now (0: leave it unread)."""
+        now = self._clock()
+        bucket = self._buckets.setdefault(client, [self.burst, now])
+        PeerBudget._refill(bucket, now, self.rate, self.burst)
+        return int(bucket[0])
+
+    def charge(self, client: object, n: int) -> None:
+        """Count ``n`` bytes read from ``client``."""
+        self._buckets[client][0] -= n
+
+    def wait_s(self, client: object) -> float:
+        """Seconds until ``client`` may have 4 KiB read again (0 if it may now)."""
+        bucket = self._buckets.get(client)
+        if bucket is None:
+            return 0.0
+        return max(0.0, (4096.0 - bucket[0]) / self.rate - (self._clock() - bucket[1]))
+
+    def forget(self, client: object) -> None:
+        self._buckets.pop(client, None)
+
+
 _MAGICS = (mavlink2.PROTOCOL_MARKER_V1, mavlink2.PROTOCOL_MARKER_V2)
 
 
@@ -201,6 +245,10 @@ class Link:
         Bound of the hand-over queue; the oldest messages are dropped when full.
     budget : PeerBudget or None
         Parse budget of each UDP peer (default `PeerBudget()`: 500 datagrams/s, bursts of 1000).
+    stream_budget : StreamBudget or None
+        Read budget of each TCP client (default `StreamBudget()`: 128 KiB/s, bursts of 256 KiB).
+    max_tcp_clients : int
+        TCP clients served at once (``tcpin``); a further connection is closed at once.
     """
 
     def __init__(
@@ -215,6 +263,8 @@ class Link:
         max_datagram_bytes: int = 4096,
         queue_size: int = 2000,
         budget: PeerBudget | None = None,
+        stream_budget: StreamBudget | None = None,
+        max_tcp_clients: int = 8,
     ) -> None:
         if signing_key is not None and len(signing_key) != 32:
             raise ValueError(f"Link.signing_key: expected 32 bytes; got {len(signing_key)}")
@@ -223,6 +273,9 @@ class Link:
         self._wall_time = wall_time
         self._max_datagram = int(max_datagram_bytes)
         self._budget = budget if budget is not None else PeerBudget()
+        self._stream_budget = stream_budget if stream_budget is not None else StreamBudget()
+        self._max_tcp_clients = int(max_tcp_clients)
+        self._throttled: set[socket.socket] = set()  # TCP clients left unread until their budget refills
         self._signed = signing_key is not None
         self._counters = _Counters()
         # deque append/popleft are atomic: the hand-over needs no lock, and an empty check is cheap
@@ -346,6 +399,8 @@ class Link:
     # -- receive (reader thread) ------------------------------------------------------------
     def _drop_client(self, client: socket.socket) -> None:
         self._tcp_clients.pop(client, None)
+        self._throttled.discard(client)
+        self._stream_budget.forget(client)
         try:
             client.close()
         except OSError:
@@ -410,11 +465,15 @@ class Link:
         wake = self._wake_rx
         while not self._stop.is_set():
             with self._peers_lock:
-                readers = [s for s in (self._udp, self._listen) if s is not None] + list(self._tcp_clients)
+                timeout = self._release_throttled()
+                readers = [s for s in (self._udp, self._listen) if s is not None]
+                readers += [c for c in self._tcp_clients if c not in self._throttled]
             readers.append(wake)
             try:
-                # Blocks until a datagram, a client or a wake-up: no periodic wake-ups when idle.
-                ready, _, _ = select.select(readers, [], [])
+                # Blocks until a datagram, a client or a wake-up: no periodic wake-ups when idle
+                # (a timeout only while a TCP client waits for its budget).
+                ready, _, _ = (select.select(readers, [], []) if timeout is None
+                               else select.select(readers, [], [], timeout))
             except (OSError, ValueError):
                 if self._stop.is_set():
                     return
@@ -442,6 +501,18 @@ class Link:
                     if parser is not None:
                         self._reset_parser(parser)
 
+    def _release_throttled(self) -> float | None:
+        """Read again the throttled TCP clients whose budget refilled; the seconds until the next
+        one may be (None: none waits)."""
+        waits = []
+        for client in list(self._throttled):
+            wait = self._stream_budget.wait_s(client)
+            if wait <= 0.0:
+                self._throttled.discard(client)
+            else:
+                waits.append(wait)
+        return min(waits) if waits else None
+
     def _service(self, sock: socket.socket) -> None:
         if sock is self._udp:
             # Drain a burst, then let select() look again. Each recvfrom releases the interpreter
@@ -458,11 +529,24 @@ class Link:
                 self._parse_datagram(data, peer)
         elif sock is self._listen:
             client, _ = sock.accept()
-            client.setblocking(False)
             with self._peers_lock:
+                if len(self._tcp_clients) >= self._max_tcp_clients:
+                    self._counters.add("rx_tcp_refused")
+                    client.close()
+                    return
+                client.setblocking(False)
                 self._tcp_clients[client] = self._new_parser(self._key)
         else:
-            data = sock.recv(65536)
+            allowance = self._stream_budget.allowance(sock)
+            if allowance < 4096:
+                with self._peers_lock:
+                    self._throttled.add(sock)
+                self._counters.add("rx_tcp_throttled")
+                return
+            # 16 KiB at most per read: ~780 of the smallest frames, fewer than the hand-over
+            # queue holds, so one read cannot overflow it.
+            data = sock.recv(min(16384, allowance))
+            self._stream_budget.charge(sock, len(data))
             if not data:
                 with self._peers_lock:
                     self._drop_client(sock)

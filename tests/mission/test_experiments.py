@@ -221,6 +221,9 @@ def test_cli_rejects_bad_options(tmp_path, capsys):
     assert cli_main(["experiment", "kicks", "--set", "sim.slam.bogus=1"]) == 2  # the lab reader names it
     err = capsys.readouterr().err
     assert "sim.slam" in err and "bogus" in err
+    assert cli_main(["experiment", "kicks", "--set", "experiment.recovery=6"]) == 2  # misspelt recovery_s
+    err = capsys.readouterr().err
+    assert "no setting experiment.recovery" in err and "recovery_s" in err
 
 
 def test_seed_task_pickles_for_a_process_pool():

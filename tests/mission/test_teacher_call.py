@@ -17,7 +17,6 @@
 
 from __future__ import annotations
 
-import math
 import time
 from pathlib import Path
 
@@ -88,6 +87,21 @@ def test_the_hold_keeps_the_face_centred_at_the_standoff(call_flight):
     assert fig["held"] and fig["hold_s"] >= run.mission.lab.mission.teacher_call_s - 0.05
     assert fig["ok_fraction"] >= 0.90, fig
     assert fig["min_distance_m"] >= 1.0
+
+
+def test_the_run_summary_prints_a_line_per_call_with_its_figures(call_flight):
+    """`labdrone run`'s summary line for the call: its source, the stage it pre-empted, the time
+    held and the truth's in-view share, each the figure `call_figures` computed (to the digits
+    printed)."""
+    from labdrone.executive.run_command import _teacher_calls
+
+    run, _ = call_flight
+    [fig] = call_figures(run.mission, run.drone.truth)
+    [line] = _teacher_calls(run.mission, run.drone.truth).splitlines()
+    assert line.startswith(f"  teacher call ({fig['source']}, {fig['pre_empted']} pre-empted): "), line
+    assert f"held {fig['hold_s']:.1f} s at {fig['standoff_m']:.2f} m" in line, line
+    assert f"in view {100 * fig['ok_fraction']:.0f} %" in line and f"closest {fig['min_distance_m']:.2f} m" in line
+    assert _teacher_calls(run.mission, None).count("in view") == 0  # no truth: no truth figures
 
 
 def test_the_inspection_resumes_with_its_centred_time_and_the_mission_completes(call_flight):

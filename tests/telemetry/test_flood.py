@@ -182,3 +182,69 @@ def test_ground_watch_keeps_the_newest_heartbeat_of_a_bounded_set_of_stations():
     assert watch.heartbeat((255, 190), 12.0)  # a new station
     assert not watch.heartbeat((255, 190), 11.0)  # an older stamp does not move the newest back
     assert watch.last_heartbeat() == 12.0
+
+
+def _heartbeat_frames(system: int, n: int) -> bytes:
+    mav = mavlink2.MAVLink(None, srcSystem=system, srcComponent=190)
+    return b"".join(mav.heartbeat_encode(MAV_TYPE_GCS, 8, 0, 0, 4).pack(mav) for _ in range(n))
+
+
+def test_a_tcp_client_flooding_is_read_at_its_byte_budget_losing_nothing_and_others_keep_up():
+    """tcpin with a 64 KiB/s budget per client: a client that sends 256 KiB of heartbeats at once
+    has at most its burst + rate x t + one 16 KiB read parsed at any time (the rest waits in the kernel,
+    TCP's flow control holding the sender), and once the budget has caught up every frame it sent
+    has arrived, none lost; a second client's 10 Hz heartbeats all arrive within 0.2 s meanwhile;
+    a connection over ``max_tcp_clients`` is closed at once and counted."""
+    import threading
+
+    from labdrone.telemetry.link import Link, StreamBudget, parse_endpoint
+
+    rate = burst = 65536.0
+    link = Link(parse_endpoint("tcpin:127.0.0.1:0"), stream_budget=StreamBudget(rate=rate, burst=burst),
+                max_tcp_clients=2, queue_size=100_000)
+    flood_frames = _heartbeat_frames(200, 1)
+    n_flood = 262144 // len(flood_frames)
+    flood = socket.create_connection(("127.0.0.1", link.local_port))
+    gcs = socket.create_connection(("127.0.0.1", link.local_port))
+    counts = {200: 0, 201: 0}
+    late = []
+    try:
+        deadline = time.monotonic() + 2.0
+        while len(link._tcp_clients) < 2:
+            assert time.monotonic() < deadline, "the two clients were not accepted"
+            time.sleep(0.01)
+        extra = socket.create_connection(("127.0.0.1", link.local_port))
+        extra.settimeout(2.0)
+        assert extra.recv(1) == b""  # closed at once: two clients are served
+        extra.close()
+        assert link.stats().rx_tcp_refused == 1
+        sender = threading.Thread(target=flood.sendall, args=(_heartbeat_frames(200, n_flood),), daemon=True)
+        t0 = time.monotonic()
+        sender.start()
+        gcs_frame = _heartbeat_frames(201, 1)
+        next_beat, sent_beats, worst_excess = t0, [], 0.0
+        while counts[200] < n_flood and time.monotonic() < t0 + 8.0:
+            now = time.monotonic()
+            if now >= next_beat and len(sent_beats) < 30:
+                gcs.sendall(gcs_frame)
+                sent_beats.append(now)
+                next_beat += 0.1
+            for m in link.receive(limit=100_000):
+                counts[m.get_srcSystem()] += 1
+                if m.get_srcSystem() == 201:
+                    late.append(time.monotonic() - sent_beats[counts[201] - 1])
+            parsed = counts[200] * len(flood_frames)
+            worst_excess = max(worst_excess, parsed - (burst + rate * (time.monotonic() - t0) + 16384))
+            time.sleep(0.005)
+        elapsed = time.monotonic() - t0
+        stats = link.stats()
+    finally:
+        link.close()
+        flood.close()
+        gcs.close()
+    # 256 KiB at 64 KiB/s after a 64 KiB burst: ~3 s; 8 s is the bound for a loaded machine.
+    assert counts[200] == n_flood, (counts, elapsed)  # nothing lost
+    assert elapsed >= (n_flood * len(flood_frames) - burst) / rate - 0.25, elapsed  # it was held to the rate
+    assert worst_excess <= 0.0, worst_excess
+    assert stats.rx_tcp_throttled > 0 and stats.rx_bad == 0
+    assert counts[201] == len(sent_beats) and max(late) < 0.2, (counts, max(late, default=None))

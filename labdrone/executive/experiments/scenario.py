@@ -10,12 +10,14 @@ A scenario (``labdrone/trees/experiments/NAME.toml``) has two tables:
   (``[[lab.instruments]]`` with ``name = "oscilloscope"``) merges into the item of that name, any
   other value (``[[lab.sim.kicks]]``) replaces the shipped one.
 
-The merged description is written as a lab file (asset paths made absolute) and validated by the
+The merged description is written as a lab file (relative file paths made absolute) and validated by the
 lab loader like any other, so a scenario can only use keys the lab description has.
 ``overrides`` (``KEY=VALUE``, the CLI's ``--set``) change one key of either table by its dotted
 name (``lab.sim.slam.planar_lost_share=0.08``, ``experiment.inspect_s=40``; a key that starts with
-neither is a lab key, as ``labdrone campaign --set`` writes them: ``sim.wind.gust_std_m_s=0.1``); the value is read as
-TOML (a number, ``true``, ``[1, 2]``) and as a string when it is not valid TOML.
+neither is a lab key, as ``labdrone campaign --set`` writes them: ``sim.wind.gust_std_m_s=0.1``); the
+value is read as TOML (a number, ``true``, ``[1, 2]``) and as a string when it is not valid TOML. An
+``experiment.KEY`` must be one the scenario file sets (a misspelt setting is refused, not ignored);
+lab keys are checked by the lab loader.
 """
 
 from __future__ import annotations
@@ -33,7 +35,7 @@ from typing import Any
 import numpy as np
 
 from labdrone.lab import LabConfigError, default_lab_path, load_lab
-from labdrone.lab.overrides import dump_toml, parse_override
+from labdrone.lab.overrides import absolute_paths, dump_toml, parse_override
 
 __all__ = ["SCENARIO_DIR", "ExperimentError", "Scenario", "load_scenario", "fly", "track_episodes",
            "settled_after", "markdown_table", "num"]
@@ -105,16 +107,6 @@ def _merge(base: Any, extra: Any, where: str) -> Any:
     return copy.deepcopy(extra)
 
 
-def _absolute_assets(doc: Any, root: Path) -> Any:
-    if isinstance(doc, dict):
-        return {k: _absolute_assets(v, root) for k, v in doc.items()}
-    if isinstance(doc, list):
-        return [_absolute_assets(v, root) for v in doc]
-    if isinstance(doc, str) and doc.startswith("assets/"):
-        return str(root / doc)
-    return doc
-
-
 def _set_dotted(doc: dict[str, Any], dotted: str, value: Any, where: str) -> None:
     keys = dotted.split(".")
     node = doc
@@ -142,11 +134,16 @@ def load_scenario(path: str | Path, overrides: Mapping[str, str] | None = None) 
         if not re.fullmatch(r"[A-Za-z0-9_]+(\.[A-Za-z0-9_]+)+", key):
             raise ExperimentError(f"--set {key}={text}: expected experiment.KEY=VALUE or [lab.]SECTION.KEY=VALUE")
         dotted = key if key.split(".")[0] in ("experiment", "lab") else f"lab.{key}"
+        if dotted.startswith("experiment."):
+            known = sorted(doc.get("experiment", {}))
+            if dotted.count(".") != 1 or dotted.split(".")[1] not in known:
+                raise ExperimentError(f"--set {key}={text}: {p.name} has no setting {dotted}; "
+                                      f"its [experiment] keys are {', '.join(known)}")
         _set_dotted(doc, dotted, parse_override(f"{key}={text}")[1], f"--set {key}")
     shipped = default_lab_path()
     base = tomllib.loads(shipped.read_text(encoding="utf-8"))
     lab = _merge(base, doc.get("lab", {}), "lab")
-    return Scenario(p.resolve(), dict(doc.get("experiment", {})), _absolute_assets(lab, shipped.parent))
+    return Scenario(p.resolve(), dict(doc.get("experiment", {})), absolute_paths(lab, shipped.parent))
 
 
 # ---------------------------------------------------------------------------------- the flight
