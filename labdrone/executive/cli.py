@@ -24,6 +24,10 @@ __all__ = ["COMMANDS", "main"]
 # on 2 cores under load they turn a 0.1 ms solve into 100 ms. A user's setting is kept.
 for _var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
     os.environ.setdefault(_var, "1")
+# OpenCV single-threaded too (read when cv2 is first imported): its images here are 640x360 and
+# the regions it aligns smaller, where its thread pool costs more than it saves. A simulated
+# mission on 2 cores: 32.7 s wall and 32.7 s CPU with one thread, 35.1 s and 45.5 s with two.
+os.environ.setdefault("OPENCV_FOR_THREADS_NUM", "1")
 
 # name -> (module, one-line help)
 COMMANDS: Mapping[str, tuple[str, str]] = MappingProxyType({

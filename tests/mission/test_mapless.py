@@ -30,7 +30,8 @@ def _mapless_lab(directory, replace=None) -> str:
     return lab_variant(directory, replace={**NO_SLAM, **(replace or {})})
 
 
-@pytest.fixture(scope="module", params=[1, 4, 7])
+# Two seeds here; the emulator mission (tests/ardrone2) flies the map-less branch too.
+@pytest.fixture(scope="module", params=[1, 4])
 def flight(request, tmp_path_factory):
     lab = _mapless_lab(tmp_path_factory.mktemp(f"mapless{request.param}"))
     return fly_mission(MAIN_TREE, seed=request.param, lab_path=lab, setup=MissionSetup(inspect_s=8.0),

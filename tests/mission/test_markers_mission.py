@@ -28,7 +28,8 @@ MARKER_LAB = str(default_lab_path().with_name("lab_markers.toml"))
 STAGE_ORDER = ["INITIALISE", "DETECT", "INSPECT", "GO_HOME", "FIND_PAD", "LAND"]
 
 
-@pytest.fixture(scope="module", params=[1, 2])
+# One seed here; the many-seed evidence is the campaign (benchmarks/campaign.py --mode markers).
+@pytest.fixture(scope="module", params=[1])
 def flight(request):
     return fly_mission(MAIN_TREE, seed=request.param, lab_path=MARKER_LAB, setup=MissionSetup(inspect_s=8.0),
                        max_time=200.0)

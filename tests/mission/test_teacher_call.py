@@ -56,7 +56,8 @@ def _events(run, kind):
     return [(t, d) for t, k, d in run.mission.log.events if k == kind]
 
 
-@pytest.fixture(scope="module", params=[0, 3], ids=["seed0", "seed3"])
+# One seed here; benchmarks/campaign.py --mode teacher-call flies the call over many.
+@pytest.fixture(scope="module", params=[0], ids=["seed0"])
 def call_flight(request, tmp_path_factory):
     record = tmp_path_factory.mktemp(f"teacher_call_{request.param}")
     run = fly_mission(MAIN_TREE, seed=request.param, record=str(record), before_tick=_ask_at(28.0), max_time=300)
