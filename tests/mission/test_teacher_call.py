@@ -247,7 +247,9 @@ def test_user_2_calls_and_releases_the_teacher():
     IN_PROGRESS, ACCEPTED once the call ended; STATUSTEXTs announce both; the call ends
     "released" and the mission completes."""
     gs = GroundStation([(26.0, USER_2, 1.0), (50.0, USER_2, 0.0)])
-    run = fly_mission(MAIN_TREE, seed=1, setup=MissionSetup(mavlink_url=gs.url), before_tick=gs.factory, max_time=300)
+    # an 8 s inspection (from ~19 s): the call at 26 s pre-empts it or GO_HOME (both may be, D50)
+    run = fly_mission(MAIN_TREE, seed=1, setup=MissionSetup(mavlink_url=gs.url, inspect_s=8.0), before_tick=gs.factory,
+                      max_time=300)
     gs.gcs.close()
     assert gs.results(USER_2) == [IN_PROGRESS, ACCEPTED, IN_PROGRESS, ACCEPTED], gs.acks
     texts = "".join(x for _, x in gs.texts)  # STATUSTEXT chunks: 50 characters each
@@ -291,7 +293,8 @@ def test_a_confused_student_calls_the_teacher_by_itself():
 
 def test_a_short_confusion_does_not_call_the_teacher():
     """confused_short.toml (8 s of confusion): no intervention, no call, the plain mission."""
-    run = fly_mission(MAIN_TREE, seed=0, setup=MissionSetup(student=str(STUDENTS / "confused_short.toml")),
+    # an 8 s inspection: the mission still runs past the confusion (8.5-16.5 s) and the policy's limits
+    run = fly_mission(MAIN_TREE, seed=0, setup=MissionSetup(student=str(STUDENTS / "confused_short.toml"), inspect_s=8.0),
                       max_time=300)
     assert _events(run, "intervention") == [] and _events(run, "teacher_call_start") == []
     assert any(d["state"] == "confused" for _, d in _events(run, "student_state"))
