@@ -179,20 +179,22 @@ class StreamBudget:
 
     A ground station's heaviest traffic is a parameter or mission download at connection: a few
     hundred frames of at most 280 bytes in a second or two; the default 128 KiB/s with a burst of
-    256 KiB is about 500 full frames a second, the UDP peers' datagram budget. A client over its
-    budget is not read (`allowance` 0) until ``wait_s`` has passed.
+    256 KiB is about 500 full frames a second, the UDP peers' datagram budget. A client whose
+    `allowance` is below `MIN_READ` bytes is not read until ``wait_s`` has passed.
     """
+
+    MIN_READ = 4096  # bytes: a client is read when at least this much of its budget is left
 
     def __init__(self, *, rate: float = 131072.0, burst: float = 262144.0,
                  clock: Callable[[], float] = time.monotonic) -> None:
-        if not (rate > 0.0 and burst >= 4096.0):
-            raise ValueError(f"StreamBudget: expected rate > 0 and burst >= 4096 bytes; got {rate}, {burst}")
+        if not (rate > 0.0 and burst >= self.MIN_READ):
+            raise ValueError(f"StreamBudget: expected rate > 0 and burst >= {self.MIN_READ} bytes; got {rate}, {burst}")
         self.rate, self.burst = float(rate), float(burst)
         self._clock = clock
         self._buckets: dict[object, list[float]] = {}  # client -> [bytes, time of the last refill]
 
     def allowance(self, client: object) -> int:
-        """The bytes ``client`` may have read now (0: leave it unread)."""
+        """The bytes ``client`` may have read now (below `MIN_READ`: leave it unread)."""
         now = self._clock()
         bucket = self._buckets.setdefault(client, [self.burst, now])
         PeerBudget._refill(bucket, now, self.rate, self.burst)
@@ -203,11 +205,11 @@ class StreamBudget:
         self._buckets[client][0] -= n
 
     def wait_s(self, client: object) -> float:
-        """Seconds until ``client`` may have 4 KiB read again (0 if it may now)."""
+        """Seconds until ``client`` may have `MIN_READ` bytes read again (0 if it may now)."""
         bucket = self._buckets.get(client)
         if bucket is None:
             return 0.0
-        return max(0.0, (4096.0 - bucket[0]) / self.rate - (self._clock() - bucket[1]))
+        return max(0.0, (self.MIN_READ - bucket[0]) / self.rate - (self._clock() - bucket[1]))
 
     def forget(self, client: object) -> None:
         self._buckets.pop(client, None)
@@ -538,7 +540,7 @@ class Link:
                 self._tcp_clients[client] = self._new_parser(self._key)
         else:
             allowance = self._stream_budget.allowance(sock)
-            if allowance < 4096:
+            if allowance < self._stream_budget.MIN_READ:
                 with self._peers_lock:
                     self._throttled.add(sock)
                 self._counters.add("rx_tcp_throttled")

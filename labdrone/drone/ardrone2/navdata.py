@@ -24,6 +24,7 @@ ay = -acc_y, az = -acc_z. Demo altitude is taken as mm (most clients; some sourc
 
 from __future__ import annotations
 
+import functools
 import math
 import struct
 from dataclasses import dataclass
@@ -272,7 +273,7 @@ def _finish(data: bytes, lay: _Layout, state: int, seq: int, vision: int, checks
     if lay.checksum_at >= 0:
         # sum of the bytes before the checksum option as uint8, mod 2^32
         # (at most MAX_PACKET_BYTES x 255 < 2^32: a uint32 accumulator is exact, and cheaper)
-        expected = int(_add_reduce(np.frombuffer(data, np.uint8, lay.checksum_at), dtype=np.uint32))
+        expected = int(np.add.reduce(np.frombuffer(data, np.uint8, lay.checksum_at), dtype=np.uint32))
         ok = checksum_value == expected
         if not ok and check_checksum:
             raise ProtocolError(f"navdata seq {seq}: checksum expected {expected}; got {checksum_value}")
@@ -284,17 +285,12 @@ def _finish(data: bytes, lay: _Layout, state: int, seq: int, vision: int, checks
     if lay.phys_at >= 0:
         v = _PHYS.unpack_from(data, lay.phys_at + 4)
         phys = PhysMeasures(accs_mg=(v[2], v[3], v[4]), gyros_deg_s=(v[5], v[6], v[7]))
-    flags = _STATES.get(state)
-    if flags is None:  # the state word changes a few times a flight: its flags are built once
-        if len(_STATES) >= 256:
-            _STATES.clear()
-        flags = _STATES[state] = StateBit(state)
-    return NavdataPacket(state=flags, seq=seq, vision=vision, tags=lay.tags, demo=demo, time_s=time_s,
+    return NavdataPacket(state=_state_flags(state), seq=seq, vision=vision, tags=lay.tags, demo=demo, time_s=time_s,
                          phys=phys, spans=lay.spans, raw=data, checksum_ok=ok)
 
 
-_add_reduce = np.add.reduce
-_STATES: dict[int, StateBit] = {}  # header state word -> its flags (building an IntFlag costs ~1 us)
+# The state word changes a few times a flight; building its IntFlag costs ~1 us a packet.
+_state_flags = functools.lru_cache(maxsize=256)(StateBit)
 
 
 def parse_packet(data: bytes, *, require_checksum: bool = True, check_checksum: bool = True) -> NavdataPacket:
