@@ -30,7 +30,7 @@ import socket
 import time
 import traceback
 from collections.abc import Callable, Sequence
-from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, as_completed, wait
 from concurrent.futures.process import BrokenProcessPool
 from typing import Any, TextIO
 
@@ -143,35 +143,51 @@ def run_seeds(task: Callable[[int], dict], seeds: Sequence[int], *, jobs: int = 
     return [rows[s] for s in seeds]
 
 
+def _spawn_pool(workers: int) -> ProcessPoolExecutor:
+    # Spawned, not forked: a fork of a process that has run OpenCV (its thread pool) or any other
+    # thread can copy a held lock into the child, which then hangs (seen: a worker stuck in
+    # cv2.setNumThreads after the parent had tracked images).
+    return ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn"))
+
+
+def _run_alone(task: Callable[[int], dict], seed: int) -> dict:
+    """``task(seed)`` in a process of its own: a crash there is this seed's alone."""
+    with _spawn_pool(1) as pool:
+        try:
+            return pool.submit(_call, task, seed).result()
+        except BrokenProcessPool:
+            return error_row(seed, "its worker process died (twice): a crash, not an exception")
+        except Exception as exc:  # noqa: BLE001 — e.g. the task cannot be pickled
+            return error_row(seed, exc)
+
+
 def _run_pool(task: Callable[[int], dict], seeds: list[int], jobs: int, bar: Progress) -> dict[int, dict]:
+    """The seeds in a pool of ``jobs`` processes. A worker that dies breaks the whole pool: every
+    seed it had not finished is then flown again, each in a process of its own (``jobs`` at a
+    time), so that only the seed that crashes fails, not the ones that shared the pool with it."""
     rows: dict[int, dict] = {}
-    todo = list(seeds)
-    for attempt in (1, 2):
-        broken: list[int] = []
-        # Spawned, not forked: a fork of a process that has run OpenCV (its thread pool) or any
-        # other thread can copy a held lock into the child, which then hangs (seen: a worker
-        # stuck in cv2.setNumThreads after the parent had tracked images).
-        with ProcessPoolExecutor(max_workers=min(jobs, len(todo)) or 1,
-                                 mp_context=multiprocessing.get_context("spawn")) as pool:
-            futures = {pool.submit(_call, task, s): s for s in todo}
-            pending = set(futures)
-            while pending:
-                done, pending = wait(pending, return_when=FIRST_COMPLETED)
-                for f in done:
-                    seed = futures[f]
-                    try:
-                        rows[seed] = f.result()
-                    except BrokenProcessPool:
-                        if attempt == 1:
-                            broken.append(seed)
-                            continue
-                        rows[seed] = error_row(seed, "its worker process died (twice): a crash, not an exception")
-                    except Exception as exc:  # noqa: BLE001 — e.g. the task cannot be pickled
-                        rows[seed] = error_row(seed, exc)
-                    bar.update(rows[seed])
-        if not broken:
-            break
-        todo = sorted(broken, key=seeds.index)
+    broken: list[int] = []
+    with _spawn_pool(min(jobs, len(seeds)) or 1) as pool:
+        futures = {pool.submit(_call, task, s): s for s in seeds}
+        pending = set(futures)
+        while pending:
+            done, pending = wait(pending, return_when=FIRST_COMPLETED)
+            for f in done:
+                seed = futures[f]
+                try:
+                    rows[seed] = f.result()
+                except BrokenProcessPool:
+                    broken.append(seed)
+                    continue
+                except Exception as exc:  # noqa: BLE001 — e.g. the task cannot be pickled
+                    rows[seed] = error_row(seed, exc)
+                bar.update(rows[seed])
+    if broken:
+        with ThreadPoolExecutor(max_workers=jobs) as threads:
+            again = {threads.submit(_run_alone, task, s): s for s in sorted(broken, key=seeds.index)}
+            for f in as_completed(again):
+                rows[again[f]] = f.result()
+                bar.update(rows[again[f]])
     return rows
 
 
